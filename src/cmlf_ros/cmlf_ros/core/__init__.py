@@ -1,0 +1,1 @@
+"""ROS-free algorithms (numpy / torch / opencv / scipy). Never import rclpy here."""

@@ -1,0 +1,1 @@
+"""Thin rclpy adapters: parse messages, call ``cmlf_ros.core``, publish."""

@@ -1,0 +1,1 @@
+"""Synthetic visuo-tactile interaction simulator (ROS-free)."""

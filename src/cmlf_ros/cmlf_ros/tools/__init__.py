@@ -1,0 +1,1 @@
+"""Command-line programs (simulator, dataset builder, trainer, evaluator, bag tools)."""
