@@ -11,5 +11,5 @@ uint8 PLACE = 5
 std_msgs/Header header
 float32 gripper_width        # d: commanded finger opening (m)
 float32 lift_velocity        # v_z: commanded vertical velocity of the tool (m/s), up positive
-float32 rotation_velocity    # v_beta: commanded in-hand rotation rate about the tool x axis (rad/s)
+float32 rotation_velocity    # v_beta: commanded rotation rate about the grasp axis (tool y, finger closing direction) (rad/s)
 uint8 phase                  # one of the phase constants above
