@@ -12,4 +12,4 @@ if str(SRC) not in sys.path:
     sys.path.insert(0, str(SRC))
 
 # Each test session gets its own DDS domain so parallel runs on one machine don't cross-talk.
-os.environ.setdefault("ROS_DOMAIN_ID", str(40 + os.getpid() % 100))
+os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))

@@ -13,3 +13,5 @@ if [ -f "$_cmlf_root/install/setup.bash" ]; then
   case $_cmlf_u in *u*) set -u ;; esac
 fi
 unset _cmlf_root _cmlf_venv _cmlf_u
+# Keep DDS discovery on this machine (loopback) unless the user chose otherwise.
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
