@@ -9,4 +9,4 @@ ros2 pkg executables cmlf_ros
 echo "== cmlf_msgs over DDS: one filled message of every type, publisher and subscriber processes"
 python test/helpers/msg_exchange.py pub 1 & pub=$!
 python test/helpers/msg_exchange.py sub 1 | python -c 'import json,sys; r=json.loads(sys.stdin.read().splitlines()[-1]); [print("  %-20s %s" % (k, v or "all fields equal")) for k,v in r.items()]'
-kill $pub 2>/dev/null || true; wait $pub 2>/dev/null || true
+kill -INT $pub 2>/dev/null || true; wait $pub 2>/dev/null || true

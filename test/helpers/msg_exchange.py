@@ -10,6 +10,7 @@ import sys
 import time
 
 import rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 
 from msg_fill import CMLF_TYPES, diff, fill, msg_class
@@ -25,9 +26,12 @@ def pub(seed: int, seconds: float = 30.0) -> int:
     for name, p in pubs.items():
         p.publish(fill(msg_class("cmlf_msgs", name), seed))
     end = time.monotonic() + seconds
-    while time.monotonic() < end:  # transient local: late joiners still get them
-        rclpy.spin_once(node, timeout_sec=0.1)
-    rclpy.shutdown()
+    try:
+        while time.monotonic() < end:  # transient local: late joiners still get them
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    rclpy.try_shutdown()
     return 0
 
 
