@@ -1,0 +1,250 @@
+"""Tactile restructuring: 2 × 600 Hz sensor streams -> 80×80 windows at 240 Hz (DESIGN.md §6).
+
+Method (identical for the batch function and the streaming class, by construction):
+
+1. Per sensor, the samples with stamps in the *context range*
+   ``[t_k - 1/3 s - M, t_k + M]`` (M = filter half-length + 2 input periods) are taken;
+   a sample with any non-finite value (NaN / inf) is invalid.
+2. A uniform 600 Hz grid anchored at t_k (``g_j = t_k + j / 600 s``) spanning the window
+   plus the filter half-length on both sides is reconstructed from the valid samples by
+   linear interpolation in time (stamp alignment; this also bridges dropped and invalid
+   samples = gap filling; beyond the first/last valid sample the edge value is held).
+3. Anti-aliased 600 -> 240 Hz resampling with a fixed linear-phase FIR: a Kaiser-windowed
+   sinc (cutoff 100 Hz, beta 5, half-length 20 ms = 12 input samples) evaluated at the
+   exact (grid -> output) time offsets, normalised to unit DC gain. Output rows are at
+   ``t_k - (79 - m) / 240 s``, m = 0..79, so the last row is at t_k. It is the polyphase
+   filter of an up-2/down-5 resampler written as one constant (80 × J) matrix.
+   Measured response: 10 Hz passes (gain ≈ 1.000), 200 Hz is attenuated by > 50 dB.
+4. ``missing_samples`` counts, over both sensors, the expected 600 Hz samples inside the
+   window (t_k - 1/3 s, t_k] that were absent or non-finite: gaps between consecutive
+   valid stamps (``round(dt / period) - 1`` missing samples placed at the nominal period),
+   plus leading/trailing gaps when the stream starts/ends inside the window
+   (at most 200 per sensor, 400 in all).
+
+The window needs input up to ``t_k + lookahead_ns`` (M); the streaming class reports ready
+once both sensors have a stamp at or beyond that, or when forced (episode end, timeout).
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .step_grid import NS_PER_S, window_start_ns
+from .tactile_channels import NUM_CHANNELS, SENSOR0_CHANNELS, SENSOR1_CHANNELS, SENSOR_SAMPLE_SIZE
+
+INPUT_RATE_HZ: int = 600
+OUTPUT_RATE_HZ: int = 240
+WINDOW_ROWS: int = 80
+INPUT_PERIOD_NS: float = NS_PER_S / INPUT_RATE_HZ
+WINDOW_NS: int = NS_PER_S // 3
+WINDOW_INPUT_SAMPLES: int = 200  # expected 600 Hz samples per sensor in (t_k - 1/3 s, t_k]
+
+FILTER_CUTOFF_HZ: float = 100.0
+FILTER_HALF_TAPS: int = 12  # input samples each side (20 ms)
+FILTER_BETA: float = 5.0
+FILTER_HALF_S: float = FILTER_HALF_TAPS / INPUT_RATE_HZ
+LOOKAHEAD_NS: int = int(round((FILTER_HALF_TAPS + 2) * INPUT_PERIOD_NS))  # context margin M
+
+
+@dataclass
+class TactileWindow:
+    data: np.ndarray          # (80, 80) float32, rows = 240 Hz samples, cols = CHANNEL_NAMES
+    missing_samples: int      # gap-filled input samples inside the window (both sensors)
+    window_start_ns: int      # t_k - 1/3 s (exclusive)
+    t_k_ns: int = 0
+    missing_left: int = 0
+    missing_right: int = 0
+
+
+def _build_filter() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Grid offsets (J,) in input periods relative to t_k and the (80, J) resampling matrix."""
+    # output times in input periods relative to t_k: -(79 - m) * 600/240 = -(79 - m) * 2.5
+    out_t = -(WINDOW_ROWS - 1 - np.arange(WINDOW_ROWS)) * (INPUT_RATE_HZ / OUTPUT_RATE_HZ)
+    j_lo = int(np.floor(out_t[0])) - FILTER_HALF_TAPS
+    j_hi = FILTER_HALF_TAPS
+    grid = np.arange(j_lo, j_hi + 1, dtype=np.float64)
+    d = out_t[:, None] - grid[None, :]  # (80, J) offsets in input periods
+    fc = FILTER_CUTOFF_HZ / INPUT_RATE_HZ  # cycles per input period
+    h = 2 * fc * np.sinc(2 * fc * d)
+    inside = np.abs(d) <= FILTER_HALF_TAPS
+    w = np.zeros_like(d)
+    w[inside] = np.i0(FILTER_BETA * np.sqrt(1.0 - (d[inside] / FILTER_HALF_TAPS) ** 2)) / np.i0(FILTER_BETA)
+    W = h * w
+    W /= W.sum(axis=1, keepdims=True)
+    return grid, W, out_t
+
+
+GRID_OFFSETS, RESAMPLE_MATRIX, OUTPUT_OFFSETS = _build_filter()
+GRID_OFFSETS_NS = np.round(GRID_OFFSETS * INPUT_PERIOD_NS).astype(np.int64)
+
+
+def frequency_response(freq_hz: float) -> float:
+    """|gain| of the resampler for a sine at freq_hz (for docs/tests): applies the matrix to a
+    sampled cosine and sine and returns the mean amplitude ratio."""
+    t = GRID_OFFSETS / INPUT_RATE_HZ
+    to = OUTPUT_OFFSETS / INPUT_RATE_HZ
+    c = RESAMPLE_MATRIX @ np.cos(2 * np.pi * freq_hz * t)
+    s = RESAMPLE_MATRIX @ np.sin(2 * np.pi * freq_hz * t)
+    # complex response per row, relative to the ideal value at the output time
+    z = (c + 1j * s) * np.exp(-2j * np.pi * freq_hz * to)
+    return float(np.abs(z).mean())
+
+
+def _count_missing(valid_stamps: np.ndarray, ws: int, t_k: int, range_lo: int, range_hi: int) -> int:
+    """Expected samples inside (ws, t_k] not covered by valid stamps (see module doc)."""
+    P = INPUT_PERIOD_NS
+    if valid_stamps.size == 0:
+        return WINDOW_INPUT_SAMPLES
+    s = valid_stamps.astype(np.int64)
+    missing = 0
+    # gaps between consecutive valid samples
+    d = np.diff(s)
+    n_miss = np.rint(d / P).astype(np.int64) - 1
+    for idx in np.nonzero(n_miss > 0)[0]:
+        prev = s[idx]
+        n = int(n_miss[idx])
+        step = d[idx] / (n + 1)
+        times = prev + step * np.arange(1, n + 1)
+        missing += int(np.count_nonzero((times > ws) & (times <= t_k)))
+    # leading gap: stream starts inside the window (nothing valid in the context before it)
+    first = int(s[0])
+    if first > ws:
+        # expected samples in (ws, first): nominal phase from first going backwards
+        n = int((first - ws) // P) + 1
+        times = first - P * np.arange(1, n + 1)
+        missing += int(np.count_nonzero(times > ws))
+    last = int(s[-1])
+    if last < t_k:
+        n = int((t_k - last) // P) + 1
+        times = last + P * np.arange(1, n + 1)
+        missing += int(np.count_nonzero(times <= t_k))
+    return min(missing, WINDOW_INPUT_SAMPLES)
+
+
+def _sensor_grid(stamps: np.ndarray, samples: np.ndarray, t_k: int) -> tuple[np.ndarray, int]:
+    """Select the context range, interpolate onto the uniform grid: (J, 33) float64, missing count."""
+    ws = window_start_ns(t_k)
+    lo, hi = ws - LOOKAHEAD_NS, t_k + LOOKAHEAD_NS
+    stamps = np.asarray(stamps, dtype=np.int64)
+    samples = np.asarray(samples)
+    sel = (stamps >= lo) & (stamps <= hi)
+    st = stamps[sel]
+    sm = samples[sel].astype(np.float32).astype(np.float64)  # float32 like the messages
+    if st.size > 1 and np.any(np.diff(st) <= 0):
+        order = np.argsort(st, kind="stable")
+        st, sm = st[order], sm[order]
+        keep = np.concatenate([[True], np.diff(st) > 0])
+        st, sm = st[keep], sm[keep]
+    valid = np.isfinite(sm).all(axis=1)
+    vs, vx = st[valid], sm[valid]
+    missing = _count_missing(vs, ws, t_k, lo, hi)
+    J = GRID_OFFSETS.size
+    if vs.size == 0:
+        return np.zeros((J, SENSOR_SAMPLE_SIZE)), missing
+    g = (t_k + GRID_OFFSETS_NS).astype(np.int64)
+    if vs.size == 1:
+        return np.repeat(vx, J, axis=0), missing
+    i1 = np.searchsorted(vs, g, side="right")
+    i1 = np.clip(i1, 1, vs.size - 1)
+    i0 = i1 - 1
+    t0 = vs[i0].astype(np.float64)
+    t1 = vs[i1].astype(np.float64)
+    w = np.clip((g - t0) / (t1 - t0), 0.0, 1.0)[:, None]
+    X = vx[i0] * (1.0 - w) + vx[i1] * w
+    return X, missing
+
+
+def restructure_window(stamps_ns_left, samples_left, stamps_ns_right, samples_right, t_k_ns: int) -> TactileWindow:
+    """Batch restructuring of the window (t_k - 1/3 s, t_k] from both sensors' samples.
+
+    stamps (T,) int ns, samples (T, 33) per pack_sensor_sample. Streams may be whole
+    episodes; only the context range around the window is used. Returns TactileWindow
+    with data (80, 80) float32 (rows at t_k - (79 - m)/240 s, columns CHANNEL_NAMES).
+    """
+    t_k = int(t_k_ns)
+    XL, mL = _sensor_grid(stamps_ns_left, samples_left, t_k)
+    XR, mR = _sensor_grid(stamps_ns_right, samples_right, t_k)
+    out = np.zeros((WINDOW_ROWS, NUM_CHANNELS), dtype=np.float32)
+    out[:, SENSOR0_CHANNELS] = RESAMPLE_MATRIX @ XL
+    out[:, SENSOR1_CHANNELS] = RESAMPLE_MATRIX @ XR
+    return TactileWindow(data=out, missing_samples=int(mL + mR), window_start_ns=window_start_ns(t_k),
+                         t_k_ns=t_k, missing_left=int(mL), missing_right=int(mR))
+
+
+class _SensorBuffer:
+    """Bounded ring of (stamp, sample) in arrival order, kept as preallocated arrays."""
+
+    def __init__(self, capacity: int):
+        self.cap = int(capacity)
+        self.st = np.zeros(self.cap, dtype=np.int64)
+        self.sm = np.zeros((self.cap, SENSOR_SAMPLE_SIZE), dtype=np.float32)
+        self.n = 0          # total pushed
+        self.latest = None  # max stamp seen
+
+    def push(self, stamp: int, sample) -> None:
+        i = self.n % self.cap
+        self.st[i] = stamp
+        self.sm[i] = sample
+        self.n += 1
+        if self.latest is None or stamp > self.latest:
+            self.latest = int(stamp)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.n <= self.cap:
+            return self.st[: self.n], self.sm[: self.n]
+        i = self.n % self.cap
+        return np.concatenate([self.st[i:], self.st[:i]]), np.concatenate([self.sm[i:], self.sm[:i]])
+
+    def clear(self) -> None:
+        self.n = 0
+        self.latest = None
+
+
+class TactileRestructurer:
+    """Streaming restructurer: push samples as they arrive, ask for windows when ready.
+
+    Memory is bounded (a ring of `capacity` samples per sensor, default 2 s at 600 Hz).
+    `window(t_k)` returns exactly what `restructure_window` returns on the same samples,
+    provided the samples in the context range are still in the ring (they are if
+    windows are requested within ~1.5 s of t_k).
+    """
+
+    def __init__(self, capacity: int = 1200):
+        self.left = _SensorBuffer(capacity)
+        self.right = _SensorBuffer(capacity)
+
+    def push(self, sensor_id: int, stamp_ns: int, sample) -> None:
+        (self.left if int(sensor_id) == 0 else self.right).push(int(stamp_ns), sample)
+
+    def push_left(self, stamp_ns: int, sample) -> None:
+        self.left.push(int(stamp_ns), sample)
+
+    def push_right(self, stamp_ns: int, sample) -> None:
+        self.right.push(int(stamp_ns), sample)
+
+    @staticmethod
+    def required_stamp_ns(t_k_ns: int) -> int:
+        """Latest input stamp the window for t_k depends on."""
+        return int(t_k_ns) + LOOKAHEAD_NS
+
+    def ready(self, t_k_ns: int) -> bool:
+        need = self.required_stamp_ns(t_k_ns)
+        return all(b.latest is not None and b.latest >= need for b in (self.left, self.right))
+
+    def latest_stamp_ns(self) -> int | None:
+        vals = [b.latest for b in (self.left, self.right) if b.latest is not None]
+        return min(vals) if vals else None
+
+    def window(self, t_k_ns: int, force: bool = False) -> TactileWindow | None:
+        """The window for t_k, or None if not ready (unless force)."""
+        if not force and not self.ready(t_k_ns):
+            return None
+        sl, xl = self.left.arrays()
+        sr, xr = self.right.arrays()
+        return restructure_window(sl, xl, sr, xr, t_k_ns)
+
+    def reset(self) -> None:
+        self.left.clear()
+        self.right.clear()
