@@ -1,0 +1,169 @@
+"""Pairing of visual and tactile observations on the filter's step grid (ROS-free).
+
+The mask projector and the tactile restructurer stamp the observation for step k
+with t_k exactly (``core.step_grid``), so the filter pairs them by stamp. A step is
+released when both modalities arrived, or when ``timeout_s`` (receive-clock
+seconds, normally wall time) passed since the first observation of that step or
+of any later step arrived; what is still missing then is reported as missing and
+the filter runs predict-only for it. Steps are released strictly in order, so a
+slow modality delays the belief but never reorders it.
+
+The action for step k is the latest ``InteractionAction`` stamped at or before t_k.
+"""
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .step_grid import NS_PER_S, NUM_STEPS, STEP_RATE_HZ, step_time_ns
+
+# Stamps within this distance of t_k count as step k (float seconds in some message
+# paths lose sub-microsecond precision).
+STAMP_TOLERANCE_NS = 1_000_000
+
+
+@dataclass
+class StepInputs:
+    """Everything the filter needs for step k."""
+
+    k: int
+    t_k_ns: int
+    visual: Any | None          # the visual observation object, None when missing
+    tactile: Any | None         # the tactile observation object, None when missing
+    action: np.ndarray          # (3,) float32 [d (m), v_z (m/s), v_beta (rad/s)] at or before t_k
+
+
+@dataclass
+class _Pending:
+    first_arrival_s: float
+    visual: Any | None = None
+    tactile: Any | None = None
+
+
+@dataclass
+class SyncCounters:
+    """What the synchroniser repaired or rejected (reported on /diagnostics)."""
+
+    off_grid: int = 0           # stamp not on the step grid of the running episode
+    late: int = 0               # arrived after its step was already released
+    duplicate: int = 0          # second observation of one modality for one step
+    visual_missing: int = 0     # steps released without a visual observation
+    tactile_missing: int = 0    # steps released without a tactile observation
+    extra: dict[str, int] = field(default_factory=dict)
+
+
+class StepSynchronizer:
+    """Collects observations per step and releases complete (or timed-out) steps in order."""
+
+    def __init__(self, timeout_s: float = 1.0, num_steps: int = NUM_STEPS, max_actions: int = 4096):
+        if timeout_s <= 0:
+            raise ValueError(f"timeout_s must be > 0 s, got {timeout_s}")
+        self.timeout_s = float(timeout_s)
+        self.num_steps = int(num_steps)
+        self.max_actions = int(max_actions)
+        self.counters = SyncCounters()
+        self.t0_ns: int | None = None
+        self._next_k = 0
+        self._pending: dict[int, _Pending] = {}
+        self._action_stamps: list[int] = []
+        self._actions: list[np.ndarray] = []
+
+    # ------------------------------------------------------------------ episode
+    def start_episode(self, t0_ns: int) -> None:
+        """Begin a new episode at t0 (first non-IDLE action); drops what was pending."""
+        self.t0_ns = int(t0_ns)
+        self._next_k = 0
+        self._pending.clear()
+
+    @property
+    def next_step(self) -> int:
+        return self._next_k
+
+    @property
+    def finished(self) -> bool:
+        return self._next_k >= self.num_steps
+
+    def step_of(self, stamp_ns: int) -> int | None:
+        """Step index whose t_k equals `stamp_ns` (within STAMP_TOLERANCE_NS), else None."""
+        if self.t0_ns is None:
+            return None
+        dt = int(stamp_ns) - self.t0_ns
+        k = int(round(dt * STEP_RATE_HZ / NS_PER_S))
+        if not 0 <= k < self.num_steps:
+            return None
+        if abs(step_time_ns(self.t0_ns, k) - int(stamp_ns)) > STAMP_TOLERANCE_NS:
+            return None
+        return k
+
+    # ------------------------------------------------------------------ inputs
+    def add_action(self, stamp_ns: int, action: np.ndarray) -> None:
+        stamp_ns = int(stamp_ns)
+        i = bisect.bisect_right(self._action_stamps, stamp_ns)
+        self._action_stamps.insert(i, stamp_ns)
+        self._actions.insert(i, np.asarray(action, dtype=np.float32).reshape(3))
+        if len(self._action_stamps) > self.max_actions:
+            del self._action_stamps[: -self.max_actions]
+            del self._actions[: -self.max_actions]
+
+    def action_at(self, t_ns: int) -> np.ndarray:
+        """Latest action stamped at or before t_ns (zeros before the first one)."""
+        i = bisect.bisect_right(self._action_stamps, int(t_ns))
+        return self._actions[i - 1].copy() if i else np.zeros(3, dtype=np.float32)
+
+    def add_visual(self, stamp_ns: int, obs: Any, now_s: float) -> bool:
+        return self._add("visual", stamp_ns, obs, now_s)
+
+    def add_tactile(self, stamp_ns: int, obs: Any, now_s: float) -> bool:
+        return self._add("tactile", stamp_ns, obs, now_s)
+
+    def _add(self, modality: str, stamp_ns: int, obs: Any, now_s: float) -> bool:
+        k = self.step_of(stamp_ns)
+        if k is None:
+            self.counters.off_grid += 1
+            return False
+        if k < self._next_k:
+            self.counters.late += 1
+            return False
+        entry = self._pending.setdefault(k, _Pending(first_arrival_s=float(now_s)))
+        if getattr(entry, modality) is not None:
+            self.counters.duplicate += 1
+            return False
+        setattr(entry, modality, obs)
+        return True
+
+    # ------------------------------------------------------------------ output
+    def ready(self, now_s: float) -> list[StepInputs]:
+        """Steps that can be released now, in order."""
+        out: list[StepInputs] = []
+        while self.t0_ns is not None and self._next_k < self.num_steps and self._pending:
+            k = self._next_k
+            entry = self._pending.get(k)
+            if entry is not None and entry.visual is not None and entry.tactile is not None:
+                pass
+            else:
+                # the oldest arrival of this or any later step starts the clock
+                first = min(p.first_arrival_s for p in self._pending.values())
+                if now_s - first < self.timeout_s:
+                    break
+            entry = self._pending.pop(k, None) or _Pending(first_arrival_s=float(now_s))
+            if entry.visual is None:
+                self.counters.visual_missing += 1
+            if entry.tactile is None:
+                self.counters.tactile_missing += 1
+            t_k = step_time_ns(self.t0_ns, k)
+            out.append(StepInputs(k, t_k, entry.visual, entry.tactile, self.action_at(t_k)))
+            self._next_k += 1
+        return out
+
+    def flush(self) -> list[StepInputs]:
+        """Release every step that has at least one observation (episode end), predict-only for the rest."""
+        if not self._pending:
+            return []
+        last = max(self._pending)
+        out: list[StepInputs] = []
+        while self._next_k <= last:
+            out += self.ready(now_s=float("inf"))
+        return out
