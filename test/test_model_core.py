@@ -1,0 +1,264 @@
+"""CMLF model core: shapes, Gaussian product, online == batched, predict-only, ELBO decreases,
+save/load round trip, bad files, alignment + unscented transform."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from cmlf_ros.core.model import (CMLF, CMLFFilter, ModelArtifactError, ObservationError, PropertyAlignment,
+                                 gaussian_product, load_model, preset, save_model)
+from cmlf_ros.core.model.gaussian import kl_diag
+
+torch.set_num_threads(1)
+B, T = 2, 6
+
+
+def _data(seed=0, b=B, t=T):
+    g = torch.Generator().manual_seed(seed)
+    vis = torch.rand(b, t, 2, 128, 128, generator=g)
+    tac = torch.rand(b, t, 80, 80, generator=g) * 3.0
+    act = torch.rand(b, t, 3, generator=g)
+    return vis, tac, act
+
+
+def _tiny(variant="w-cm", seed=0):
+    torch.manual_seed(seed)
+    m = CMLF(preset("tiny", variant))
+    m.set_normalisation(np.zeros(2), np.ones(2), np.zeros(80), np.full(80, 3.0))
+    return m.eval()
+
+
+def _batched(m, vis, tac, act, mv, mt):
+    b, t = act.shape[:2]
+    vp, tp = m.prepare(vis.flatten(0, 1), tac.flatten(0, 1))
+    with torch.no_grad():
+        return m.forward_sequence(vp.view(b, t, *vp.shape[1:]), tp.view(b, t, *tp.shape[1:]), act, mv, mt)
+
+
+def test_gaussian_product_matches_closed_form():
+    mu_a, var_a = torch.tensor([1.0, -2.0]), torch.tensor([1.0, 4.0])
+    mu_b, var_b = torch.tensor([3.0, 0.0]), torch.tensor([1.0, 1.0])
+    mu, var = gaussian_product(mu_a, var_a, mu_b, var_b)
+    assert torch.allclose(var, torch.tensor([0.5, 0.8]))
+    assert torch.allclose(mu, torch.tensor([2.0, -0.4]))
+    # weight 0: the first factor unchanged; the density product is the normalised pointwise product
+    mu0, var0 = gaussian_product(mu_a, var_a, mu_b, var_b, 0.0)
+    assert torch.equal(mu0, mu_a) and torch.equal(var0, var_a)
+    x = torch.linspace(-5, 5, 2001)
+    pa = torch.exp(-(x - 1) ** 2 / 2)
+    pb = torch.exp(-(x - 3) ** 2 / 2)
+    p = pa * pb / (pa * pb).sum()
+    assert abs(float((p * x).sum()) - 2.0) < 1e-3
+    assert float(kl_diag(mu_a, var_a, mu_a, var_a)) == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("variant", ["w-cm", "wo-cm", "joint", "baseline"])
+def test_shapes_and_online_equals_batched(variant):
+    m = _tiny(variant)
+    vis, tac, act = _data()
+    mv = torch.ones(B, T, dtype=torch.bool)
+    mv[0, 2] = False
+    mt = torch.ones(B, T, dtype=torch.bool)
+    mt[0, 4] = False
+    res = _batched(m, vis, tac, act, mv, mt)
+    D = m.cfg.latent_dim
+    assert res["feat_mu"].shape == (B, T, D) and res["feat_var"].shape == (B, T, D)
+    assert (res["feat_var"] > 0).all()
+    f = CMLFFilter(m)
+    f.reset()
+    for t in range(T):
+        o = f.step(vis[0, t].numpy() if mv[0, t] else None, tac[0, t].numpy() if mt[0, t] else None, act[0, t].numpy())
+        assert o.step == t and o.visual_observed == bool(mv[0, t]) and o.tactile_observed == bool(mt[0, t])
+        np.testing.assert_allclose(o.feature_mean, res["feat_mu"][0, t].numpy(), atol=1e-5)
+        np.testing.assert_allclose(o.feature_var, res["feat_var"][0, t].numpy(), atol=1e-5)
+        for s in m.streams:
+            np.testing.assert_allclose(o.latents[f"z{s}"][0], res[f"z{s}_mu"][0, t].numpy(), atol=1e-5)
+        np.testing.assert_allclose(o.t2v_prior_weight, float(res["t2v_weight"][0, t]), atol=1e-5)
+    if variant == "w-cm":
+        assert 0.0 < o.t2v_prior_weight < 1.0 and 0.0 < o.v2t_prior_weight < 1.0
+    else:
+        assert o.t2v_prior_weight == 0.0
+    # reset gives the same first step again
+    f.reset()
+    o0 = f.step(vis[0, 0].numpy(), tac[0, 0].numpy(), act[0, 0].numpy())
+    np.testing.assert_allclose(o0.feature_mean, res["feat_mu"][0, 0].numpy(), atol=1e-5)
+
+
+def test_predict_only_for_missing_modality():
+    m = _tiny("w-cm")
+    vis, tac, act = _data(1)
+    mv = torch.ones(B, T, dtype=torch.bool)
+    mv[:, 3] = False
+    mt = torch.ones(B, T, dtype=torch.bool)
+    res = _batched(m, vis, tac, act, mv, mt)
+    # missing vision: posterior = transition prior for z^V; tactile still updated
+    assert torch.allclose(res["zV_mu"][:, 3], res["zV_prior_mu"][:, 3])
+    assert torch.allclose(res["zV_var"][:, 3], res["zV_prior_var"][:, 3])
+    assert not torch.allclose(res["zT_mu"][:, 3], res["zT_prior_mu"][:, 3])
+    # the missing frame's content does not matter
+    vis2 = vis.clone()
+    vis2[:, 3] = torch.rand_like(vis2[:, 3]) * 100
+    res2 = _batched(m, vis2, tac, act, mv, mt)
+    assert torch.allclose(res["feat_mu"], res2["feat_mu"])
+    # and the observed step shrinks the variance relative to the prior
+    assert (res["zV_var"][:, 2] < res["zV_prior_var"][:, 2]).all()
+
+
+def test_cross_modal_gate_off_equals_wo_cm_path():
+    m = _tiny("w-cm")
+    vis, tac, act = _data(2)
+    mv = torch.ones(B, T, dtype=torch.bool)
+    vp, tp = m.prepare(vis.flatten(0, 1), tac.flatten(0, 1))
+    vp, tp = vp.view(B, T, *vp.shape[1:]), tp.view(B, T, *tp.shape[1:])
+    with torch.no_grad():
+        off = m.forward_sequence(vp, tp, act, mv, mv, cm_gate=0.0)
+        on = m.forward_sequence(vp, tp, act, mv, mv)
+    assert torch.allclose(off["yV_mu"], off["yV_lstm_mu"]) and float(off["t2v_weight"].abs().max()) == 0.0
+    assert not torch.allclose(on["yV_mu"], on["yV_lstm_mu"])
+
+
+@pytest.mark.parametrize("variant", ["w-cm", "baseline"])
+def test_elbo_decreases(variant):
+    torch.manual_seed(0)
+    m = CMLF(preset("tiny", variant)).train()
+    vis, tac, act = _data(3, b=4, t=5)
+    vp, tp = m.prepare(vis.flatten(0, 1), tac.flatten(0, 1))
+    vp, tp = vp.view(4, 5, *vp.shape[1:]), tp.view(4, 5, *tp.shape[1:])
+    mask = torch.ones(4, 5, dtype=torch.bool)
+    idx = torch.tensor([0, 1, 2, 3])
+    opt = torch.optim.Adam(m.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(25):
+        terms = m.elbo_terms(vp, tp, act, mask, mask, idx)
+        loss = sum(terms.values())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert np.mean(losses[-5:]) < 0.8 * np.mean(losses[:5]), losses
+
+
+def _fake_alignment(D, separate):
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(120, D))
+    Y = 1 / (1 + np.exp(-X[:, :6]))
+    ranges = np.array([[0, 4], [0.12, 0.175], [0, 1], [3e3, 25e3], [0.3, 0.7], [0.1, 0.8]])
+    return PropertyAlignment.fit(X, Y, ranges, separate=separate, units=("", "m", "", "Pa", "kg", ""))
+
+
+def test_save_load_round_trip(tmp_path):
+    m = _tiny("w-cm", seed=5)
+    m.set_normalisation([0.0, 0.1], [1.0, 0.9], np.full(80, -1.0), np.full(80, 2.0))
+    al = _fake_alignment(m.cfg.latent_dim, True)
+    d = save_model(tmp_path / "mdl", m, al, model_id="test-model")
+    lm = load_model(d)
+    assert lm.model_id == "test-model" and lm.alignment is not None
+    for k, v in m.state_dict().items():
+        assert torch.equal(v, lm.model.state_dict()[k]), k
+    vis, tac, act = _data(4, b=1, t=3)
+    f1, f2 = CMLFFilter(m, al), CMLFFilter(lm)
+    for t in range(3):
+        o1 = f1.step(vis[0, t].numpy(), tac[0, t].numpy(), act[0, t].numpy())
+        o2 = f2.step(vis[0, t].numpy(), tac[0, t].numpy(), act[0, t].numpy())
+        np.testing.assert_allclose(o1.feature_mean, o2.feature_mean, atol=1e-6)
+        np.testing.assert_allclose(o1.property_mean, o2.property_mean, atol=1e-6)
+    assert o2.property_mean.shape == (6,) and (o2.property_std >= 0).all()
+    # weights are plain tensors: loadable with weights_only=True
+    sd = torch.load(d / "weights.pt", weights_only=True)
+    assert isinstance(sd, dict)
+
+
+def test_bad_files_give_clear_errors(tmp_path):
+    m = _tiny("wo-cm")
+    d = save_model(tmp_path / "m", m, _fake_alignment(m.cfg.latent_dim, True))
+    with pytest.raises(ModelArtifactError, match="model directory not found"):
+        load_model(tmp_path / "nope")
+    # corrupt weights
+    w = (d / "weights.pt").read_bytes()
+    (d / "weights.pt").write_bytes(w[: len(w) // 2])
+    with pytest.raises(ModelArtifactError, match="weights.pt"):
+        load_model(d)
+    (d / "weights.pt").write_bytes(w)
+    # missing weights
+    (d / "weights.pt").unlink()
+    with pytest.raises(ModelArtifactError, match="weights not found.*weights.pt"):
+        load_model(d)
+    (d / "weights.pt").write_bytes(w)
+    # config with the wrong shapes
+    cfg = json.loads((d / "config.json").read_text())
+    good = json.dumps(cfg)
+    cfg["model"]["n_z"] = 7
+    (d / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(ModelArtifactError, match="weights.pt.*shape|do not match"):
+        load_model(d)
+    cfg = json.loads(good)
+    cfg["inputs"]["tactile"]["shape"] = [80, 64]
+    (d / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(ModelArtifactError, match="inputs.tactile.shape"):
+        load_model(d)
+    cfg = json.loads(good)
+    cfg["normalisation"]["tactile_min"] = [0.0] * 3
+    (d / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(ModelArtifactError, match="normalisation.tactile_min"):
+        load_model(d)
+    (d / "config.json").write_text("{not json")
+    with pytest.raises(ModelArtifactError, match="config.json.*not valid JSON"):
+        load_model(d)
+    (d / "config.json").write_text(good)
+    (d / "alignment.npz").write_bytes(b"garbage")
+    with pytest.raises(ModelArtifactError, match="alignment.npz"):
+        load_model(d)
+    (d / "alignment.npz").unlink()
+    assert load_model(d).alignment is None
+
+
+def test_nan_and_shape_inputs_rejected():
+    f = CMLFFilter(_tiny("w-cm"))
+    vis = np.zeros((2, 128, 128), np.float32)
+    tac = np.zeros((80, 80), np.float32)
+    vis_nan = vis.copy()
+    vis_nan[0, 5, 5] = np.nan
+    with pytest.raises(ObservationError, match="visual_obs.*NaN"):
+        f.step(vis_nan, tac, np.zeros(3))
+    with pytest.raises(ObservationError, match="tactile_obs.*shape"):
+        f.step(vis, np.zeros((80, 66)), np.zeros(3))
+    with pytest.raises(ObservationError, match="action"):
+        f.step(vis, tac, [0.0, np.inf, 0.0])
+    assert f.k == 0  # rejected steps do not advance the filter
+
+
+def test_alignment_recovers_linear_map():
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(300, 8))
+    W = rng.normal(size=(8, 6)) * 0.1
+    Y = 0.5 + X @ W
+    ranges = np.tile([0.0, 1.0], (6, 1))
+    al = PropertyAlignment.fit(X, Y, ranges, separate=False)
+    Xt = rng.normal(size=(50, 8)) * 0.8
+    truth = 0.5 + Xt @ W
+    pred = al.predict_norm(Xt)
+    rmse = np.sqrt(((pred - truth) ** 2).mean())
+    r2 = 1 - ((pred - truth) ** 2).sum(0) / ((truth - truth.mean(0)) ** 2).sum(0)
+    assert rmse < 0.02 and r2.min() > 0.95, (rmse, r2)
+    # separate grouping: first half -> props 0..2, second half -> 3..5
+    Y2 = np.concatenate([0.5 + X[:, :4] @ W[:4, :3], 0.5 + X[:, 4:] @ W[4:, 3:]], 1)
+    al2 = PropertyAlignment.fit(X, Y2, ranges, separate=True)
+    pred = al2.predict_norm(Xt)
+    assert np.sqrt(((pred[:, :3] - (0.5 + Xt[:, :4] @ W[:4, :3])) ** 2).mean()) < 0.02
+
+
+def test_unscented_std_shrinks_with_latent_variance():
+    al = _fake_alignment(8, False)
+    mu = np.zeros(8)
+    stds = [al.predict_properties_norm(mu, np.full(8, v))[1] for v in (1.0, 0.1, 1e-3, 0.0)]
+    for a, b in zip(stds, stds[1:]):
+        assert (b <= a + 1e-12).all()
+    assert stds[0].max() > 10 * stds[2].max()
+    assert stds[-1].max() < 1e-6
+    mean0, _ = al.predict_properties(mu, np.zeros(8))
+    np.testing.assert_allclose(mean0, al.to_si(al.predict_norm(mu[None])[0]), rtol=1e-6)
+    lo, hi = al.ranges[:, 0], al.ranges[:, 1]
+    assert mean0.shape == (6,) and np.all(mean0 > lo - (hi - lo)) and np.all(mean0 < hi + (hi - lo))
