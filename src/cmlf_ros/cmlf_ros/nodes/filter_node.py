@@ -1,0 +1,248 @@
+"""filter_node: the Cross-Modal Latent Filter as a ROS 2 node.
+
+Subscribes  /cmlf/visual_obs (cmlf_msgs/VisualObservation), /cmlf/tactile_obs
+            (cmlf_msgs/TactileObservation), /gripper/action (cmlf_msgs/InteractionAction),
+            /object/superquadric (cmlf_msgs/Superquadric, transient local), /gripper/pose
+Publishes   /object_properties (cmlf_msgs/ObjectProperties, reliable, keep-last 100),
+            /diagnostics
+Services    ~/reset (std_srvs/Trigger)
+
+All estimation lives in core: observations are paired per step by
+``core.step_sync.StepSynchronizer`` and fused by ``core.model.CMLFFilter``; the
+object pose follows the superquadric, rigidly attached to the gripper from grasp
+onset (``core.mask_projection.RigidAttachment``, as in the mask projector).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import rclpy
+from cmlf_msgs.msg import (
+    InteractionAction,
+    ObjectProperties,
+    PropertyEstimate,
+    Superquadric,
+    TactileObservation,
+    VisualObservation,
+)
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from ..core.mask_projection import RigidAttachment
+from ..core.model import CMLFFilter, load_model
+from ..core.model.filter import ObservationError
+from ..core.step_sync import StepSynchronizer
+from . import common as c
+
+# Position/orientation std of the pose estimate before grasp comes from the fit
+# residual; after grasp the no-slip attachment adds this much per second of holding.
+ATTACHED_POSE_DRIFT_M_PER_S = 0.001
+
+
+class FilterNode(Node):
+    def __init__(self) -> None:
+        super().__init__("filter_node")
+        self.p = c.declare_parameters(self, {
+            "model": c.Param("", "model directory (config.json, weights.pt, alignment.npz); "
+                                 "empty = the default model shipped in models/"),
+            "cross_modal": c.Param(True, "use the cross-modal prior connections (w-cm models only)"),
+            "threads": c.Param(1, "torch CPU threads for the filter step", min=1, max=64),
+            "step_timeout": c.Param(1.0, "seconds (wall) to wait for the second modality of a step "
+                                         "before stepping predict-only for it", min=0.01, max=60.0),
+            "num_steps": c.Param(99, "filter steps per episode (3 Hz)", min=1, max=10000),
+            "frame_id": c.Param("world", "frame of the published belief and pose", read_only=True),
+        })
+        model_path = self.p.model or None
+        loaded = load_model(model_path, threads=int(self.p.threads))
+        self.filter = CMLFFilter(loaded, cross_modal=bool(self.p.cross_modal))
+        self.model_id = loaded.model_id
+        self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
+        self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
+        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
+                                                  "visual_missing", "tactile_missing", "episodes"))
+        self.warn = c.ThrottledWarner(self)
+        self.latency_ms: list[float] = []
+
+        self.sq: Superquadric | None = None
+        self.T_world_obj0: np.ndarray | None = None
+        self.attachment: RigidAttachment | None = None
+        self.T_world_tool: np.ndarray | None = None
+        self.grasp_stamp_ns: int | None = None
+
+        self.pub = self.create_publisher(ObjectProperties, "/object_properties", c.reliable_qos(100))
+        obs_qos = c.reliable_qos(100)
+        self.create_subscription(VisualObservation, "/cmlf/visual_obs", self.on_visual, obs_qos)
+        self.create_subscription(TactileObservation, "/cmlf/tactile_obs", self.on_tactile, obs_qos)
+        self.create_subscription(InteractionAction, "/gripper/action", self.on_action, c.sensor_qos(200))
+        self.create_subscription(Superquadric, "/object/superquadric", self.on_superquadric, c.latched_qos())
+        self.create_subscription(PoseStamped, "/gripper/pose", self.on_gripper_pose, c.sensor_qos(50))
+        self.create_service(Trigger, "~/reset", self.on_reset)
+        self.create_timer(0.02, self.tick)
+        self.get_logger().info(
+            f"model '{self.model_id}' ({self.filter.config.variant}), cross_modal={bool(self.p.cross_modal)}, "
+            f"step_timeout={self.p.step_timeout} s")
+
+    # ------------------------------------------------------------------ inputs
+    def on_action(self, msg: InteractionAction) -> None:
+        stamp = c.stamp_to_ns(msg.header.stamp)
+        event = self.tracker.update(stamp, msg.phase)
+        if event == "start":
+            self._finish_episode()
+            self.reset_belief()
+            self.sync.start_episode(stamp)
+            self.diag.inc("episodes")
+        # An IDLE "end" does not flush: at max-rate replay the last observations can still
+        # be in flight behind it; they complete normally (or time out).
+        if msg.phase == InteractionAction.GRASP and self.grasp_stamp_ns is None:
+            self.grasp_stamp_ns = stamp
+            if self.T_world_obj0 is not None and self.T_world_tool is not None:
+                self.attachment = RigidAttachment(self.T_world_obj0, self.T_world_tool)
+        self.sync.add_action(stamp, [msg.gripper_width, msg.lift_velocity, msg.rotation_velocity])
+
+    def on_visual(self, msg: VisualObservation) -> None:
+        self.diag.inc("received")
+        obs = None
+        if msg.valid:
+            try:
+                gray = c.image_to_numpy(msg.gray, expected=("32FC1",))
+                depth = c.image_to_numpy(msg.depth, expected=("32FC1",))
+                obs = np.stack([gray, depth]).astype(np.float32)
+            except c.ImageFormatError as e:
+                self.diag.inc("rejected")
+                self.warn.warn("visual_format", f"/cmlf/visual_obs rejected: {e}; stepping predict-only for vision")
+        # an invalid or unreadable observation still marks the step as answered (predict-only)
+        if not self.sync.add_visual(c.stamp_to_ns(msg.header.stamp), obs if obs is not None else _MISSING,
+                                    time.monotonic()):
+            self.diag.inc("dropped")
+
+    def on_tactile(self, msg: TactileObservation) -> None:
+        self.diag.inc("received")
+        obs = None
+        n = int(msg.rows) * int(msg.cols)
+        if len(msg.data) != n:
+            self.diag.inc("rejected")
+            self.warn.warn("tactile_size", f"/cmlf/tactile_obs rejected: data has {len(msg.data)} values, "
+                                           f"rows*cols = {msg.rows}*{msg.cols} = {n}")
+        else:
+            obs = np.asarray(msg.data, dtype=np.float32).reshape(int(msg.rows), int(msg.cols))
+        if msg.missing_samples:
+            self.diag.inc("repaired", int(msg.missing_samples))
+        if not self.sync.add_tactile(c.stamp_to_ns(msg.header.stamp), obs if obs is not None else _MISSING,
+                                     time.monotonic()):
+            self.diag.inc("dropped")
+
+    def on_superquadric(self, msg: Superquadric) -> None:
+        self.sq = msg
+        self.T_world_obj0 = c.pose_msg_to_matrix(msg.pose)
+
+    def on_gripper_pose(self, msg: PoseStamped) -> None:
+        self.T_world_tool = c.pose_stamped_to_matrix(msg)
+        if self.grasp_stamp_ns is not None and self.attachment is None and self.T_world_obj0 is not None:
+            self.attachment = RigidAttachment(self.T_world_obj0, self.T_world_tool)
+
+    def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.reset_belief()
+        if self.tracker.t0_ns is not None:
+            self.sync.start_episode(self.tracker.t0_ns)
+        response.success = True
+        response.message = "belief reset to the prior"
+        return response
+
+    def reset_belief(self) -> None:
+        self.filter.reset()
+        self.attachment = None
+        self.grasp_stamp_ns = None
+
+    # ------------------------------------------------------------------ stepping
+    def tick(self) -> None:
+        for inputs in self.sync.ready(time.monotonic()):
+            self.run_step(inputs)
+
+    def _finish_episode(self) -> None:
+        for inputs in self.sync.flush():
+            self.run_step(inputs)
+
+    def run_step(self, inputs) -> None:
+        vis = None if inputs.visual is _MISSING else inputs.visual
+        tac = None if inputs.tactile is _MISSING else inputs.tactile
+        t_start = time.perf_counter()
+        try:
+            out = self.filter.step(vis, tac, inputs.action)
+        except ObservationError as e:
+            # a bad observation is dropped (counted) and the step runs predict-only for it
+            self.diag.inc("rejected")
+            self.warn.warn("obs_invalid", f"step {inputs.k}: {e}; stepping predict-only for that modality")
+            bad_vis = "visual" in str(e)
+            out = self.filter.step(None if bad_vis else vis, tac if bad_vis else None, inputs.action)
+        self.latency_ms.append((time.perf_counter() - t_start) * 1e3)
+        self.latency_ms = self.latency_ms[-300:]
+        self.diag.inc("steps")
+        if not out.visual_observed:
+            self.diag.inc("visual_missing")
+        if not out.tactile_observed:
+            self.diag.inc("tactile_missing")
+        self.diag.set_value("step_latency_p50_ms", f"{np.percentile(self.latency_ms, 50):.2f}")
+        self.diag.set_value("step_latency_max_ms", f"{max(self.latency_ms):.2f}")
+        self.pub.publish(self.to_msg(inputs.k, inputs.t_k_ns, out))
+
+    def to_msg(self, k: int, t_k_ns: int, out) -> ObjectProperties:
+        msg = ObjectProperties()
+        msg.header.stamp = c.ns_to_stamp(t_k_ns)
+        msg.header.frame_id = self.p.frame_id
+        msg.step = int(k)
+        msg.model_id = self.model_id
+        for name, unit, mean, std in zip(out.property_names, out.property_units, out.property_mean,
+                                         out.property_std):
+            msg.properties.append(PropertyEstimate(name=name, unit=unit, mean=float(mean), std=float(std)))
+        msg.pose = self.pose_estimate(t_k_ns)
+        msg.visual_latent_mean = out.visual_latent_mean.astype(np.float32).tolist()
+        msg.visual_latent_var = out.visual_latent_var.astype(np.float32).tolist()
+        msg.tactile_latent_mean = out.tactile_latent_mean.astype(np.float32).tolist()
+        msg.tactile_latent_var = out.tactile_latent_var.astype(np.float32).tolist()
+        msg.visual_observed = bool(out.visual_observed)
+        msg.tactile_observed = bool(out.tactile_observed)
+        msg.v2t_prior_weight = float(out.v2t_prior_weight)
+        msg.t2v_prior_weight = float(out.t2v_prior_weight)
+        return msg
+
+    def pose_estimate(self, t_k_ns: int):
+        """World <- object pose with a diagonal covariance (m², rad²); zero pose, huge covariance if unknown."""
+        from geometry_msgs.msg import PoseWithCovariance
+
+        pwc = PoseWithCovariance()
+        cov = np.zeros((6, 6))
+        if self.T_world_obj0 is None:
+            np.fill_diagonal(cov, 1e6)
+            pwc.covariance = cov.ravel().tolist()
+            return pwc
+        T = self.T_world_obj0
+        sigma = max(float(self.sq.fit_rmse), 1e-4)
+        if self.attachment is not None and self.T_world_tool is not None:
+            T = self.attachment.object_pose(self.T_world_tool)
+            held_s = max(0.0, (t_k_ns - (self.grasp_stamp_ns or t_k_ns)) * 1e-9)
+            sigma += ATTACHED_POSE_DRIFT_M_PER_S * held_s
+        pwc.pose = c.matrix_to_pose_msg(T)
+        ang = sigma / max(float(min(self.sq.a1, self.sq.a2, self.sq.a3)), 1e-3)
+        np.fill_diagonal(cov, [sigma**2] * 3 + [ang**2] * 3)
+        pwc.covariance = cov.ravel().tolist()
+        return pwc
+
+
+class _Missing:
+    """Marker for 'this step's observation arrived but was unusable' (predict-only, counted)."""
+
+    def __repr__(self) -> str:
+        return "<missing>"
+
+
+_MISSING = _Missing()
+
+
+def main(args=None) -> int:
+    return c.run_node(FilterNode, args, executor="single")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
