@@ -1,0 +1,455 @@
+"""replay: play a rosbag2 directory, a .mcap or a .db3 file (a `ros2 bag play` for
+this workspace, which has no rosbag2_py).
+
+    ros2 run cmlf_ros replay BAG [--rate R | --max-rate] [--loop] [--start-offset S]
+        [--playback-duration S] [--topics T ...] [--exclude-topics T ...]
+        [--start-paused] [--delay S] [--clock-rate HZ] [--keep-alive]
+        [--wait-for-subscribers T ...] [--ros-args ...]
+
+* Publishes the recorded raw CDR bytes (no deserialisation) with the QoS offered at
+  recording time (reliable unless recorded best effort; transient local when the
+  topic was latched), paced on wall time (a monotonic clock), and publishes
+  ``/clock`` (rosgraph_msgs/Clock) at ``--clock-rate`` Hz (default 100; 0 = off) with
+  the current bag time - also while paused and during ``--delay``.
+* ``--rate 0`` or ``--max-rate``: publish as fast as possible.
+* Services: ``~/pause``, ``~/resume``, ``~/toggle_paused`` (std_srvs/Trigger);
+  the rate is the ``rate`` parameter (``ros2 param set /replay rate 2.0``, i.e.
+  ``/replay/set_parameters``) and also ``~/set_rate`` (rcl_interfaces/srv/SetParameters
+  carrying one parameter named ``rate``; 0 = max rate).
+* A progress line on stderr (``\\r``-updated on a terminal, one line every few
+  seconds otherwise).
+* Topics whose type has no Python message package here are skipped and listed, as
+  are damaged parts of a bag (see cmlf_ros.bagio.reader).
+
+Exit codes: 0 played to the end (also with skipped topics, unless --strict),
+2 usage error, 3 bag not found, 4 bag unreadable / corrupt / nothing to play,
+5 --strict and something was skipped, 130 interrupted (SIGINT/SIGTERM), 1 other error.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from array import array
+from pathlib import Path
+
+from cmlf_ros.bagio.player import PlaybackClock, percentile, playback_window
+from cmlf_ros.bagio.reader import (
+    BagCorruptError,
+    BagError,
+    BagFormatError,
+    BagNotFoundError,
+    BagReader,
+    Skipped,
+    replay_qos,
+    select_topics,
+)
+
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_NOT_FOUND, EXIT_CORRUPT, EXIT_STRICT, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 5, 130
+
+
+def import_msg_class(msgtype: str):
+    """The generated Python class for 'pkg/msg/Name' (or 'pkg/Name'), without rosidl_runtime_py."""
+    parts = msgtype.split("/")
+    if len(parts) == 3:
+        pkg, kind, name = parts
+    elif len(parts) == 2:
+        (pkg, name), kind = parts, "msg"
+    else:
+        raise ImportError(f"malformed type name {msgtype!r}")
+    module = importlib.import_module(f"{pkg}.{kind}")
+    try:
+        return getattr(module, name)
+    except AttributeError:
+        raise ImportError(f"{pkg}.{kind} has no type {name}") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="replay", description="Play a rosbag2 directory, .mcap or .db3 over ROS 2.",
+                                epilog="Exit codes: 0 done, 2 usage, 3 bag not found, 4 unreadable/corrupt, "
+                                       "5 --strict with skips, 130 interrupted, 1 other error.")
+    p.add_argument("bag", help="rosbag2 directory, .mcap or .db3 file")
+    p.add_argument("-r", "--rate", type=float, default=None,
+                   help="playback rate factor (default 1.0, or the 'rate' parameter); 0 = max rate")
+    p.add_argument("--max-rate", action="store_true", help="publish as fast as possible (same as --rate 0)")
+    p.add_argument("-l", "--loop", action="store_true", help="restart at the end until interrupted")
+    p.add_argument("--start-offset", type=float, default=0.0, metavar="S", help="skip the first S seconds of the bag")
+    p.add_argument("--playback-duration", type=float, default=None, metavar="S",
+                   help="play only S seconds of bag time (default: to the end)")
+    p.add_argument("--topics", nargs="+", default=None, metavar="T", help="only these topics (names or globs)")
+    p.add_argument("--exclude-topics", nargs="+", default=None, metavar="T", help="not these topics (names or globs)")
+    p.add_argument("-p", "--start-paused", action="store_true", help="start paused; ~/resume starts")
+    p.add_argument("-d", "--delay", type=float, default=0.0, metavar="S",
+                   help="wall seconds to wait after creating the publishers (discovery) before playing")
+    p.add_argument("--clock-rate", type=float, default=100.0, metavar="HZ",
+                   help="publish /clock at HZ Hz of wall time (default 100; 0 = no /clock)")
+    p.add_argument("--min-depth", type=int, default=100,
+                   help="minimum keep-last depth of every publisher (default 100; recorded depth if larger)")
+    p.add_argument("--wait-for-subscribers", nargs="+", default=None, metavar="T",
+                   help="before playing, wait until each of these topics has a subscriber")
+    p.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
+                   help="give up waiting for subscribers after S s and play anyway (default 30)")
+    p.add_argument("--keep-alive", action="store_true",
+                   help="after the end, stay up (latched topics stay available) until interrupted")
+    p.add_argument("--progress-period", type=float, default=None, metavar="S",
+                   help="seconds between progress lines (default 0.5 on a terminal, 5 otherwise; 0 = none)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress line")
+    p.add_argument("--strict", action="store_true", help="exit 5 when any topic or part of the bag was skipped")
+    p.add_argument("--list", action="store_true", help="print the bag's topics (type, count, QoS) and exit")
+    p.add_argument("--stats-json", metavar="FILE", default=None,
+                   help="write playback statistics (counts, msgs/s, timing error percentiles) as JSON")
+    p.add_argument("--node-name", default="replay", help="node name (default replay; __node remapping wins)")
+    return p
+
+
+def describe(bag: BagReader) -> str:
+    lines = [f"bag: {bag.path}", f"duration: {bag.duration_ns / 1e9:.3f} s, messages: {bag.message_count}",
+             f"start: {bag.start_ns} ns, end: {bag.end_ns} ns", "topics:"]
+    for t in sorted(bag.topics.values(), key=lambda t: t.name):
+        q = ", ".join(f"{p.reliability}/{p.durability}/depth {p.depth}" for p in t.qos) or "no QoS recorded"
+        lines.append(f"  {t.name}  [{t.msgtype}]  {t.count} msgs  ({q})")
+    if bag.skipped:
+        lines.append("skipped: " + "; ".join(map(str, bag.skipped)))
+    return "\n".join(lines)
+
+
+class Progress:
+    def __init__(self, period: float, tty: bool):
+        self.period_ns = int(period * 1e9)
+        self.tty = tty
+        self.next = 0
+        self.t_start = time.monotonic_ns()
+
+    def show(self, now: int, bag_t: float, total: float, rate: float, paused: bool, count: int, final=False):
+        if self.period_ns <= 0 or (now < self.next and not final):
+            return
+        self.next = now + self.period_ns
+        el = max(1e-9, (now - self.t_start) / 1e9)
+        state = "PAUSED" if paused else ("max-rate" if rate == 0 or math.isinf(rate) else f"{rate:g}x")
+        line = f"[replay] {bag_t:8.3f} / {total:.3f} s  {state:>8}  {count} msgs  ({count / el:.0f} msg/s)"
+        if self.tty:
+            sys.stderr.write("\r" + line + ("\n" if final else "   "))
+        else:
+            sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv if argv is None else argv)
+    try:
+        from rclpy.utilities import remove_ros_args
+
+        cli = remove_ros_args(argv)[1:]
+    except Exception:  # noqa: BLE001 - rclpy missing: --list still works
+        cli = argv[1:]
+    args = build_parser().parse_args(cli)
+    if args.max_rate:
+        args.rate = 0.0
+    if args.rate is not None and (args.rate < 0 or math.isnan(args.rate)):
+        print(f"replay: error: --rate must be >= 0, got {args.rate}", file=sys.stderr)
+        return EXIT_USAGE
+
+    try:
+        bag = BagReader(args.bag)
+    except BagNotFoundError as exc:
+        print(f"replay: error: {exc}", file=sys.stderr)
+        return EXIT_NOT_FOUND
+    except (BagCorruptError, BagFormatError) as exc:
+        print(f"replay: error: bag unreadable: {exc}", file=sys.stderr)
+        return EXIT_CORRUPT
+    except BagError as exc:
+        print(f"replay: error: {exc}", file=sys.stderr)
+        return EXIT_CORRUPT
+    with bag:
+        if args.list:
+            print(describe(bag))
+            return EXIT_OK
+        return _play(args, argv, bag)
+
+
+def _play(args, argv, bag: BagReader) -> int:
+    import rclpy
+    from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.duration import Duration
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
+    from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import Trigger
+
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    state = {"stop": False, "signal": None}
+    node = rclpy.create_node(args.node_name)
+    log = node.get_logger()
+    skipped: list[Skipped] = []
+
+    # ---------------------------------------------------------------- topics & publishers
+    selected = select_topics(bag.topics, args.topics, args.exclude_topics)
+    if args.topics:
+        for pat in args.topics:
+            if not select_topics(bag.topics, [pat]):
+                skipped.append(Skipped(pat, "requested topic is not in the bag"))
+    publishers = {}
+    raw_publish = {}
+    for name in selected:
+        info = bag.topics[name]
+        if name == "/clock" and args.clock_rate > 0:
+            skipped.append(Skipped(name, "recorded /clock replaced by the generated one"))
+            continue
+        if info.serialization_format not in ("cdr", ""):
+            continue  # already listed by the reader
+        try:
+            cls = import_msg_class(info.msgtype)
+        except Exception as exc:  # noqa: BLE001
+            skipped.append(Skipped(name, f"unknown message type {info.msgtype} ({exc})"))
+            continue
+        q = replay_qos(info.qos, args.min_depth)
+        profile = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=q.depth,
+            reliability=ReliabilityPolicy.BEST_EFFORT if q.reliability == "best_effort" else ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if q.latched else DurabilityPolicy.VOLATILE,
+        )
+        try:
+            pub = node.create_publisher(cls, name, profile)
+        except Exception as exc:  # noqa: BLE001 - e.g. an invalid topic name
+            skipped.append(Skipped(name, f"cannot create publisher: {exc}"))
+            continue
+        publishers[name] = pub
+        # The C-level raw publish: skips Publisher.publish's isinstance checks and handle
+        # context manager (about 2x faster per message at max rate).
+        inner = getattr(pub, "_Publisher__publisher", None)
+        raw_publish[name] = inner.publish_raw if inner is not None and hasattr(inner, "publish_raw") else pub.publish
+    for s in skipped + bag.skipped:
+        log.warning(f"skipped {s}")
+    if not publishers:
+        log.error("nothing to play: no readable topic selected")
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return EXIT_CORRUPT
+
+    # ---------------------------------------------------------------- clock, parameter, services
+    window = playback_window(bag.start_ns, bag.end_ns, args.start_offset, args.playback_duration)
+    end_ns = bag.end_ns if window.stop_ns is None else min(bag.end_ns, window.stop_ns - 1)
+    rate_param = node.declare_parameter(
+        "rate", 1.0 if args.rate is None else float(args.rate),
+        ParameterDescriptor(description="playback rate factor; 0 = max rate",
+                            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1000.0)]))
+    rate0 = float(args.rate) if args.rate is not None else float(rate_param.value)
+    clock = PlaybackClock(window.start_ns, rate=rate0, paused=args.start_paused)
+
+    def on_params(params):
+        for prm in params:
+            if prm.name == "rate":
+                try:
+                    value = float(prm.value)
+                    clock.set_rate(value)
+                except (TypeError, ValueError) as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+                log.info(f"rate set to {value:g}" + (" (max rate)" if value == 0 else ""))
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(on_params)
+    if args.rate is not None and rate_param.value != args.rate:
+        node.set_parameters([Parameter("rate", value=float(args.rate))])
+
+    def srv_pause(req, res):
+        res.success = clock.pause()
+        res.message = "paused" if res.success else "already paused"
+        return res
+
+    def srv_resume(req, res):
+        res.success = clock.resume()
+        res.message = "resumed" if res.success else "not paused"
+        return res
+
+    def srv_toggle(req, res):
+        res.success = True
+        res.message = "resumed" if clock.resume() else ("paused" if clock.pause() else "?")
+        return res
+
+    def srv_set_rate(req, res):
+        prms = [Parameter.from_parameter_msg(p) for p in req.parameters if p.name == "rate"]
+        if not prms:
+            res.results = [SetParametersResult(successful=False, reason="expected one parameter named 'rate'")]
+            return res
+        res.results = node.set_parameters(prms[:1])
+        return res
+
+    node.create_service(Trigger, "~/pause", srv_pause)
+    node.create_service(Trigger, "~/resume", srv_resume)
+    node.create_service(Trigger, "~/toggle_paused", srv_toggle)
+    node.create_service(SetParameters, "~/set_rate", srv_set_rate)
+    clock_pub = None
+    if args.clock_rate > 0:
+        clock_pub = node.create_publisher(
+            Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                        durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST))
+    clock_msg = Clock()
+    clock_period = int(1e9 / args.clock_rate) if args.clock_rate > 0 else 1 << 62
+
+    def publish_clock(stamp_ns: int) -> None:
+        if clock_pub is not None:
+            clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+            clock_pub.publish(clock_msg)
+
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spin_thread = threading.Thread(target=_spin, args=(executor, state), daemon=True)
+    spin_thread.start()
+
+    def on_signal(signum, _frame):
+        if state["stop"]:  # second Ctrl-C: leave now
+            os._exit(EXIT_INTERRUPTED)
+        state["stop"] = True
+        state["signal"] = signum
+        clock.wake()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    should_stop = lambda: state["stop"]  # noqa: E731
+
+    tty = sys.stderr.isatty()
+    period = args.progress_period if args.progress_period is not None else (0.5 if tty else 5.0)
+    progress = Progress(0 if args.quiet else period, tty)
+    total_s = (end_ns - window.start_ns) / 1e9
+    log.info(f"playing {bag.path} ({len(publishers)} topics, {total_s:.3f} s of bag time, "
+             f"rate {'max' if clock.max_rate else f'{clock.rate:g}'}{', paused' if clock.paused else ''})")
+
+    # ---------------------------------------------------------------- wait / delay (publishing /clock)
+    def idle(wall_until: int | None, condition=lambda: False, stamp: int = window.start_ns) -> None:
+        next_clock = time.monotonic_ns()
+        while not state["stop"] and not condition():
+            now = time.monotonic_ns()
+            if wall_until is not None and now >= wall_until:
+                return
+            if now >= next_clock:
+                publish_clock(stamp)
+                next_clock = now + clock_period
+            wake = next_clock if wall_until is None else min(next_clock, wall_until)
+            time.sleep(max(0.0, min(0.05, (wake - time.monotonic_ns()) / 1e9)))
+
+    if args.wait_for_subscribers:
+        names = [t for t in args.wait_for_subscribers if t in publishers]
+        for t in set(args.wait_for_subscribers) - set(names):
+            log.warning(f"--wait-for-subscribers {t}: not a played topic, ignored")
+        deadline = time.monotonic_ns() + int(args.wait_timeout * 1e9)
+        idle(deadline, lambda: all(publishers[t].get_subscription_count() > 0 for t in names))
+        missing = [t for t in names if publishers[t].get_subscription_count() == 0]
+        if missing:
+            log.warning(f"no subscriber after {args.wait_timeout:g} s on {missing}; playing anyway")
+    if args.delay > 0:
+        idle(time.monotonic_ns() + int(args.delay * 1e9))
+
+    # ---------------------------------------------------------------- the playback loop
+    lateness = array("q")  # publish wall time - scheduled wall time (ns), paced messages only
+    count = 0
+    loops = 0
+    t_play0 = time.monotonic_ns()
+    monotonic_ns = time.monotonic_ns
+    try:
+        while not state["stop"]:
+            clock.jump(window.start_ns)
+            next_house = monotonic_ns()
+            for topic, stamp, raw in bag.messages(list(publishers), None, window.start_ns, window.stop_ns):
+                if clock.max_rate and not clock.paused:
+                    clock.advance(stamp)
+                    now = monotonic_ns()
+                else:
+                    while True:
+                        if clock.wait_until(stamp, next_house, should_stop):
+                            break
+                        if state["stop"]:
+                            break
+                        now = monotonic_ns()
+                        publish_clock(clock.now())
+                        progress.show(now, (clock.now() - window.start_ns) / 1e9, total_s, clock.rate, clock.paused, count)
+                        next_house = now + clock_period
+                    if state["stop"]:
+                        break
+                    now = monotonic_ns()
+                    due = clock.wall_for(stamp)
+                    if due is not None:
+                        lateness.append(now - due)
+                raw_publish[topic](raw)
+                count += 1
+                if now >= next_house:
+                    publish_clock(clock.now())
+                    progress.show(now, (stamp - window.start_ns) / 1e9, total_s, clock.rate, clock.paused, count)
+                    next_house = now + clock_period
+            loops += 1
+            if not args.loop:
+                break
+        elapsed = (monotonic_ns() - t_play0) / 1e9
+        if not state["stop"]:
+            publish_clock(end_ns)
+        progress.show(monotonic_ns(), total_s if not state["stop"] else (clock.now() - window.start_ns) / 1e9,
+                      total_s, clock.rate, clock.paused, count, final=True)
+        # Let reliable subscribers fetch what is still queued before we disappear.
+        deadline = time.monotonic() + 2.0
+        for pub in publishers.values():
+            left = deadline - time.monotonic()
+            if left <= 0 or state["stop"]:
+                break
+            try:
+                pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+            except Exception:  # noqa: BLE001 - best effort publishers etc.
+                pass
+        all_skipped = skipped + bag.skipped
+        lat_ms = [x / 1e6 for x in lateness]
+        stats = {
+            "bag": str(bag.path), "messages": count, "loops": loops, "elapsed_s": elapsed,
+            "msgs_per_s": count / elapsed if elapsed > 0 else float("nan"),
+            "bag_seconds": total_s * max(1, loops), "rate": clock.rate,
+            "real_time_factor": (total_s * max(1, loops)) / elapsed if elapsed > 0 else float("nan"),
+            "timing_error_ms": {"n": len(lat_ms), "p50": percentile(lat_ms, 50), "p99": percentile(lat_ms, 99),
+                                "max": max(lat_ms) if lat_ms else float("nan")},
+            "skipped": [str(s) for s in all_skipped], "interrupted": bool(state["stop"]),
+        }
+        if args.stats_json:
+            Path(args.stats_json).write_text(json.dumps(stats, indent=2))
+        if all_skipped:
+            print("[replay] skipped:\n" + "\n".join(f"  - {s}" for s in all_skipped), file=sys.stderr)
+        print(f"[replay] {'interrupted' if state['stop'] else 'done'}: {count} messages in {elapsed:.3f} s "
+              f"({stats['msgs_per_s']:.0f} msg/s, {stats['real_time_factor']:.2f}x real time)", file=sys.stderr)
+        if args.keep_alive and not state["stop"]:
+            log.info("playback finished; keeping publishers alive (--keep-alive) until interrupted")
+            idle(None, stamp=end_ns)  # /clock stays at the last stamp
+            return EXIT_OK
+        if state["stop"]:
+            return EXIT_INTERRUPTED
+        if args.strict and all_skipped:
+            return EXIT_STRICT
+        return EXIT_OK
+    except BagError as exc:
+        log.error(f"bag error: {exc}")
+        return EXIT_CORRUPT
+    finally:
+        state["stop"] = True
+        spin_thread.join(timeout=2.0)
+        executor.shutdown(timeout_sec=1.0)
+        try:
+            node.destroy_node()
+        except Exception:  # noqa: BLE001
+            pass
+        rclpy.try_shutdown()
+
+
+def _spin(executor, state) -> None:
+    try:
+        while not state["stop"]:
+            executor.spin_once(timeout_sec=0.1)
+    except Exception:  # noqa: BLE001 - shutdown races
+        pass
+
+
+if __name__ == "__main__":
+    sys.exit(main())
