@@ -1,0 +1,200 @@
+"""Read a recorded episode bag back into the simulator's in-memory ``Episode`` (ROS-free).
+
+This is what lets offline tools (batch inference, evaluation of recorded runs,
+the end-to-end tests) feed a *bag* through exactly the same core pre-processing as
+the dataset builder feeds an in-memory simulated episode, so node output can be
+compared with offline batch inference on the same data.
+
+Topics read (DESIGN.md section 3): /camera/color/image_raw (rgb8/bgr8/mono8) or
+.../compressed, /camera/depth/image_raw (32FC1 m or 16UC1 mm),
+/camera/color/camera_info, /camera/pose, /camera/points, /gripper/pose,
+/gripper/action, /tactile/{left,right}/state, /mocap/object_pose and
+/ground_truth/object_properties (matched to the catalog to name the object).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..core.geometry import pose_to_matrix
+from ..sim.catalog import ObjectSpec, aligned_objects, surprise_objects
+from ..sim.episode import CameraModel, Episode, TactileStream
+from .reader import BagReader
+from .typestore import typestore
+
+COLOR_TOPICS = ("/camera/color/image_raw", "/camera/color/image_raw/compressed")
+DEPTH_TOPIC = "/camera/depth/image_raw"
+
+
+class EpisodeBagError(ValueError):
+    """The bag lacks a topic an episode needs, or a message cannot be interpreted."""
+
+
+def _stamp(header) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def _pose7(p) -> np.ndarray:
+    return np.array([p.position.x, p.position.y, p.position.z,
+                     p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w])
+
+
+def decode_color(msg, msgtype: str) -> np.ndarray:
+    """sensor_msgs Image (rgb8/bgr8/mono8) or CompressedImage -> (H, W, 3) uint8 RGB."""
+    if msgtype.endswith("CompressedImage"):
+        bgr = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise EpisodeBagError(f"cannot decode CompressedImage (format {msg.format!r})")
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    h, w, enc = int(msg.height), int(msg.width), msg.encoding
+    data = np.frombuffer(bytes(msg.data), np.uint8)
+    if enc in ("rgb8", "bgr8"):
+        img = data.reshape(h, int(msg.step))[:, : w * 3].reshape(h, w, 3)
+        return img if enc == "rgb8" else img[..., ::-1].copy()
+    if enc in ("mono8", "8UC1"):
+        return np.repeat(data.reshape(h, int(msg.step))[:, :w, None], 3, axis=2)
+    raise EpisodeBagError(f"color image encoding {enc!r} not supported (rgb8, bgr8, mono8)")
+
+
+def decode_depth(msg) -> np.ndarray:
+    """32FC1 (m) or 16UC1 (mm, 0 = no return) -> (H, W) float32 metres, NaN = no return."""
+    h, w, enc = int(msg.height), int(msg.width), msg.encoding
+    data = bytes(msg.data)
+    if enc == "32FC1":
+        return np.frombuffer(data, "<f4").reshape(h, int(msg.step) // 4)[:, :w].astype(np.float32)
+    if enc in ("16UC1", "mono16"):
+        mm = np.frombuffer(data, "<u2").reshape(h, int(msg.step) // 2)[:, :w]
+        out = mm.astype(np.float32) * np.float32(1e-3)
+        out[mm == 0] = np.nan
+        return out
+    raise EpisodeBagError(f"depth encoding {enc!r} not supported (32FC1 m or 16UC1 mm)")
+
+
+def match_object(props: dict[str, float]) -> ObjectSpec | None:
+    """Catalog object whose ground-truth properties equal `props` (None if none does)."""
+    for obj in (*aligned_objects(), *surprise_objects()):
+        ref = obj.properties()
+        if all(abs(float(ref[k]) - float(props.get(k, np.nan))) <= 1e-6 * max(1.0, abs(ref[k])) for k in ref):
+            return obj
+    return None
+
+
+def read_episode(path: str | Path) -> tuple[Episode, dict[str, float]]:
+    """Decode an episode bag into an ``Episode`` plus its ground-truth properties.
+
+    ``Episode.obj`` is the catalog object matching the ground truth (None if the bag
+    has none or it matches no catalog entry); ``config``, ``seed``, ``repetition`` are
+    not recorded in a bag and are None / -1. ``true_mask`` is empty (F, 0, 0).
+    """
+    store = typestore()
+    with BagReader(path) as bag:
+        types = {name: info.msgtype for name, info in bag.topics.items()}
+        color_topic = next((t for t in COLOR_TOPICS if t in types), None)
+        need = {"/gripper/action": "actions", "/tactile/left/state": "left tactile",
+                "/tactile/right/state": "right tactile", "/camera/color/camera_info": "camera intrinsics",
+                "/camera/pose": "camera pose", DEPTH_TOPIC: "depth"}
+        missing = [f"{t} ({why})" for t, why in need.items() if t not in types]
+        if color_topic is None:
+            missing.append(" or ".join(COLOR_TOPICS) + " (color)")
+        if missing:
+            raise EpisodeBagError(f"{path}: episode bag lacks " + ", ".join(missing))
+
+        frames: dict[int, dict[str, np.ndarray]] = {}
+        clouds: list[tuple[int, np.ndarray]] = []
+        grip_t, grip = [], []
+        act_t, act, phase = [], [], []
+        mocap_t, mocap = [], []
+        tac: dict[str, dict[str, list]] = {s: {k: [] for k in ("t", "disp", "force", "contact", "slip", "gf",
+                                                                "gt", "isc")} for s in ("left", "right")}
+        tac_frames: dict[str, str] = {}
+        K = T_world_cam = None
+        width = height = 0
+        cam_frame = "camera_color_optical_frame"
+        props: dict[str, float] = {}
+        for topic, _, raw in bag.messages():
+            msgtype = types[topic]
+            msg = store.deserialize_cdr(raw, msgtype)
+            if topic == color_topic:
+                frames.setdefault(_stamp(msg.header), {})["color"] = decode_color(msg, msgtype)
+                cam_frame = msg.header.frame_id or cam_frame
+            elif topic == DEPTH_TOPIC:
+                frames.setdefault(_stamp(msg.header), {})["depth"] = decode_depth(msg)
+            elif topic == "/camera/color/camera_info":
+                K = np.asarray(msg.k, dtype=np.float64).reshape(3, 3)
+                width, height = int(msg.width), int(msg.height)
+            elif topic == "/camera/pose":
+                T_world_cam = pose_to_matrix(_pose7(msg.pose))
+            elif topic == "/camera/points":
+                clouds.append((_stamp(msg.header), _cloud_xyz(msg)))
+            elif topic == "/gripper/pose":
+                grip_t.append(_stamp(msg.header))
+                grip.append(_pose7(msg.pose))
+            elif topic == "/gripper/action":
+                act_t.append(_stamp(msg.header))
+                act.append([msg.gripper_width, msg.lift_velocity, msg.rotation_velocity])
+                phase.append(msg.phase)
+            elif topic in ("/tactile/left/state", "/tactile/right/state"):
+                side = topic.split("/")[2]
+                d = tac[side]
+                tac_frames[side] = msg.header.frame_id
+                d["t"].append(_stamp(msg.header))
+                d["disp"].append([[p.dx, p.dy, p.dz] for p in msg.pillars])
+                d["force"].append([[p.fx, p.fy, p.fz] for p in msg.pillars])
+                d["contact"].append([p.in_contact for p in msg.pillars])
+                d["slip"].append([p.slip_state for p in msg.pillars])
+                d["gf"].append([msg.gfx, msg.gfy, msg.gfz])
+                d["gt"].append([msg.gtx, msg.gty, msg.gtz])
+                d["isc"].append(msg.is_contact)
+            elif topic == "/mocap/object_pose":
+                mocap_t.append(_stamp(msg.header))
+                mocap.append(_pose7(msg.pose))
+            elif topic == "/ground_truth/object_properties":
+                props = {p.name: float(p.mean) for p in msg.properties}
+    if K is None or T_world_cam is None:
+        raise EpisodeBagError(f"{path}: no camera_info or camera pose message")
+    stamps = sorted(t for t, f in frames.items() if "color" in f and "depth" in f)
+    if not stamps:
+        raise EpisodeBagError(f"{path}: no color frame with a depth frame of the same stamp")
+    phase_a = np.asarray(phase, np.uint8)
+    active = np.flatnonzero(phase_a != 0)
+    if active.size == 0:
+        raise EpisodeBagError(f"{path}: /gripper/action never leaves IDLE, so the episode has no start (t0)")
+    streams = []
+    for sid, side in enumerate(("left", "right")):
+        d = tac[side]
+        streams.append(TactileStream(
+            sensor_id=sid, frame_id=tac_frames.get(side, f"tactile_{side}"),
+            stamps_ns=np.asarray(d["t"], np.int64), pillar_disp=np.asarray(d["disp"], np.float32),
+            pillar_force=np.asarray(d["force"], np.float32), in_contact=np.asarray(d["contact"], bool),
+            slip_state=np.asarray(d["slip"], np.int8), global_force=np.asarray(d["gf"], np.float32),
+            global_torque=np.asarray(d["gt"], np.float32), is_contact=np.asarray(d["isc"], bool)))
+    episode = Episode(
+        obj=match_object(props) if props else None, config=None, seed=-1, repetition=-1,
+        t0_ns=int(np.asarray(act_t, np.int64)[active[0]]),
+        camera=CameraModel(width=width, height=height, K=K, T_world_cam=T_world_cam, frame_id=cam_frame),
+        frame_stamps_ns=np.asarray(stamps, np.int64),
+        color=np.stack([frames[t]["color"] for t in stamps]),
+        depth=np.stack([frames[t]["depth"] for t in stamps]),
+        true_mask=np.zeros((len(stamps), 0, 0), bool),
+        clouds=clouds,
+        gripper_stamps_ns=np.asarray(grip_t, np.int64), gripper_pose=np.asarray(grip, np.float64).reshape(-1, 7),
+        action_stamps_ns=np.asarray(act_t, np.int64), action=np.asarray(act, np.float32).reshape(-1, 3),
+        phase=phase_a,
+        tactile=(streams[0], streams[1]),
+        mocap_stamps_ns=np.asarray(mocap_t, np.int64), object_pose=np.asarray(mocap, np.float64).reshape(-1, 7),
+    )
+    return episode, props
+
+
+def _cloud_xyz(msg) -> np.ndarray:
+    """PointCloud2 with float32 x, y, z fields -> (N, 3) float32 (non-finite points dropped)."""
+    offs = {f.name: int(f.offset) for f in msg.fields}
+    if not {"x", "y", "z"} <= set(offs):
+        raise EpisodeBagError(f"PointCloud2 without x/y/z fields (has {sorted(offs)})")
+    n = int(msg.width) * int(msg.height)
+    step = int(msg.point_step)
+    buf = np.frombuffer(bytes(msg.data), np.uint8)[: n * step].reshape(n, step)
+    xyz = np.stack([buf[:, offs[a]: offs[a] + 4].copy().view("<f4")[:, 0] for a in "xyz"], axis=1)
+    return xyz[np.isfinite(xyz).all(axis=1)]
