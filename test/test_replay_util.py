@@ -112,3 +112,88 @@ def run_module(module: str, *args: str, timeout: float = 60, **kw) -> subprocess
 def popen_module(module: str, *args: str, **kw) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", module, *args], env=env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, **kw)
+
+
+# --------------------------------------------------------------------------- probe process
+PROBE = Path(__file__).resolve()
+
+
+def popen_probe(out: Path, topics: dict[str, tuple[str, str]], seconds: float, until: int | None = None,
+                clock: bool = False) -> subprocess.Popen:
+    """A subscriber process: `topics` = {name: (type, 'reliable'|'best_effort'|'latched')}; writes
+    {topic: [[recv_wall_s, sha1], ...], "/clock": [[recv_wall_s, clock_ns], ...]} to `out` after
+    `seconds` or when `until` messages (all topics) have arrived. Prints READY once subscribed."""
+    import json
+
+    spec = json.dumps({"topics": topics, "seconds": seconds, "until": until, "clock": clock})
+    return subprocess.Popen([sys.executable, str(PROBE), "probe", str(out), spec], env=env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_ready(proc: subprocess.Popen, timeout: float = 20) -> None:
+    import select
+
+    end = __import__("time").monotonic() + timeout
+    while __import__("time").monotonic() < end:
+        r, _, _ = select.select([proc.stdout], [], [], 0.2)
+        if r:
+            line = proc.stdout.readline()
+            if line.strip() == "READY":
+                return
+            if not line and proc.poll() is not None:
+                break
+    raise AssertionError(f"probe not ready; rc={proc.poll()} stderr={proc.stderr.read() if proc.poll() is not None else ''}")
+
+
+def _probe_main(out: str, spec_json: str) -> int:
+    import hashlib
+    import json
+    import time
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from cmlf_ros.nodes.replay_node import import_msg_class
+
+    spec = json.loads(spec_json)
+    rclpy.init()
+    node = rclpy.create_node("probe")
+    got: dict[str, list] = {}
+    total = [0]
+
+    def cb_for(name):
+        lst = got.setdefault(name, [])
+
+        def cb(raw):
+            lst.append([time.time(), hashlib.sha1(raw).hexdigest()])
+            total[0] += 1
+        return cb
+
+    for name, (mt, kind) in spec["topics"].items():
+        q = QoSProfile(depth=1000,
+                       reliability=ReliabilityPolicy.BEST_EFFORT if kind == "best_effort" else ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL if kind == "latched" else DurabilityPolicy.VOLATILE)
+        node.create_subscription(import_msg_class(mt), name, cb_for(name), q, raw=True)
+    if spec["clock"]:
+        from rosgraph_msgs.msg import Clock
+
+        clk = got.setdefault("/clock", [])
+        node.create_subscription(Clock, "/clock", lambda m: clk.append(
+            [time.time(), m.clock.sec * 1_000_000_000 + m.clock.nanosec]), QoSProfile(depth=10))
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    print("READY", flush=True)
+    end = time.monotonic() + spec["seconds"]
+    until = spec["until"]
+    while time.monotonic() < end and (until is None or total[0] < until):
+        ex.spin_once(timeout_sec=0.05)
+    Path(out).write_text(json.dumps(got))
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__" and len(sys.argv) > 1 and sys.argv[1] == "probe":
+    sys.path.insert(0, str(SRC))
+    sys.exit(_probe_main(sys.argv[2], sys.argv[3]))

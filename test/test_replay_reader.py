@@ -1,0 +1,107 @@
+"""bagio.reader on small bags written with rosbags: dir / .mcap / .db3, filters, time window,
+QoS, damaged files."""
+from pathlib import Path
+
+import pytest
+
+from cmlf_ros.bagio.reader import (BagCorruptError, BagFormatError, BagNotFoundError, BagReader,
+                                   QosProfile, replay_qos)
+from test_replay_util import T0, single_file, write_test_bag
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bags")
+    m = write_test_bag(d / "m", seconds=1.0, unknown_type=True)
+    s = write_test_bag(d / "s", seconds=1.0, storage="db3")
+    return d, m, s
+
+
+def _read(path, **kw):
+    with BagReader(path) as r:
+        out = {}
+        last = 0
+        for topic, t, raw in r.messages(**kw):
+            assert t >= last
+            last = t
+            out.setdefault(topic, []).append((t, bytes(raw)))
+        return r, out
+
+
+@pytest.mark.parametrize("which", ["dir_mcap", "file_mcap", "dir_db3", "file_db3"])
+def test_reads_everything_in_time_order(bags, which):
+    d, m, s = bags
+    path = {"dir_mcap": d / "m", "file_mcap": single_file(d / "m"), "dir_db3": d / "s",
+            "file_db3": single_file(d / "s")}[which]
+    expected = m if "mcap" in which else s
+    r, got = _read(path)
+    assert got == expected
+    assert r.start_ns == T0 and r.message_count == sum(map(len, expected.values()))
+    assert r.topics["/tactile/left/state"].msgtype == "cmlf_msgs/msg/TactileSensorState"
+    assert r.topics["/tactile/left/state"].count == 600
+    cam = r.topics["/camera/color/camera_info"]
+    assert cam.latched and cam.qos[0] == QosProfile("reliable", "transient_local", "keep_last", 1)
+    assert r.topics["/tactile/left/state"].qos[0].reliability == "best_effort"
+    assert not r.skipped
+
+
+def test_filters_and_window(bags):
+    d, m, _ = bags
+    _, got = _read(d / "m", topics=["/tactile/*", "/chatter"], exclude=["/tactile/right/state"])
+    assert set(got) == {"/tactile/left/state", "/chatter"}
+    lo, hi = T0 + 300_000_000, T0 + 600_000_000
+    _, got = _read(d / "m", topics=["/chatter"], start_ns=lo, stop_ns=hi)
+    assert got["/chatter"] == [x for x in m["/chatter"] if lo <= x[0] < hi] and len(got["/chatter"]) == 3
+
+
+def test_qos_parsing_from_rosbag2_yaml_string():
+    text = ("- history: 1\n  depth: 5\n  reliability: 2\n  durability: 1\n  deadline: {sec: 0, nsec: 0}\n"
+            "  lifespan: {sec: 0, nsec: 0}\n  liveliness: 1\n  liveliness_lease_duration: {sec: 0, nsec: 0}\n"
+            "  avoid_ros_namespace_conventions: false\n")
+    (q,) = QosProfile.parse(text)
+    assert q == QosProfile("best_effort", "transient_local", "keep_last", 5)
+    assert QosProfile.parse([{"reliability": "reliable", "durability": "volatile", "depth": 3}])[0].depth == 3
+    assert QosProfile.parse("") == [] and QosProfile.parse(": not yaml [") == []
+    a, b = QosProfile("reliable", "transient_local", depth=1), QosProfile("best_effort", "volatile", depth=7)
+    assert replay_qos([a]).latched and replay_qos([a], min_depth=50).depth == 50
+    mixed = replay_qos([a, b])
+    assert not mixed.latched and mixed.reliability == "best_effort" and mixed.depth == 7
+
+
+def test_errors(tmp_path):
+    with pytest.raises(BagNotFoundError, match="does not exist"):
+        BagReader(tmp_path / "nope")
+    (tmp_path / "x.txt").write_text("hi")
+    with pytest.raises(BagFormatError):
+        BagReader(tmp_path / "x.txt")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(BagFormatError):
+        BagReader(tmp_path / "empty")
+    (tmp_path / "g.mcap").write_bytes(b"\x89MCAP0\r\n" + b"x" * 1000)
+    with pytest.raises(BagCorruptError):
+        BagReader(tmp_path / "g.mcap")
+    (tmp_path / "g.db3").write_bytes(b"SQLite format 3\x00" + b"\x00" * 500)
+    with pytest.raises(BagCorruptError):
+        BagReader(tmp_path / "g.db3")
+
+
+def test_truncated_mcap_plays_readable_prefix(tmp_path):
+    full = write_test_bag(tmp_path / "big", seconds=6.0)  # several 1 MB chunks
+    data = single_file(tmp_path / "big").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 6 // 10])
+    r, got = _read(cut)
+    n = sum(map(len, got.values()))
+    assert 0 < n < sum(map(len, full.values()))
+    assert r.skipped and "damaged MCAP" in r.skipped[0].reason
+    for topic, msgs in got.items():  # a correct prefix of every topic
+        assert msgs == full[topic][: len(msgs)]
+    assert r.topics["/camera/color/camera_info"].latched  # QoS from the channel metadata
+
+
+def test_directory_with_broken_metadata_falls_back(tmp_path):
+    full = write_test_bag(tmp_path / "b", seconds=0.5)
+    (tmp_path / "b" / "metadata.yaml").write_text("rosbag2_bagfile_information: [broken\n")
+    r, got = _read(tmp_path / "b")
+    assert got == full
+    assert "metadata.yaml" in r.skipped[0].what
