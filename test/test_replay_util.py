@@ -90,6 +90,14 @@ def write_test_bag(path: Path, seconds: float = 2.0, tactile_hz: int = 600, stor
     return out
 
 
+def same_payload(received_hex: str, recorded: bytes) -> bool:
+    """The bytes a subscriber received are the recorded CDR bytes; DDS may append up to 3
+    zero bytes (the serialized payload is padded to a multiple of 4)."""
+    got = bytes.fromhex(received_hex)
+    pad = got[len(recorded):]
+    return got[: len(recorded)] == recorded and len(pad) < 4 and not any(pad)
+
+
 def single_file(bagdir: Path) -> Path:
     """The one storage file of a rosbag2 directory."""
     files = sorted(list(bagdir.glob("*.mcap")) + list(bagdir.glob("*.db3")))
@@ -121,7 +129,7 @@ PROBE = Path(__file__).resolve()
 def popen_probe(out: Path, topics: dict[str, tuple[str, str]], seconds: float, until: int | None = None,
                 clock: bool = False) -> subprocess.Popen:
     """A subscriber process: `topics` = {name: (type, 'reliable'|'best_effort'|'latched')}; writes
-    {topic: [[recv_wall_s, sha1], ...], "/clock": [[recv_wall_s, clock_ns], ...]} to `out` after
+    {topic: [[recv_wall_s, raw bytes as hex], ...], "/clock": [[recv_wall_s, clock_ns], ...]} to `out` after
     `seconds` or when `until` messages (all topics) have arrived. Prints READY once subscribed."""
     import json
 
@@ -146,7 +154,6 @@ def wait_ready(proc: subprocess.Popen, timeout: float = 20) -> None:
 
 
 def _probe_main(out: str, spec_json: str) -> int:
-    import hashlib
     import json
     import time
 
@@ -166,7 +173,7 @@ def _probe_main(out: str, spec_json: str) -> int:
         lst = got.setdefault(name, [])
 
         def cb(raw):
-            lst.append([time.time(), hashlib.sha1(raw).hexdigest()])
+            lst.append([time.time(), bytes(raw).hex()])
             total[0] += 1
         return cb
 
