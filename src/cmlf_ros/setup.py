@@ -21,6 +21,9 @@ def tree(src: Path, dest: str) -> list[tuple[str, list[str]]]:
 
 # One line per executable, added with the issue that implements it.
 EXECUTABLES: list[str] = [
+    "replay = cmlf_ros.nodes.replay_node:main",
+    "record = cmlf_ros.nodes.record_node:main",
+    "pipeline = cmlf_ros.tools.pipeline:main",
 ]
 
 setup(
