@@ -264,3 +264,8 @@ class CMLF(nn.Module):
         else:
             terms["kl_y"] = torch.zeros((), device=action.device)
         return terms
+
+    def forward(self, vis_p: Tensor, tac_p: Tensor, action: Tensor, mask_v: Tensor, mask_t: Tensor,
+                obj_index: Tensor, recon_sigma: float = 0.1) -> dict[str, Tensor]:
+        """Training forward (what DistributedDataParallel wraps): the negative-ELBO terms."""
+        return self.elbo_terms(vis_p, tac_p, action, mask_v, mask_t, obj_index, recon_sigma)

@@ -1,0 +1,1 @@
+"""Offline pipeline: dataset builder, dataset class, trainer, evaluator (ROS-free)."""
