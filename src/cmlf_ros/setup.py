@@ -24,6 +24,9 @@ EXECUTABLES: list[str] = [
     "replay = cmlf_ros.nodes.replay_node:main",
     "record = cmlf_ros.nodes.record_node:main",
     "pipeline = cmlf_ros.tools.pipeline:main",
+    "build_dataset = cmlf_ros.training.build_dataset:main",
+    "train = cmlf_ros.training.trainer:main",
+    "evaluate = cmlf_ros.training.evaluate:main",
 ]
 
 setup(
