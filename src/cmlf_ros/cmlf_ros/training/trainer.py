@@ -77,10 +77,12 @@ def episode_features(model: CMLF, data: PreparedEpisodes, batch: int = 16, cm_ga
     return np.concatenate(out)
 
 
-def fit_alignment(model: CMLF, data: PreparedEpisodes, props_norm: np.ndarray, ranges, names, units,
+def fit_alignment(model: CMLF, store: EpisodeStore, idx, props_norm: np.ndarray, ranges, names, units,
                   last_steps: int = 6) -> PropertyAlignment:
-    """KRR on the final `last_steps` steps (2 s at 3 Hz) of each training episode."""
-    feats = episode_features(model, data)
+    """KRR on the final `last_steps` steps (2 s at 3 Hz) of each training episode; the latents
+    come from the float32 SI-input path the online filter uses (no train/serve skew)."""
+    from .evaluate import run_episodes
+    feats = run_episodes(model, store, idx)["feat"]
     X = feats[:, -last_steps:].reshape(-1, feats.shape[-1])
     Y = np.repeat(props_norm, last_steps, axis=0)
     return PropertyAlignment.fit(X, Y, ranges, separate=model.cfg.separate, names=names, units=units)
@@ -214,7 +216,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         meta = store.meta
         props = meta["properties"]
         t_al = time.time()
-        al = fit_alignment(model, train_set, store.arr["props_norm"][tr_idx], np.asarray(props["ranges"]),
+        al = fit_alignment(model, store, tr_idx, store.arr["props_norm"][tr_idx], np.asarray(props["ranges"]),
                            props["names"], props["units"])
         result["alignment_seconds"] = time.time() - t_al
         save_model(args.export, model.eval(), al, model_id=args.model_id or Path(args.export).name, meta={

@@ -47,7 +47,7 @@ class StepOutput:
 
 
 def check_array(x, shape: tuple[int, ...], name: str) -> np.ndarray:
-    a = np.asarray(x, dtype=np.float32)
+    a = np.array(x, dtype=np.float32)  # a private, writable copy
     if a.shape != tuple(shape):
         raise ObservationError(f"{name}: expected shape {tuple(shape)}, got {a.shape}")
     if not np.isfinite(a).all():
