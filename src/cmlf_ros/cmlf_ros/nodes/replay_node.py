@@ -190,6 +190,10 @@ def _play(args, argv, bag: BagReader) -> int:
     node = rclpy.create_node(args.node_name)
     log = node.get_logger()
     skipped: list[Skipped] = []
+    # The player is the time source: it paces on wall time, even when a shared params file
+    # sets use_sim_time for every node (/**).
+    if node.get_parameter("use_sim_time").value:
+        node.set_parameters([Parameter("use_sim_time", value=False)])
 
     # ---------------------------------------------------------------- topics & publishers
     selected = select_topics(bag.topics, args.topics, args.exclude_topics)
