@@ -119,7 +119,7 @@ def build(args) -> dict[str, Any]:
         "properties": {"names": list(PROPERTY_NAMES), "units": list(PROPERTY_UNITS),
                        "ranges": [list(PROPERTY_RANGES[n]) for n in PROPERTY_NAMES]},
         "trials": trials,
-        "build": {"args": vars(args), "seconds": round(seconds, 1), "mean_episode_s": float(np.mean(totals)),
+        "build": {"args": vars(args), "seconds": round(seconds, 1), "sim_sha1": _sim_hash(), "mean_episode_s": float(np.mean(totals)),
                   "mean_sim_s": float(np.mean(sims)), "visual_valid_frac": float(np.mean(ok_v)),
                   "tactile_valid_frac": float(np.mean(ok_t)), "shape_class_accuracy": float(np.mean(shape_hits))},
     })
@@ -129,6 +129,17 @@ def build(args) -> dict[str, Any]:
           f"{np.mean(ok_t):.3f}, superquadric class acc {np.mean(shape_hits):.2f}; {size / 1e9:.2f} GB in {args.out}",
           file=sys.stderr)
     return meta
+
+
+def _sim_hash() -> str:
+    """sha1 over the simulator + front-end sources (which code produced the data)."""
+    import hashlib
+    h = hashlib.sha1()
+    root = Path(__file__).resolve().parents[1]
+    for f in sorted(list((root / "sim").glob("*.py")) + list((root / "core").glob("*.py"))):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
 
 
 def parse_args(argv=None):

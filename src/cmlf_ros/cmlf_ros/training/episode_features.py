@@ -14,7 +14,8 @@ Choices (the mask projector node must make the same ones):
   T_world_tool(t) = the latest /gripper/pose at or before t.
 * mask: project_mask(fit, T_world_obj, K, T_world_cam, W, H) (defaults) refined with
   refine_mask_with_depth(mask, depth, object_depth_range(...)[0]) (drops the fingers in front).
-* frame for t_k: the latest frame at or before t_k; none -> invalid (missing) observation.
+* frame for t_k: the latest frame at or before t_k and newer than t_k - 1/3 s; none -> invalid
+  (missing) observation.
 * tactile: pack_sensor_sample per sensor, restructure_window(..., t_k); missing when all 400
   expected input samples of the window are absent.
 """
@@ -26,7 +27,7 @@ import numpy as np
 
 from ..core.geometry import pose_to_matrix
 from ..core.mask_projection import RigidAttachment, object_depth_range, project_mask, refine_mask_with_depth
-from ..core.step_grid import NUM_STEPS, step_times_ns
+from ..core.step_grid import NS_PER_S, NUM_STEPS, step_times_ns
 from ..core.superquadric import fit_superquadric
 from ..core.tactile_channels import pack_sensor_sample
 from ..core.tactile_restructure import WINDOW_INPUT_SAMPLES, restructure_window
@@ -95,7 +96,7 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS, refine_with_depth: boo
         f_st = np.asarray(ep.frame_stamps_ns, np.int64)
         for k, tk in enumerate(tks):
             fi = _latest(f_st, int(tk))
-            if fi < 0:
+            if fi < 0 or f_st[fi] <= tk - NS_PER_S // 3:
                 obs = invalid_observation(crop)
             else:
                 T_wo = fit.T_world_obj
