@@ -215,7 +215,7 @@ def _reject_outliers(pts: np.ndarray, table_z: float, margin: float) -> np.ndarr
     if pts.shape[0] < 20:
         return pts
     tree = cKDTree(pts)
-    k = min(9, pts.shape[0])
+    k = min(7, pts.shape[0])
     d, _ = tree.query(pts, k=k)
     md = d[:, 1:].mean(axis=1)
     keep = md < 3.0 * np.median(md) + 1e-4
@@ -285,9 +285,16 @@ def _robust_lm(fun, x0, f_scale, lb=None, ub=None, max_iter=30, tol=1e-6):
     return x
 
 
-def _lsq(fun, x0, lb, ub, q, f_scale, max_iter=40):
+def _lsq(fun, x0, lb, ub, q, f_scale, max_iter=40, qcap=None, cap_weight=1.0):
+    """Robust fit of a 2-D model: signed distances of the side points q, plus one-sided
+    penalties max(sdf, 0) for the top-cap points qcap (they must lie inside the
+    cross-section; the cap outline constrains the unseen back side)."""
     def batch(P):
-        return fun(q, tuple(P[:, i:i + 1] for i in range(P.shape[1])))
+        pt = tuple(P[:, i:i + 1] for i in range(P.shape[1]))
+        r = fun(q, pt)
+        if qcap is not None and qcap.shape[0]:
+            r = np.concatenate([r, cap_weight * np.maximum(fun(qcap, pt), 0.0)], axis=-1)
+        return r
 
     return _robust_lm(batch, x0, f_scale, lb, ub, max_iter=max_iter)
 
@@ -300,12 +307,45 @@ def _best_angle(fun, q, cx, cy, size_args, thetas):
     return float(th[int(np.argmin(costs)), 0])
 
 
-def _fit_cross_sections(q: np.ndarray, f_scale: float) -> dict[str, dict]:
+def _model_rms(fun, p, q, qcap) -> float:
+    res = fun(q, p)
+    if qcap is not None and qcap.shape[0]:
+        res = np.concatenate([res, np.maximum(fun(qcap, p), 0.0)])
+    return _robust_rms(res, 0.004)
+
+
+def _split_rim(qcap: np.ndarray, rim_mm: float = 2.5) -> tuple[np.ndarray, np.ndarray]:
+    """Top-cap xy points -> (rim points within rim_mm of the cap's convex hull boundary,
+    interior points). The whole top face is visible from the elevated views, so its rim
+    traces the full cross-section outline, including the back side no view sees."""
+    import cv2
+
+    if qcap.shape[0] < 10:
+        return qcap[:0], qcap
+    hull = cv2.convexHull(qcap.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    # distance of every point to the hull polygon (vectorised over edges)
+    a = hull
+    b = np.roll(hull, -1, axis=0)
+    ab = b - a
+    L2 = np.maximum((ab * ab).sum(1), 1e-18)
+    ap = qcap[:, None, :] - a[None, :, :]
+    t = np.clip((ap * ab[None]).sum(-1) / L2[None], 0.0, 1.0)
+    proj = a[None] + t[..., None] * ab[None]
+    dist = np.sqrt(((qcap[:, None, :] - proj) ** 2).sum(-1)).min(axis=1)
+    rim = dist < rim_mm * 1e-3
+    return qcap[rim], qcap[~rim]
+
+
+def _fit_cross_sections(q: np.ndarray, f_scale: float, qcap: np.ndarray | None = None,
+                        only: tuple[str, ...] | None = None) -> dict[str, dict]:
+    import cv2
+
     cx, cy, r = _circle_init(q)
     out: dict[str, dict] = {}
     big = 1.0
+    kw = {"qcap": qcap}
     # circle
-    p = _lsq(sdf_circle, (cx, cy, r), (cx - 0.05, cy - 0.05, 0.002), (cx + 0.05, cy + 0.05, big), q, f_scale)
+    p = _lsq(sdf_circle, (cx, cy, r), (cx - 0.05, cy - 0.05, 0.002), (cx + 0.05, cy + 0.05, big), q, f_scale, **kw)
     out["circle"] = {"params": p, "fun": sdf_circle}
     cx, cy, r = p
     # principal axis of the side points for the orientation starts
@@ -318,30 +358,35 @@ def _fit_cross_sections(q: np.ndarray, f_scale: float) -> dict[str, dict]:
     proj = np.abs(np.c_[np.cos(th0) * d[:, 0] + np.sin(th0) * d[:, 1], -np.sin(th0) * d[:, 0] + np.cos(th0) * d[:, 1]])
     ea, eb = np.percentile(proj[:, 0], 98), np.percentile(proj[:, 1], 98)
     p = _lsq(sdf_ellipse, (cx, cy, max(ea, 0.003), max(eb, 0.003), th0),
-             (*lbc, 0.002, 0.002, th0 - np.pi / 2), (*ubc, big, big, th0 + np.pi / 2), q, f_scale)
+             (*lbc, 0.002, 0.002, th0 - np.pi / 2), (*ubc, big, big, th0 + np.pi / 2), q, f_scale, **kw)
     out["ellipse"] = {"params": p, "fun": sdf_ellipse}
-    # rectangle / square: angle starts over the 90-degree period
-    ths = th0 + np.linspace(0, np.pi / 2, 12, endpoint=False)
-    tha = _best_angle(sdf_rect, q, cx, cy, (ea * 0.9, eb * 0.9), ths)
-    proj = np.abs(np.c_[np.cos(tha) * d[:, 0] + np.sin(tha) * d[:, 1], -np.sin(tha) * d[:, 0] + np.cos(tha) * d[:, 1]])
-    ra, rb = np.percentile(proj[:, 0], 97), np.percentile(proj[:, 1], 97)
-    p = _lsq(sdf_rect, (cx, cy, ra, rb, tha), (*lbc, 0.002, 0.002, tha - np.pi / 4), (*ubc, big, big, tha + np.pi / 4),
-             q, f_scale)
+    if only is not None and set(only) <= {"circle", "ellipse"}:
+        for m in out.values():
+            m["rms"] = _model_rms(m["fun"], m["params"], q, qcap)
+        return out
+    # rectangle / square: start from the minimum-area rectangle of side + cap points
+    allp = q if qcap is None or not qcap.shape[0] else np.r_[q, qcap]
+    (rcx, rcy), (rw, rh), ang = cv2.minAreaRect(allp.astype(np.float32))
+    tha = float(np.deg2rad(ang))
+    ra, rb = max(rw / 2, 0.003), max(rh / 2, 0.003)
+    p = _lsq(sdf_rect, (rcx, rcy, ra, rb, tha), (rcx - 0.05, rcy - 0.05, 0.002, 0.002, tha - np.pi / 4),
+             (rcx + 0.05, rcy + 0.05, big, big, tha + np.pi / 4), q, f_scale, **kw)
     out["rectangle"] = {"params": p, "fun": sdf_rect}
     sq0 = 0.5 * (ra + rb)
-    ths = np.linspace(0, np.pi / 2, 12, endpoint=False)
-    tha = _best_angle(sdf_square, q, cx, cy, (sq0,), ths)
-    p = _lsq(sdf_square, (cx, cy, sq0, tha), (*lbc, 0.002, tha - np.pi / 4), (*ubc, big, tha + np.pi / 4), q, f_scale)
+    ths = tha + np.linspace(-np.pi / 4, np.pi / 4, 12, endpoint=False)
+    tha = _best_angle(sdf_square, q, rcx, rcy, (sq0,), ths)
+    p = _lsq(sdf_square, (rcx, rcy, sq0, tha), (rcx - 0.05, rcy - 0.05, 0.002, tha - np.pi / 4),
+             (rcx + 0.05, rcy + 0.05, big, tha + np.pi / 4), q, f_scale, **kw)
     out["square"] = {"params": p, "fun": sdf_square}
     # hexagon: 60-degree period
     ths = np.linspace(0, np.pi / 3, 12, endpoint=False)
     ap0 = r * 0.93
     tha = _best_angle(sdf_hexagon, q, cx, cy, (ap0,), ths)
-    p = _lsq(sdf_hexagon, (cx, cy, ap0, tha), (*lbc, 0.002, tha - np.pi / 6), (*ubc, big, tha + np.pi / 6), q, f_scale)
+    p = _lsq(sdf_hexagon, (cx, cy, ap0, tha), (*lbc, 0.002, tha - np.pi / 6), (*ubc, big, tha + np.pi / 6), q, f_scale,
+             **kw)
     out["hexagon"] = {"params": p, "fun": sdf_hexagon}
     for m in out.values():
-        res = m["fun"](q, m["params"])
-        m["rms"] = _robust_rms(res, 0.004)
+        m["rms"] = _model_rms(m["fun"], m["params"], q, qcap)
     return out
 
 
@@ -379,7 +424,7 @@ def _wrap_yaw(th: float, period: float) -> float:
     return float((th + period / 2) % period - period / 2)
 
 
-def fit_superquadric(points, *, table_z: float = 0.0, rng=None, max_points: int = 1500, max_side_points: int = 400, max_refine_points: int = 500,
+def fit_superquadric(points, *, table_z: float = 0.0, rng=None, max_points: int = 1500, max_side_points: int = 300, max_refine_points: int = 500, max_cap_points: int = 120,
                      table_margin: float = 0.003) -> SuperquadricFit:
     """Fit an upright superquadric resting on the plane z = table_z to (N, 3) world points.
 
@@ -406,31 +451,40 @@ def fit_superquadric(points, *, table_z: float = 0.0, rng=None, max_points: int 
     if q.shape[0] > max_side_points:
         q = q[rng.choice(q.shape[0], max_side_points, replace=False)]
     f_scale = 0.0015
-    models = _fit_cross_sections(q, f_scale)
-
-    # vertical profile cue: side radius shrinks towards the top for an ellipsoid
-    cxc, cyc, _ = models["circle"]["params"]
+    # vertical profile cue: the side radius shrinks towards the top for an ellipsoid
+    c0x, c0y, r0 = _circle_init(q)
+    cxc, cyc, _ = _lsq(sdf_circle, (c0x, c0y, r0), (c0x - 0.05, c0y - 0.05, 0.002), (c0x + 0.05, c0y + 0.05, 1.0),
+                       q, f_scale)
     rad = np.hypot(pts[:, 0] - cxc, pts[:, 1] - cyc)
     mid = (z > 0.40 * h0) & (z < 0.55 * h0)
     upp = (z > 0.72 * h0) & (z < 0.82 * h0)
     ratio = float(np.median(rad[upp]) / np.median(rad[mid])) if mid.sum() > 5 and upp.sum() > 5 else 1.0
-    # flat top cap: fraction of points within 4 mm below the top among the upper 20 %
     upper = z > 0.8 * h0
     cap_frac = float(np.count_nonzero(top_band) / max(1, np.count_nonzero(upper)))
     is_ellipsoid = ratio < 0.93
 
     if is_ellipsoid:
-        name = "ellipse" if "ellipse" in models else "circle"
+        # the equator band only; the centre is refined in 3-D below
+        eq = (z > 0.35 * h0) & (z < 0.65 * h0)
+        qe = pts[eq, :2] if np.count_nonzero(eq) >= 20 else q
+        models = _fit_cross_sections(qe, f_scale, None, only=("circle", "ellipse"))
+        name = "ellipse"
         pe = models["ellipse"]["params"]
         if max(pe[2], pe[3]) / min(pe[2], pe[3]) < 1.12:
             name = "circle"
         shape_class = "ellipsoid"
     else:
+        # top-cap points: the rim traces the whole outline, the interior must lie inside
+        cap = z > h0 - 0.004
+        qcap = pts[cap, :2]
+        if qcap.shape[0] > max_cap_points:
+            qcap = qcap[rng.choice(qcap.shape[0], max_cap_points, replace=False)]
+        qrim, qcap = _split_rim(qcap)
+        q_all = np.r_[q, qrim] if qrim.shape[0] else q
+        models = _fit_cross_sections(q_all, f_scale, qcap)
         name = _choose_cross_section(models)
         shape_class = _CLASS_OF[name]
     cx, cy, yaw, a1, a2 = (float(v) for v in _model_centre_yaw_size(name, models[name]["params"]))
-    if is_ellipsoid and name == "circle":
-        a1 = a2 = float(np.median(rad[mid]))
 
     # superquadric refinement, upright with the bottom on the table
     e1_0 = 1.0 if is_ellipsoid else 0.2
@@ -447,15 +501,18 @@ def fit_superquadric(points, *, table_z: float = 0.0, rng=None, max_points: int 
 
     def resid_batch(P, L, Z):
         b1, b2, ee1, ee2 = (P[:, i:i + 1] for i in range(4))
-        b3 = P[:, 4:5] if fixed_a3 is None else fixed_a3
+        if fixed_a3 is None:  # ellipsoid: a3 and the centre offset (du, dv) are free too
+            b3, du, dv = P[:, 4:5], P[:, 5:6], P[:, 6:7]
+            return sq_radial_residual_xyz(L[:, 0] - du, L[:, 1] - dv, Z - b3, b1, b2, b3, ee1, ee2)
+        b3 = fixed_a3
         return sq_radial_residual_xyz(L[:, 0], L[:, 1], Z - b3, b1, b2, b3, ee1, ee2)
 
     def resid(p, L, Z):
         return resid_batch(np.asarray(p, float)[None, :], L, Z)[0]
 
-    x0 = [a1, a2, e1_0, e2_0] + ([a3_0] if fixed_a3 is None else [])
-    lb = [0.003, 0.003, EPS_MIN, EPS_MIN] + ([0.003] if fixed_a3 is None else [])
-    ub = [0.5, 0.5, EPS_MAX, EPS_MAX] + ([0.5] if fixed_a3 is None else [])
+    x0 = [a1, a2, e1_0, e2_0] + ([a3_0, 0.0, 0.0] if fixed_a3 is None else [])
+    lb = [0.003, 0.003, EPS_MIN, EPS_MIN] + ([0.003, -0.02, -0.02] if fixed_a3 is None else [])
+    ub = [0.5, 0.5, EPS_MAX, EPS_MAX] + ([0.5, 0.02, 0.02] if fixed_a3 is None else [])
     x0 = np.clip(np.asarray(x0, float), np.asarray(lb) + 1e-9, np.asarray(ub) - 1e-9)
     n_sub = min(pts.shape[0], max_refine_points)
     sel = rng.choice(pts.shape[0], n_sub, replace=False) if pts.shape[0] > n_sub else np.arange(pts.shape[0])
@@ -471,6 +528,8 @@ def fit_superquadric(points, *, table_z: float = 0.0, rng=None, max_points: int 
 
     if is_ellipsoid:
         a3 = b3
+        du, dv = float(xs[5]), float(xs[6])
+        cx, cy = cx + c * du - s_ * dv, cy + s_ * du + c * dv
     else:
         a3 = z_top_cap / 2.0
     if name == "circle":

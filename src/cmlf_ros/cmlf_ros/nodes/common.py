@@ -93,6 +93,15 @@ def latched_qos(depth: int = 1) -> QoSProfile:
     )
 
 
+def subscribe_latched(node: Node, msg_type, topic: str, callback, *, depth: int = 1) -> list:
+    """Subscribe a latched-style topic so that it matches any publisher: a reliable +
+    transient-local subscription (gets the last sample from a latched publisher, e.g. a
+    bag replayed with its recorded QoS) and a best-effort volatile one (matches volatile
+    and best-effort publishers too). The callback may see a sample twice; make it idempotent."""
+    return [node.create_subscription(msg_type, topic, callback, latched_qos(depth)),
+            node.create_subscription(msg_type, topic, callback, sensor_qos(max(depth, 5)))]
+
+
 # --------------------------------------------------------------------------- parameters
 
 

@@ -1,0 +1,201 @@
+"""superquadric_node: multi-view point clouds -> /object/superquadric (thin adapter over core.superquadric).
+
+Subscribes
+  /camera/points   sensor_msgs/PointCloud2 (world frame), the views of the shape exploration
+  /gripper/action  cmlf_msgs/InteractionAction (palpation onset closes the exploration)
+Publishes
+  /object/superquadric         cmlf_msgs/Superquadric (reliable, transient local)
+  /object/superquadric/marker  visualization_msgs/Marker TRIANGLE_LIST mesh (transient local)
+  /object/initial_pose         geometry_msgs/PoseStamped, world <- object at the fit (transient local)
+  /diagnostics
+
+The views of one exploration phase are accumulated; the fit runs when the first non-IDLE
+action arrives (palpation onset) or when no new view came for `quiet_time_s` (node clock,
+so sim time under replay; a wall-clock fallback fires too if /clock stops). Views that
+arrive after a fit, outside an episode, start a new exploration.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+from geometry_msgs.msg import PoseStamped, Point
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker
+
+from cmlf_msgs.msg import InteractionAction, Superquadric
+
+from ..core.superquadric import fit_superquadric, superquadric_mesh
+from . import common as c
+
+CLASS_COLORS = {
+    "cylinder": (0.2, 0.6, 1.0), "ellipsoid": (1.0, 0.6, 0.2), "cube": (0.3, 0.9, 0.3),
+    "cuboid": (0.9, 0.3, 0.9), "hexagonal_prism": (1.0, 0.9, 0.2),
+}
+
+
+def fit_to_msg(fit, stamp_ns: int, frame_id: str) -> Superquadric:
+    m = Superquadric()
+    m.header.stamp = c.ns_to_stamp(stamp_ns)
+    m.header.frame_id = frame_id
+    m.a1, m.a2, m.a3 = (float(v) for v in fit.scale)
+    m.epsilon1, m.epsilon2 = (float(v) for v in fit.epsilon)
+    m.pose = c.matrix_to_pose_msg(fit.T_world_obj)
+    m.fit_rmse = float(fit.rmse)
+    m.num_points = int(fit.num_points)
+    m.shape_class = fit.shape_class
+    return m
+
+
+def msg_to_fit(m: Superquadric):
+    """cmlf_msgs/Superquadric -> core SuperquadricFit (for consumers such as the mask projector)."""
+    from ..core.superquadric import SuperquadricFit
+
+    return SuperquadricFit(scale=np.array([m.a1, m.a2, m.a3]), epsilon=np.array([m.epsilon1, m.epsilon2]),
+                           T_world_obj=c.pose_msg_to_matrix(m.pose), rmse=float(m.fit_rmse),
+                           num_points=int(m.num_points), shape_class=str(m.shape_class))
+
+
+def fit_to_marker(fit, stamp_ns: int, frame_id: str, alpha: float = 0.6) -> Marker:
+    mk = Marker()
+    mk.header.stamp = c.ns_to_stamp(stamp_ns)
+    mk.header.frame_id = frame_id
+    mk.ns = "superquadric"
+    mk.id = 0
+    mk.type = Marker.TRIANGLE_LIST
+    mk.action = Marker.ADD
+    mk.pose = c.matrix_to_pose_msg(fit.T_world_obj)
+    mk.scale.x = mk.scale.y = mk.scale.z = 1.0
+    r, g, b = CLASS_COLORS.get(fit.shape_class, (0.7, 0.7, 0.7))
+    mk.color = ColorRGBA(r=r, g=g, b=b, a=float(alpha))
+    mk.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in superquadric_mesh(fit)]
+    mk.text = fit.shape_class
+    return mk
+
+
+class SuperquadricNode(Node):
+    def __init__(self):
+        super().__init__("superquadric_node")
+        P = c.Param
+        self.p = c.declare_parameters(self, {
+            "points_topic": P("/camera/points", "input point clouds (world frame)", read_only=True),
+            "action_topic": P("/gripper/action", "gripper actions (palpation onset ends the exploration)", read_only=True),
+            "world_frame": P("world", "expected frame_id of the clouds and of the outputs"),
+            "table_z": P(0.0, "height of the support plane in the world frame (m)", min=-5.0, max=5.0),
+            "quiet_time_s": P(1.0, "fit when no new view arrived for this long (s)", min=0.05, max=60.0),
+            "min_points": P(200, "minimum accumulated points for a fit", min=30, max=10_000_000),
+            "max_views": P(16, "views kept per exploration (oldest dropped)", min=1, max=1000),
+            "max_points": P(3000, "points subsampled for the fit", min=100, max=1_000_000),
+            "marker_alpha": P(0.6, "RViz mesh transparency", min=0.0, max=1.0),
+            "seed": P(0, "subsampling seed (deterministic fits)", min=0, max=2**31 - 1),
+        })
+        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "fits", "fit_failures"))
+        self.warn = c.ThrottledWarner(self)
+        self.views: list[np.ndarray] = []
+        self.last_view_ns = None
+        self.last_view_wall = None
+        self.last_stamp_ns = 0
+        self.fitted = False          # the current exploration has been fitted
+        self.episode_active = False
+        self.fit = None
+        self.pub_sq = self.create_publisher(Superquadric, "/object/superquadric", c.latched_qos(1))
+        self.pub_marker = self.create_publisher(Marker, "/object/superquadric/marker", c.latched_qos(1))
+        self.pub_pose = self.create_publisher(PoseStamped, "/object/initial_pose", c.latched_qos(1))
+        self.create_subscription(PointCloud2, self.p.points_topic, self.on_points, c.sensor_qos(20))
+        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.sensor_qos(100))
+        self.create_timer(0.05, self.on_timer)
+
+    # ----------------------------------------------------------------- callbacks
+    def on_points(self, msg: PointCloud2) -> None:
+        self.diag.inc("received")
+        if msg.header.frame_id != self.p.world_frame:
+            self.diag.inc("rejected")
+            self.warn.warn("frame", f"/camera/points frame_id '{msg.header.frame_id}' != world_frame "
+                                    f"'{self.p.world_frame}' (no tf2 here): view ignored")
+            return
+        try:
+            pts = c.pointcloud2_to_xyz(msg)
+        except ValueError as e:
+            self.diag.inc("rejected")
+            self.warn.warn("fields", f"/camera/points unusable: {e}")
+            return
+        if pts.shape[0] == 0:
+            self.diag.inc("rejected")
+            self.warn.warn("empty", "/camera/points: empty cloud ignored")
+            return
+        if self.fitted and not self.episode_active:
+            # a new exploration (next episode's lead-in)
+            self.views.clear()
+            self.fitted = False
+        if self.fitted:
+            self.diag.inc("dropped")
+            self.warn.warn("late", "/camera/points view during an episode after the fit: ignored")
+            return
+        self.views.append(pts)
+        if len(self.views) > self.p.max_views:
+            self.views.pop(0)
+        self.last_view_ns = c.now_ns(self)
+        self.last_view_wall = time.monotonic()
+        self.last_stamp_ns = max(self.last_stamp_ns, c.stamp_to_ns(msg.header.stamp))
+
+    def on_action(self, msg: InteractionAction) -> None:
+        if msg.phase != InteractionAction.IDLE:
+            if not self.episode_active:
+                self.episode_active = True
+                if self.views and not self.fitted:
+                    self.do_fit("palpation onset")
+        else:
+            self.episode_active = False
+
+    def on_timer(self) -> None:
+        if self.fitted or not self.views or self.last_view_ns is None:
+            return
+        quiet_ns = int(self.p.quiet_time_s * 1e9)
+        if c.now_ns(self) - self.last_view_ns >= quiet_ns or time.monotonic() - self.last_view_wall >= max(
+                self.p.quiet_time_s, 0.05) * 3:
+            self.do_fit("quiet time")
+
+    # ----------------------------------------------------------------- fit
+    def do_fit(self, reason: str) -> None:
+        pts = np.concatenate(self.views, axis=0)
+        self.fitted = True
+        if pts.shape[0] < self.p.min_points:
+            self.diag.inc("fit_failures")
+            self.warn.warn("few", f"only {pts.shape[0]} points from {len(self.views)} views (< min_points "
+                                  f"{self.p.min_points}): no fit")
+            return
+        t = time.perf_counter()
+        try:
+            fit = fit_superquadric(pts, table_z=self.p.table_z, rng=int(self.p.seed), max_points=int(self.p.max_points))
+        except Exception as e:  # noqa: BLE001 - keep running, report
+            self.diag.inc("fit_failures")
+            self.diag.set_error(f"fit failed: {e}")
+            self.warn.error("fitfail", f"superquadric fit failed: {e}")
+            return
+        ms = (time.perf_counter() - t) * 1e3
+        self.fit = fit
+        self.diag.set_error(None)
+        self.diag.inc("fits")
+        self.diag.set_value("fit_ms", ms)
+        self.diag.set_value("fit_rmse_m", fit.rmse)
+        self.diag.set_value("shape_class", fit.shape_class)
+        self.diag.set_value("height_m", fit.height)
+        stamp = self.last_stamp_ns
+        frame = self.p.world_frame
+        self.pub_sq.publish(fit_to_msg(fit, stamp, frame))
+        self.pub_pose.publish(c.matrix_to_pose_stamped(fit.T_world_obj, stamp, frame))
+        self.pub_marker.publish(fit_to_marker(fit, stamp, frame, self.p.marker_alpha))
+        self.get_logger().info(
+            f"superquadric ({reason}, {len(self.views)} views, {pts.shape[0]} pts, {ms:.1f} ms): {fit.shape_class} "
+            f"a=({fit.scale[0]:.4f}, {fit.scale[1]:.4f}, {fit.scale[2]:.4f}) m eps=({fit.epsilon[0]:.2f}, "
+            f"{fit.epsilon[1]:.2f}) rmse={fit.rmse * 1e3:.2f} mm")
+
+
+def main(args=None):
+    return c.run_node(SuperquadricNode, args, executor="single")
+
+
+if __name__ == "__main__":
+    main()

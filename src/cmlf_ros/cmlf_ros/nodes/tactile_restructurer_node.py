@@ -1,0 +1,245 @@
+"""tactile_restructurer_node: 2 × 600 Hz TactileSensorState -> /cmlf/tactile_obs at each step t_k.
+
+Thin adapter over core.tactile_restructure.TactileRestructurer (the same code the dataset
+builder runs in batch).
+
+Subscribes (sensor-data QoS, raw CDR bytes decoded with a cached numpy offset table —
+several times cheaper than typed deserialisation of the 9 nested pillars)
+  /tactile/left/state, /tactile/right/state   cmlf_msgs/TactileSensorState
+  /gripper/action                             cmlf_msgs/InteractionAction (step grid)
+Publishes
+  /cmlf/tactile_obs   cmlf_msgs/TactileObservation, stamp t_k, window (t_k - 1/3 s, t_k]
+  /diagnostics        received / dropped (stamp gaps) / repaired (gap-filled) / rejected
+
+A window is published as soon as both sensors delivered a sample at or beyond
+t_k + lookahead (the FIR half-length, 23 ms), or after `step_timeout_s` of node time if a
+sensor stays silent. Spins on the EventsExecutor (never the multi-threaded one).
+"""
+from __future__ import annotations
+
+import array
+import struct
+import time
+from collections import deque
+
+import numpy as np
+from rclpy.node import Node
+
+from cmlf_msgs.msg import InteractionAction, TactileObservation, TactileSensorState
+
+from ..core.step_grid import NUM_STEPS
+from ..core.tactile_channels import CHANNEL_NAMES, NUM_CHANNELS, SENSOR_SAMPLE_SIZE
+from ..core.tactile_restructure import INPUT_PERIOD_NS, LOOKAHEAD_NS, WINDOW_ROWS, TactileRestructurer
+from . import common as c
+
+_U32 = struct.Struct("<I")
+_I32U32 = struct.Struct("<iI")
+
+
+def _align(o: int, n: int) -> int:
+    return (o + n - 1) // n * n
+
+
+class TactileCdrDecoder:
+    """Decode serialized cmlf_msgs/TactileSensorState (XCDR1 little endian) without rclpy.
+
+    The layout only depends on the frame_id length and the pillar count, so the float
+    offsets are computed once per (len, count) and cached; decoding is one frombuffer +
+    fancy index. Returns (stamp_ns, sensor_id, sample (33,) float32 per pack_sensor_sample).
+    """
+
+    def __init__(self):
+        self._cache: dict[tuple[int, int], tuple[int, np.ndarray, int]] = {}
+
+    def _layout(self, slen: int, npil: int, seq_off: int) -> tuple[np.ndarray, int]:
+        # CDR offsets relative to the payload start (after the 4-byte encapsulation header)
+        o = seq_off + 4
+        fidx = np.empty((npil, 6), dtype=np.int64)
+        for i in range(npil):
+            o += 1  # id (uint8)
+            o = _align(o, 4)
+            fidx[i] = (o + 4 * np.arange(6)) // 4
+            o += 24 + 2  # 6 float32, in_contact, slip_state
+        o = _align(o, 4)
+        gidx = (o + 4 * np.arange(6)) // 4
+        end = o + 24 + 1
+        # sample (33,) per axis a: [gf_a, pillar fx/fy/fz (index 3 + a), gt_a]
+        idx = np.empty(SENSOR_SAMPLE_SIZE, dtype=np.int64)
+        for a in range(3):
+            idx[11 * a] = gidx[a]
+            idx[11 * a + 1: 11 * a + 10] = fidx[:9, 3 + a] if npil >= 9 else 0
+            idx[11 * a + 10] = gidx[3 + a]
+        return idx + 1, end  # +1: the 4-byte encapsulation header is one float slot
+
+    def decode(self, raw: bytes) -> tuple[int, int, np.ndarray]:
+        if len(raw) < 16 or raw[1] != 1:  # CDR_LE encapsulation id 0x0001
+            raise ValueError("not a little-endian CDR TactileSensorState")
+        sec, nsec = _I32U32.unpack_from(raw, 4)
+        slen = _U32.unpack_from(raw, 12)[0]
+        o = 12 + 4 + slen - 4  # payload-relative offset after the string
+        sensor_id = raw[4 + o]
+        seq_off = _align(o + 1, 4)
+        npil = _U32.unpack_from(raw, 4 + seq_off)[0]
+        key = (slen, npil)
+        lay = self._cache.get(key)
+        if lay is None:
+            if npil != 9:
+                raise ValueError(f"expected 9 pillars, got {npil}")
+            idx, end = self._layout(slen, npil, seq_off)
+            lay = (idx, end)
+            self._cache[key] = lay
+        idx, end = lay
+        if len(raw) < 4 + end:
+            raise ValueError(f"truncated TactileSensorState ({len(raw)} B < {4 + end} B)")
+        f = np.frombuffer(raw, dtype="<f4", count=len(raw) // 4)
+        return sec * 1_000_000_000 + nsec, int(sensor_id), f[idx]
+
+
+def decode_typed(msg: TactileSensorState) -> tuple[int, int, np.ndarray]:
+    """Typed-message fallback producing the same (stamp_ns, sensor_id, sample)."""
+    s = np.empty(SENSOR_SAMPLE_SIZE, dtype=np.float32)
+    pf = np.array([[p.fx, p.fy, p.fz] for p in msg.pillars], dtype=np.float32)
+    g = (msg.gfx, msg.gfy, msg.gfz)
+    t = (msg.gtx, msg.gty, msg.gtz)
+    for a in range(3):
+        s[11 * a] = g[a]
+        s[11 * a + 1: 11 * a + 10] = pf[:, a]
+        s[11 * a + 10] = t[a]
+    return c.stamp_to_ns(msg.header.stamp), int(msg.sensor_id), s
+
+
+class TactileRestructurerNode(Node):
+    def __init__(self):
+        super().__init__("tactile_restructurer_node")
+        P = c.Param
+        self.p = c.declare_parameters(self, {
+            "left_topic": P("/tactile/left/state", "left sensor (s0)", read_only=True),
+            "right_topic": P("/tactile/right/state", "right sensor (s1)", read_only=True),
+            "action_topic": P("/gripper/action", "gripper actions (step grid)", read_only=True),
+            "output_topic": P("/cmlf/tactile_obs", "tactile observations", read_only=True),
+            "raw_decode": P(True, "subscribe raw CDR and decode with the fast decoder", read_only=True),
+            "qos_depth": P(1000, "subscription queue depth", min=1, max=100000, read_only=True),
+            "step_timeout_s": P(0.5, "publish a window with what arrived this long after t_k + lookahead (s)",
+                                min=0.0, max=30.0),
+            "num_steps": P(NUM_STEPS, "steps per episode", min=1, max=100000),
+            "buffer_s": P(2.0, "per-sensor ring buffer length (s)", min=0.5, max=60.0, read_only=True),
+            "frame_id": P("tool", "frame_id of the published observations (gripper tool frame)"),
+        })
+        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows"))
+        self.warn = c.ThrottledWarner(self)
+        self.rs = TactileRestructurer(capacity=int(self.p.buffer_s * 600))
+        self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
+        self.pending: deque[tuple[int, int]] = deque()
+        self.decoder = TactileCdrDecoder()
+        self.last_stamp = [None, None]
+        self.latency_ms: deque[float] = deque(maxlen=2000)  # publish - arrival of the sample that completed it
+        self.arrival_wall: float | None = None
+        self.names = list(CHANNEL_NAMES)
+        self.pub = self.create_publisher(TactileObservation, self.p.output_topic, c.reliable_qos(100))
+        qos = c.sensor_qos(int(self.p.qos_depth))
+        raw = bool(self.p.raw_decode)
+        for sid, topic in ((0, self.p.left_topic), (1, self.p.right_topic)):
+            cb = (lambda m, s=sid: self.on_raw(s, m)) if raw else (lambda m, s=sid: self.on_typed(s, m))
+            self.create_subscription(TactileSensorState, topic, cb, qos, raw=raw)
+        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.sensor_qos(100))
+        self.create_timer(0.05, self.on_timer)
+
+    # ----------------------------------------------------------------- inputs
+    def on_raw(self, sid: int, raw: bytes) -> None:
+        try:
+            stamp, msg_sid, sample = self.decoder.decode(raw)
+        except Exception as e:  # noqa: BLE001
+            self.diag.inc("rejected")
+            self.warn.warn(f"decode{sid}", f"tactile sensor {sid}: undecodable message ({e})")
+            return
+        self._sample(sid, stamp, msg_sid, sample)
+
+    def on_typed(self, sid: int, msg: TactileSensorState) -> None:
+        if len(msg.pillars) != 9:
+            self.diag.inc("rejected")
+            self.warn.warn(f"pillars{sid}", f"tactile sensor {sid}: {len(msg.pillars)} pillars, expected 9")
+            return
+        stamp, msg_sid, sample = decode_typed(msg)
+        self._sample(sid, stamp, msg_sid, sample)
+
+    def _sample(self, sid: int, stamp: int, msg_sid: int, sample: np.ndarray) -> None:
+        self.diag.inc("received")
+        if msg_sid != sid:
+            self.warn.warn(f"sid{sid}", f"sensor_id {msg_sid} on the topic of sensor {sid}; using the topic")
+        if not np.isfinite(sample).all():
+            self.warn.warn(f"nan{sid}", f"tactile sensor {sid}: non-finite values at {stamp} ns (gap-filled)")
+        last = self.last_stamp[sid]
+        if last is not None:
+            gap = int(round((stamp - last) / INPUT_PERIOD_NS)) - 1
+            if gap > 0:
+                self.diag.inc("dropped", gap)
+        self.last_stamp[sid] = stamp if last is None else max(last, stamp)
+        self.rs.push(sid, stamp, sample)
+        self.arrival_wall = time.monotonic()
+        self._emit_ready()
+
+    def on_action(self, msg: InteractionAction) -> None:
+        stamp = c.stamp_to_ns(msg.header.stamp)
+        if msg.phase == InteractionAction.IDLE and self.tracker.active:
+            self._enqueue(self.tracker.due_steps(stamp))
+        ev = self.tracker.update(stamp, int(msg.phase))
+        if ev == "start":
+            self.get_logger().info(f"episode {self.tracker.episode}: t0 = {stamp} ns")
+        self._emit_ready()
+
+    def on_timer(self) -> None:
+        self._emit_ready(timer=True)
+
+    def _enqueue(self, steps) -> None:
+        now = time.monotonic()
+        for k, t_k in steps:
+            self.pending.append((k, t_k, now))
+
+    # ----------------------------------------------------------------- output
+    def _emit_ready(self, timer: bool = False) -> None:
+        newest = max((v for v in self.last_stamp if v is not None), default=None)
+        if newest is not None and self.tracker.active:
+            # steps whose end t_k has been reached by the sensor stamps
+            self._enqueue(self.tracker.due_steps(newest))
+        while self.pending:
+            k, t_k, since = self.pending[0]
+            w = self.rs.window(t_k)
+            if w is None:
+                to_s = float(self.p.step_timeout_s)
+                # one sensor silent while the other went on, or nothing arrived for a while (wall time)
+                late = (newest is not None and newest >= t_k + LOOKAHEAD_NS + int(to_s * 1e9)) or (
+                    timer and time.monotonic() - since >= to_s)
+                if not late:
+                    return
+                w = self.rs.window(t_k, force=True)
+                self.warn.warn("timeout", f"step {k}: tactile input incomplete after the step timeout; window "
+                                          f"published with {w.missing_samples} gap-filled samples")
+            self.pending.popleft()
+            self.publish(k, t_k, w)
+            if self.arrival_wall is not None:
+                self.latency_ms.append((time.monotonic() - self.arrival_wall) * 1e3)
+
+    def publish(self, k: int, t_k: int, w) -> None:
+        m = TactileObservation()
+        m.header.stamp = c.ns_to_stamp(t_k)
+        m.header.frame_id = self.p.frame_id
+        m.window_start = c.ns_to_stamp(w.window_start_ns)
+        m.rows = WINDOW_ROWS
+        m.cols = NUM_CHANNELS
+        m.channel_names = self.names
+        m.data = array.array("f", np.ascontiguousarray(w.data, dtype=np.float32).tobytes())
+        m.missing_samples = int(w.missing_samples)
+        self.pub.publish(m)
+        self.diag.inc("windows")
+        self.diag.inc("repaired", int(w.missing_samples))
+        self.diag.set_value("last_step", k)
+        if self.latency_ms:
+            self.diag.set_value("window_latency_p99_ms", float(np.percentile(self.latency_ms, 99)))
+
+
+def main(args=None):
+    return c.run_node(TactileRestructurerNode, args, executor="events")
+
+
+if __name__ == "__main__":
+    main()
