@@ -87,10 +87,15 @@ class PropertyAlignment:
 
     @classmethod
     def fit(cls, features: np.ndarray, props_norm: np.ndarray, ranges, separate: bool,
-            names=PROPERTY_NAMES_DEFAULT, units=("",) * 6, reg: float | None = None) -> "PropertyAlignment":
-        """features (n, D) latent means; props_norm (n, 6) in [0, 1]."""
+            names=PROPERTY_NAMES_DEFAULT, units=("",) * 6, reg: float | None = None,
+            max_points: int = 1200, seed: int = 0) -> "PropertyAlignment":
+        """features (n, D) latent means; props_norm (n, 6) in [0, 1]. At most `max_points`
+        (random, seeded) support points are kept, which bounds the per-step UT cost."""
         features = np.asarray(features, np.float64)
         props_norm = np.asarray(props_norm, np.float64)
+        if len(features) > max_points and len(props_norm) == len(features):
+            sel = np.sort(np.random.default_rng(seed).choice(len(features), max_points, replace=False))
+            features, props_norm = features[sel], props_norm[sel]
         if features.ndim != 2 or props_norm.shape != (features.shape[0], 6):
             raise AlignmentError(f"alignment fit: features {features.shape} / properties {props_norm.shape} mismatch")
         if not (np.isfinite(features).all() and np.isfinite(props_norm).all()):
