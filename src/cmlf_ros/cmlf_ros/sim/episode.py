@@ -536,6 +536,11 @@ def _tactile_streams(stamps, delta, N, F, tau, slip, contacts, share_left, mu_s,
         gty = -(force[:, :, 2] * x).sum(1)
         gtz = (x * force[:, :, 1] - y * force[:, :, 0]).sum(1)
         gtorque = np.stack([gtx, gty, gtz], axis=1) * gain + rng.normal(0.0, 4e-5, (T, 3))
+        # sensor resolution: 1 mN, 1 um, 1e-5 N m (also keeps the recorded bags compact)
+        meas = np.round(meas / 1e-3) * 1e-3
+        disp = np.round(disp / 1e-6) * 1e-6
+        gforce = np.round(gforce / 1e-3) * 1e-3
+        gtorque = np.round(gtorque / 1e-5) * 1e-5
         out.append(TactileStream(sensor_id=sid, frame_id=name, stamps_ns=stamps.astype(np.int64),
                                  pillar_disp=disp.astype(np.float32), pillar_force=meas.astype(np.float32),
                                  in_contact=inc, slip_state=state, global_force=gforce.astype(np.float32),
@@ -573,13 +578,17 @@ class _FrameMaker:
             rng = np.random.default_rng([self.entropy, n + 1_000_000])
             fg = out["fg"]
             dz = out["depth"]
+            # stereo depth error: spatially correlated (matching windows), grows with z^2
+            hh, ww = fg.shape
+            lo = rng.normal(0.0, 1.0, (hh // 4 + 2, ww // 4 + 2)).astype(np.float32)
+            field = cv2.resize(lo, (ww, hh), interpolation=cv2.INTER_LINEAR)
             z = dz[fg]
-            dz[fg] = z + rng.normal(0.0, 1.0, z.size).astype(np.float32) * (0.0012 * (z / 0.7) ** 2 + 0.0003)
+            dz[fg] = z + field[fg] * (0.0016 * (z / 0.7) ** 2 + 0.0003)
             # stereo holes at depth discontinuities
             fg8 = fg.astype(np.uint8)
             k3 = np.ones((3, 3), np.uint8)
             edge = cv2.dilate(fg8, k3) != cv2.erode(fg8, k3)
-            holes = edge & (rng.random(fg.shape) < 0.35)
+            holes = edge & (field > 0.4)
             dz[holes] = np.nan
             depth[v0:v1, u0:u1] = dz
             mask[v0:v1, u0:u1] = out["obj"]

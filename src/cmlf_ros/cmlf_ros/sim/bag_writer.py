@@ -1,0 +1,329 @@
+"""Write a simulated Episode as a rosbag2 directory (MCAP storage, zstd chunks, metadata v9).
+
+Topics (DESIGN.md section 3), bag time = header stamp, messages written in time order:
+
+  /camera/color/image_raw/compressed  sensor_msgs/CompressedImage  30 Hz  "rgb8; jpeg compressed bgr8", quality 80
+  /camera/depth/image_raw             sensor_msgs/Image 16UC1 (mm, 0 = no return)  30 Hz
+  /camera/color/camera_info           sensor_msgs/CameraInfo       latched (transient local)
+  /camera/pose                        geometry_msgs/PoseStamped    latched, frame world (world <- optical frame)
+  /camera/points                      sensor_msgs/PointCloud2      3 exploration views before t0, xyz float32, frame world
+  /gripper/pose                       geometry_msgs/PoseStamped    100 Hz, frame world (world <- tool0)
+  /gripper/action                     cmlf_msgs/InteractionAction  30 Hz, frame tool0
+  /tactile/left/state, /tactile/right/state  cmlf_msgs/TactileSensorState  600 Hz, frames tactile_left/right
+  /mocap/object_pose                  geometry_msgs/PoseStamped    120 Hz, frame world (world <- object)
+  /ground_truth/object_properties     cmlf_msgs/ObjectProperties   latched, std 0
+
+The bag is written into a hidden temporary sibling directory and renamed into place
+when complete, so an interrupted run never leaves a bag that looks complete.
+"""
+from __future__ import annotations
+
+import heapq
+import shutil
+import uuid
+from io import BytesIO
+from pathlib import Path
+
+try:
+    from compression import zstd
+    from compression.zstd import CompressionParameter as CP
+except ImportError:  # Python < 3.14 (rosbags depends on backports.zstd there)
+    from backports import zstd
+    from backports.zstd import CompressionParameter as CP
+
+import cv2
+import numpy as np
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+from rosbags.rosbag2.storage_mcap import McapWriter, write_record, write_uint16, write_uint32, write_uint64
+
+from ..bagio.typestore import typestore
+from .catalog import PROPERTY_NAMES, PROPERTY_UNITS
+from .episode import Episode
+
+JPEG_QUALITY = 80
+COLOR_TOPIC = "/camera/color/image_raw/compressed"
+TOPICS = {
+    COLOR_TOPIC: "sensor_msgs/msg/CompressedImage",
+    "/camera/depth/image_raw": "sensor_msgs/msg/Image",
+    "/camera/color/camera_info": "sensor_msgs/msg/CameraInfo",
+    "/camera/pose": "geometry_msgs/msg/PoseStamped",
+    "/camera/points": "sensor_msgs/msg/PointCloud2",
+    "/gripper/pose": "geometry_msgs/msg/PoseStamped",
+    "/gripper/action": "cmlf_msgs/msg/InteractionAction",
+    "/tactile/left/state": "cmlf_msgs/msg/TactileSensorState",
+    "/tactile/right/state": "cmlf_msgs/msg/TactileSensorState",
+    "/mocap/object_pose": "geometry_msgs/msg/PoseStamped",
+    "/ground_truth/object_properties": "cmlf_msgs/msg/ObjectProperties",
+}
+LATCHED = {"/camera/color/camera_info", "/camera/pose", "/ground_truth/object_properties"}
+RELIABLE = LATCHED | {"/camera/points", "/gripper/action"}
+
+
+CHUNK_BYTES = 8 << 20   # MCAP chunk size (uncompressed); rosbags' default is 1 MiB
+
+
+class _LargeChunkMcapWriter(McapWriter):
+    """rosbags' MCAP storage writer with larger chunks.
+
+    Chunks are zstd level 3 with long-distance matching (window 16 MiB), so the static
+    background of consecutive 16UC1 depth frames is found again. The file is a
+    standard MCAP (chunk size is a writer choice; every reader handles it).
+    """
+
+    def __init__(self, path, compression) -> None:
+        super().__init__(path, compression)
+        if compression == CompressionMode.STORAGE:
+            opts = {CP.compression_level: 3, CP.enable_long_distance_matching: 1, CP.window_log: 24}
+            self.compressor = lambda x: zstd.compress(x, options=opts)
+
+    def write(self, connection, timestamp: int, data) -> None:
+        self.message_start_time = min(timestamp, self.message_start_time)
+        self.message_end_time = max(timestamp, self.message_end_time)
+        self.channel_stats[connection.id] += 1
+        self.chunk.message_start_time = min(timestamp, self.chunk.message_start_time)
+        self.chunk.message_end_time = max(timestamp, self.chunk.message_end_time)
+        self.chunk.msgs[connection.id].append((timestamp, self.chunk.bio.tell()))
+        rec = BytesIO()
+        write_uint16(rec, connection.id)
+        write_uint32(rec, 0)
+        write_uint64(rec, timestamp)
+        write_uint64(rec, timestamp)
+        rec.write(data)
+        write_record(self.chunk.bio, 0x05, rec)
+        if self.chunk.bio.tell() > CHUNK_BYTES:
+            self.close_chunk()
+
+
+class _Writer(Writer):
+    STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _LargeChunkMcapWriter}
+
+
+def _qos(topic: str) -> Qos:
+    zero = QosTime(0, 0)
+    return Qos(history=QosHistory.KEEP_LAST, depth=1 if topic in LATCHED else 100,
+               reliability=QosReliability.RELIABLE if topic in RELIABLE else QosReliability.BEST_EFFORT,
+               durability=QosDurability.TRANSIENT_LOCAL if topic in LATCHED else QosDurability.VOLATILE,
+               deadline=zero, lifespan=zero, liveliness=QosLiveliness.AUTOMATIC,
+               liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)
+
+
+class _Msgs:
+    def __init__(self):
+        self.ts = typestore()
+        T = self.ts.types
+        self.Header, self.Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
+        self.T = T
+
+    def header(self, stamp_ns: int, frame: str):
+        s = int(stamp_ns)
+        return self.Header(stamp=self.Time(sec=s // 1_000_000_000, nanosec=s % 1_000_000_000), frame_id=frame)
+
+    def ser(self, msg, typename: str) -> bytes:
+        return bytes(self.ts.serialize_cdr(msg, typename))
+
+    def pose_msg(self, pose7):
+        T = self.T
+        p = [float(v) for v in pose7]
+        return T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
+                                           orientation=T["geometry_msgs/msg/Quaternion"](x=p[3], y=p[4], z=p[5], w=p[6]))
+
+    def pose_stamped(self, stamp, frame, pose7) -> bytes:
+        return self.ser(self.T["geometry_msgs/msg/PoseStamped"](header=self.header(stamp, frame), pose=self.pose_msg(pose7)),
+                        "geometry_msgs/msg/PoseStamped")
+
+
+# ---------------------------------------------------------------------------- tactile CDR (fast path)
+def _tactile_cdr(stream, frame_id: str) -> list[bytes]:
+    """CDR little-endian bytes of every cmlf_msgs/TactileSensorState sample, built with numpy.
+
+    Layout (offsets from the start of the CDR payload after the 4-byte encapsulation header):
+    Header{Time{int32 sec, uint32 nanosec}, string frame_id}, uint8 sensor_id, PillarState[9]
+    {uint8 id, float32 dx dy dz fx fy fz, bool in_contact, int8 slip_state}, float32 gfx..gtz, bool.
+    Verified against rosbags' serializer in test_sim_bag.py.
+    """
+    T = stream.stamps_ns.size
+    fid = frame_id.encode() + b"\x00"
+    # fixed prefix: encapsulation + Time (8) + string length (4) + chars
+    off = 0
+    layout = []
+
+    def align(n):
+        nonlocal off
+        pad = (-off) % n
+        layout.append(("pad", pad))
+        off += pad
+
+    def field(name, size, al):
+        nonlocal off
+        align(al)
+        layout.append((name, size))
+        off += size
+
+    field("sec", 4, 4)
+    field("nsec", 4, 4)
+    field("strlen", 4, 4)
+    layout.append(("str", len(fid)))
+    off += len(fid)
+    field("sensor_id", 1, 1)
+    field("seqlen", 4, 4)
+    for p in range(9):
+        field(f"id{p}", 1, 1)
+        for k in range(6):
+            field(f"p{p}_{k}", 4, 4)
+        field(f"c{p}", 1, 1)
+        field(f"s{p}", 1, 1)
+    for k in range(6):
+        field(f"g{k}", 4, 4)
+    field("isc", 1, 1)
+    size = off
+    arr = np.zeros((T, size), dtype=np.uint8)
+    pos = {}
+    o = 0
+    for name, sz in layout:
+        if name != "pad":
+            pos[name] = o
+        o += sz
+
+    def put(name, values, dtype):
+        v = np.ascontiguousarray(np.asarray(values).astype(dtype)).view(np.uint8).reshape(T, -1)
+        arr[:, pos[name]:pos[name] + v.shape[1]] = v
+
+    st = stream.stamps_ns.astype(np.int64)
+    put("sec", st // 1_000_000_000, "<i4")
+    put("nsec", st % 1_000_000_000, "<u4")
+    put("strlen", np.full(T, len(fid)), "<u4")
+    arr[:, pos["str"]:pos["str"] + len(fid)] = np.frombuffer(fid, dtype=np.uint8)
+    put("sensor_id", np.full(T, stream.sensor_id), "u1")
+    put("seqlen", np.full(T, 9), "<u4")
+    vals = np.concatenate([stream.pillar_disp, stream.pillar_force], axis=2).astype("<f4")  # (T, 9, 6)
+    for p in range(9):
+        put(f"id{p}", np.full(T, p), "u1")
+        # the 6 floats of one pillar are contiguous (4-aligned after the uint8 id + 3 pad)
+        v = np.ascontiguousarray(vals[:, p, :]).view(np.uint8).reshape(T, 24)
+        arr[:, pos[f"p{p}_0"]:pos[f"p{p}_0"] + 24] = v
+        put(f"c{p}", stream.in_contact[:, p], "u1")
+        put(f"s{p}", stream.slip_state[:, p], "i1")
+    g = np.concatenate([stream.global_force, stream.global_torque], axis=1).astype("<f4")
+    arr[:, pos["g0"]:pos["g0"] + 24] = np.ascontiguousarray(g).view(np.uint8).reshape(T, 24)
+    put("isc", stream.is_contact, "u1")
+    head = b"\x00\x01\x00\x00"
+    return [head + row.tobytes() for row in arr]
+
+
+# ---------------------------------------------------------------------------- message streams
+def _streams(ep: Episode, M: _Msgs):
+    """Yield one time-ordered iterator of (stamp, order, topic, bytes) per topic."""
+    T = M.T
+    t_start = int(min(ep.tactile[0].stamps_ns[0], ep.frame_stamps_ns[0], ep.gripper_stamps_ns[0],
+                      min(s for s, _ in ep.clouds) if ep.clouds else 2 ** 62))
+    cam = ep.camera
+    K = cam.K
+    P = np.zeros((3, 4))
+    P[:, :3] = K
+    info = T["sensor_msgs/msg/CameraInfo"](
+        header=M.header(t_start, cam.frame_id), height=cam.height, width=cam.width, distortion_model="plumb_bob",
+        d=np.zeros(5), k=K.astype(np.float64).ravel(), r=np.eye(3).ravel(), p=P.ravel(),
+        binning_x=0, binning_y=0,
+        roi=T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))
+    from ..core.geometry import matrix_to_pose
+    latched = [
+        ("/camera/color/camera_info", M.ser(info, TOPICS["/camera/color/camera_info"])),
+        ("/camera/pose", M.pose_stamped(t_start, "world", matrix_to_pose(cam.T_world_cam))),
+    ]
+    PE = T["cmlf_msgs/msg/PropertyEstimate"]
+    props = ep.obj.properties()
+    cov = np.zeros(36)
+    gt = T["cmlf_msgs/msg/ObjectProperties"](
+        header=M.header(t_start, "world"), step=0, model_id="ground_truth/" + ep.obj.object_id,
+        properties=[PE(name=n, unit=u, mean=float(props[n]), std=0.0) for n, u in zip(PROPERTY_NAMES, PROPERTY_UNITS)],
+        pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=M.pose_msg(ep.object_pose[0]), covariance=cov),
+        visual_latent_mean=np.zeros(0, np.float32), visual_latent_var=np.zeros(0, np.float32),
+        tactile_latent_mean=np.zeros(0, np.float32), tactile_latent_var=np.zeros(0, np.float32),
+        visual_observed=False, tactile_observed=False, v2t_prior_weight=0.0, t2v_prior_weight=0.0)
+    latched.append(("/ground_truth/object_properties", M.ser(gt, TOPICS["/ground_truth/object_properties"])))
+    yield iter([(t_start, k, topic, data) for k, (topic, data) in enumerate(latched)])
+
+    def clouds():
+        PF = T["sensor_msgs/msg/PointField"]
+        fields = [PF(name=n, offset=4 * i, datatype=7, count=1) for i, n in enumerate("xyz")]
+        for st, pts in ep.clouds:
+            pts = np.ascontiguousarray(pts, dtype="<f4")
+            msg = T["sensor_msgs/msg/PointCloud2"](
+                header=M.header(st, "world"), height=1, width=pts.shape[0], fields=fields, is_bigendian=False,
+                point_step=12, row_step=12 * pts.shape[0], data=pts.view(np.uint8).ravel(), is_dense=True)
+            yield (int(st), 10, "/camera/points", M.ser(msg, TOPICS["/camera/points"]))
+    yield clouds()
+
+    def color():
+        for st, img in zip(ep.frame_stamps_ns, ep.color):
+            ok, enc = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+            msg = T["sensor_msgs/msg/CompressedImage"](header=M.header(st, cam.frame_id), format="rgb8; jpeg compressed bgr8",
+                                                       data=np.frombuffer(enc.tobytes(), dtype=np.uint8))
+            yield (int(st), 20, COLOR_TOPIC, M.ser(msg, TOPICS[COLOR_TOPIC]))
+    yield color()
+
+    def depth():
+        for st, dep in zip(ep.frame_stamps_ns, ep.depth):
+            mm = np.where(np.isfinite(dep), np.rint(dep * 1000.0), 0.0)
+            mm = np.clip(mm, 0, 65535).astype("<u2")
+            msg = T["sensor_msgs/msg/Image"](header=M.header(st, cam.frame_id), height=cam.height, width=cam.width,
+                                             encoding="16UC1", is_bigendian=0, step=cam.width * 2,
+                                             data=mm.view(np.uint8).ravel())
+            yield (int(st), 21, "/camera/depth/image_raw", M.ser(msg, "sensor_msgs/msg/Image"))
+    yield depth()
+
+    yield ((int(st), 30, "/gripper/pose", M.pose_stamped(st, "world", p)) for st, p in zip(ep.gripper_stamps_ns, ep.gripper_pose))
+
+    IA = T["cmlf_msgs/msg/InteractionAction"]
+
+    def actions():
+        for st, a, ph in zip(ep.action_stamps_ns, ep.action, ep.phase):
+            msg = IA(header=M.header(st, "tool0"), gripper_width=float(a[0]), lift_velocity=float(a[1]),
+                     rotation_velocity=float(a[2]), phase=int(ph))
+            yield (int(st), 31, "/gripper/action", M.ser(msg, TOPICS["/gripper/action"]))
+    yield actions()
+
+    def tactile(k, stream, topic):
+        for st, d in zip(stream.stamps_ns, _tactile_cdr(stream, stream.frame_id)):
+            yield (int(st), 40 + k, topic, d)
+
+    for k, (stream, topic) in enumerate(zip(ep.tactile, ("/tactile/left/state", "/tactile/right/state"))):
+        yield tactile(k, stream, topic)
+
+    yield ((int(st), 50, "/mocap/object_pose", M.pose_stamped(st, "world", p)) for st, p in zip(ep.mocap_stamps_ns, ep.object_pose))
+
+
+def write_episode_bag(episode: Episode, path, *, overwrite: bool = False) -> Path:
+    """Write `episode` as a rosbag2 directory at `path` (MCAP, zstd storage compression, version 9)."""
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} exists; pass overwrite=True (CLI: --overwrite) to replace it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.parent / f".{path.name}.partial-{uuid.uuid4().hex[:8]}"
+    M = _Msgs()
+    try:
+        writer = _Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        with writer:
+            conns = {}
+            for topic, msgtype in TOPICS.items():
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=M.ts, offered_qos_profiles=[_qos(topic)])
+            for st, _, topic, data in heapq.merge(*_streams(episode, M), key=lambda x: (x[0], x[1])):
+                writer.write(conns[topic], st, data)
+        # rosbags names the storage file after the directory: rename it to the final name
+        (tmp / f"{tmp.name}.mcap").rename(tmp / f"{path.name}.mcap")
+        meta = tmp / "metadata.yaml"
+        meta.write_text(meta.read_text().replace(f"{tmp.name}.mcap", f"{path.name}.mcap"))
+        if path.exists():
+            shutil.rmtree(path)
+        tmp.rename(path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
+def bag_size_bytes(path) -> int:
+    return sum(f.stat().st_size for f in Path(path).rglob("*") if f.is_file())
+
