@@ -33,7 +33,9 @@ from std_srvs.srv import Trigger
 from ..core.mask_projection import RigidAttachment
 from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
+from ..core.stamped_buffer import StampedBuffer
 from ..core.step_sync import StepSynchronizer
+from ..core.tactile_restructure import WINDOW_INPUT_SAMPLES
 from . import common as c
 
 # Position/orientation std of the pose estimate before grasp comes from the fit
@@ -68,7 +70,7 @@ class FilterNode(Node):
         self.sq: Superquadric | None = None
         self.T_world_obj0: np.ndarray | None = None
         self.attachment: RigidAttachment | None = None
-        self.T_world_tool: np.ndarray | None = None
+        self.tool_poses = StampedBuffer(maxlen=4096)   # (stamp, T_world_tool), ~40 s at 100 Hz
         self.grasp_stamp_ns: int | None = None
 
         self.pub = self.create_publisher(ObjectProperties, "/object_properties", c.reliable_qos(100))
@@ -91,14 +93,14 @@ class FilterNode(Node):
         if event == "start":
             self._finish_episode()
             self.reset_belief()
+            self.attachment = None
+            self.grasp_stamp_ns = None
             self.sync.start_episode(stamp)
             self.diag.inc("episodes")
         # An IDLE "end" does not flush: at max-rate replay the last observations can still
         # be in flight behind it; they complete normally (or time out).
-        if msg.phase == InteractionAction.GRASP and self.grasp_stamp_ns is None:
+        if msg.phase == InteractionAction.GRASP and self.grasp_stamp_ns is None and self.tracker.active:
             self.grasp_stamp_ns = stamp
-            if self.T_world_obj0 is not None and self.T_world_tool is not None:
-                self.attachment = RigidAttachment(self.T_world_obj0, self.T_world_tool)
         self.sync.add_action(stamp, [msg.gripper_width, msg.lift_velocity, msg.rotation_velocity])
 
     def on_visual(self, msg: VisualObservation) -> None:
@@ -129,6 +131,8 @@ class FilterNode(Node):
             obs = np.asarray(msg.data, dtype=np.float32).reshape(int(msg.rows), int(msg.cols))
         if msg.missing_samples:
             self.diag.inc("repaired", int(msg.missing_samples))
+        if msg.missing_samples >= 2 * WINDOW_INPUT_SAMPLES:
+            obs = None  # no sample of either sensor in the window: nothing was observed
         if not self.sync.add_tactile(c.stamp_to_ns(msg.header.stamp), obs if obs is not None else _MISSING,
                                      time.monotonic()):
             self.diag.inc("dropped")
@@ -138,9 +142,7 @@ class FilterNode(Node):
         self.T_world_obj0 = c.pose_msg_to_matrix(msg.pose)
 
     def on_gripper_pose(self, msg: PoseStamped) -> None:
-        self.T_world_tool = c.pose_stamped_to_matrix(msg)
-        if self.grasp_stamp_ns is not None and self.attachment is None and self.T_world_obj0 is not None:
-            self.attachment = RigidAttachment(self.T_world_obj0, self.T_world_tool)
+        self.tool_poses.add(c.stamp_to_ns(msg.header.stamp), c.pose_stamped_to_matrix(msg))
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.reset_belief()
@@ -151,9 +153,8 @@ class FilterNode(Node):
         return response
 
     def reset_belief(self) -> None:
+        """Back to the model's prior (the object pose estimate is kept)."""
         self.filter.reset()
-        self.attachment = None
-        self.grasp_stamp_ns = None
 
     # ------------------------------------------------------------------ stepping
     def tick(self) -> None:
@@ -219,10 +220,17 @@ class FilterNode(Node):
             return pwc
         T = self.T_world_obj0
         sigma = max(float(self.sq.fit_rmse), 1e-4)
-        if self.attachment is not None and self.T_world_tool is not None:
-            T = self.attachment.object_pose(self.T_world_tool)
-            held_s = max(0.0, (t_k_ns - (self.grasp_stamp_ns or t_k_ns)) * 1e-9)
-            sigma += ATTACHED_POSE_DRIFT_M_PER_S * held_s
+        if self.grasp_stamp_ns is not None and t_k_ns >= self.grasp_stamp_ns:
+            # same rule as the mask projector and the dataset builder: the attachment is
+            # captured with the latest tool pose at or before grasp onset
+            if self.attachment is None:
+                onset = self.tool_poses.at_or_before(self.grasp_stamp_ns)
+                if onset is not None:
+                    self.attachment = RigidAttachment.capture(onset[1], self.T_world_obj0)
+            now = self.tool_poses.at_or_before(t_k_ns)
+            if self.attachment is not None and now is not None:
+                T = self.attachment.object_pose(now[1])
+                sigma += ATTACHED_POSE_DRIFT_M_PER_S * (t_k_ns - self.grasp_stamp_ns) * 1e-9
         pwc.pose = c.matrix_to_pose_msg(T)
         ang = sigma / max(float(min(self.sq.a1, self.sq.a2, self.sq.a3)), 1e-3)
         np.fill_diagonal(cov, [sigma**2] * 3 + [ang**2] * 3)
