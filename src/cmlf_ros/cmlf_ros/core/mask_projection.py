@@ -101,3 +101,104 @@ class RigidAttachment:
 
     def object_pose(self, T_world_tool_now: np.ndarray) -> np.ndarray:
         return np.asarray(T_world_tool_now, float) @ self.T_tool_obj
+
+
+def render_depth(fit: SuperquadricFit, T_world_obj: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray,
+                 width: int, height: int, num_surface_points: int = 12000) -> np.ndarray:
+    """(H, W) float32 z-buffer of the superquadric (camera z of its nearest surface, inf where
+    it does not project): dense surface splats, holes closed by a 3 × 3 min filter."""
+    K = np.asarray(K, dtype=np.float64).reshape(3, 3)
+    P = transform_points(np.asarray(T_world_obj, float), _surface_cache(fit, num_surface_points))
+    uv, z = project_points(P, K, T_world_cam)
+    u = np.round(uv[:, 0]).astype(np.int64, copy=False) if np.isfinite(uv).all() else np.round(
+        np.nan_to_num(uv[:, 0], nan=-1)).astype(np.int64)
+    v = np.round(np.nan_to_num(uv[:, 1], nan=-1)).astype(np.int64)
+    ok = (z > 1e-3) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    zb = np.full((int(height), int(width)), np.inf, dtype=np.float32)
+    np.minimum.at(zb, (v[ok], u[ok]), z[ok].astype(np.float32))
+    zb = cv2.erode(zb, np.ones((3, 3), np.uint8))  # min filter closes splat holes
+    return zb
+
+
+def refine_mask_with_rendered_depth(mask: np.ndarray, depth_m: np.ndarray, fit: SuperquadricFit,
+                                    T_world_obj: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray,
+                                    margin_front: float = 0.005, margin_back: float | None = 0.015) -> np.ndarray:
+    """Depth-consistency refinement of a projected mask.
+
+    Drops mask pixels whose measured depth is more than `margin_front` in front of the
+    rendered superquadric surface at that pixel (occluders: fingers, palm) or, unless
+    margin_back is None, more than `margin_back` behind it (background seen past the
+    silhouette: dilation, fit error). NaN depth and pixels without a rendered surface are kept.
+    """
+    H, W = mask.shape
+    zb = render_depth(fit, T_world_obj, K, T_world_cam, W, H)
+    d = np.asarray(depth_m)
+    fin = np.isfinite(d) & np.isfinite(zb)
+    bad = fin & (d < zb - margin_front)
+    if margin_back is not None:
+        bad |= fin & (d > zb + margin_back)
+    return mask & ~bad
+
+
+class ObjectPoseTracker:
+    """World <- object pose through an interaction (DESIGN.md §6: rigid attachment, no slip).
+
+    Before grasp onset: the fitted initial pose. `grasp(T_world_tool)` at grasp onset
+    captures the offset object <- tool; `release(T_world_tool)` (fingers opening in PLACE)
+    freezes the object where the gripper left it. `pose(T_world_tool_now)`.
+    `update_action(phase, width)` detects the release from the commanded finger width:
+    PLACE and width > min width since grasp + `open_margin_m`; returns "release" then.
+    """
+
+    GRASP, PLACE = 2, 5
+
+    def __init__(self, T_world_obj0: np.ndarray, open_margin_m: float = 0.003):
+        self.T0 = np.asarray(T_world_obj0, float)
+        self.attachment: RigidAttachment | None = None
+        self.T_frozen: np.ndarray | None = None
+        self.min_width = np.inf
+        self.open_margin = float(open_margin_m)
+        self.grasped = False
+        self.released = False
+
+    def grasp(self, T_world_tool: np.ndarray) -> None:
+        self.attachment = RigidAttachment.capture(T_world_tool, self.T0)
+        self.grasped = True
+
+    def release(self, T_world_tool: np.ndarray) -> None:
+        if self.attachment is not None:
+            self.T_frozen = self.attachment.object_pose(T_world_tool)
+        self.released = True
+
+    def update_action(self, phase: int, width: float) -> str | None:
+        if phase >= self.GRASP and not self.grasped:
+            return "grasp"
+        if self.grasped and not self.released:
+            self.min_width = min(self.min_width, float(width))
+            if phase == self.PLACE and float(width) > self.min_width + self.open_margin:
+                return "release"
+        return None
+
+    def pose(self, T_world_tool_now: np.ndarray | None) -> np.ndarray:
+        if self.released and self.T_frozen is not None:
+            return self.T_frozen
+        if self.attachment is not None and T_world_tool_now is not None:
+            return self.attachment.object_pose(T_world_tool_now)
+        return self.T0
+
+
+DEFAULT_DILATE_PX = 1
+
+
+def object_mask(fit: SuperquadricFit, T_world_obj: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray,
+                width: int, height: int, depth_m: np.ndarray | None = None, *,
+                dilate_px: int = DEFAULT_DILATE_PX, refine: bool = True,
+                margin_front: float = 0.005, margin_back: float | None = 0.015) -> np.ndarray:
+    """The mask the mask projector publishes (one entry point for node and dataset builder):
+    projected superquadric silhouette dilated by `dilate_px`, then (with a depth image and
+    refine=True) depth-consistency refinement against the rendered superquadric surface."""
+    m = project_mask(fit, T_world_obj, K, T_world_cam, width, height, dilate_px=dilate_px)
+    if refine and depth_m is not None:
+        m = refine_mask_with_rendered_depth(m, depth_m, fit, T_world_obj, K, T_world_cam,
+                                            margin_front=margin_front, margin_back=margin_back)
+    return m

@@ -157,32 +157,44 @@ def _yaw_matrix(cx, cy, cz, th) -> np.ndarray:
     return T
 
 
+def sq_implicit(x, y, z, a1, a2, a3, e1, e2):
+    """Inside-outside function F (1 on the surface, < 1 inside) of the superquadric."""
+    xy = (np.abs(x) / a1) ** (2.0 / e2) + (np.abs(y) / a2) ** (2.0 / e2)
+    return xy ** (e2 / e1) + (np.abs(z) / a3) ** (2.0 / e1)
+
+
 def superquadric_surface_points(fit: SuperquadricFit, n: int = 2000, *, include_bottom: bool = True) -> np.ndarray:
-    """(n, 3) points on the fitted superquadric surface, in the object frame.
+    """(about n, 3) points on the fitted superquadric surface, in the object frame.
 
-    Uses the parametric form with signed powers on a (u, v) grid; u (latitude) is sampled
-    more densely near the poles' flat caps so prisms' caps are covered.
+    A regular grid on the faces of the bounding box (spacing chosen for n points) is
+    projected radially onto the surface (p · F(p)^(-ε1/2)): nearly uniform for box-like
+    and round superquadrics alike (the (η, ω) parametrisation crowds the edges when ε is
+    small).
     """
-    a1, a2, a3 = (float(v) for v in fit.scale)
+    a = np.asarray(fit.scale, dtype=np.float64)
     e1, e2 = (float(v) for v in fit.epsilon)
-    nu = max(4, int(np.sqrt(n / 2)))
-    nv = max(8, int(np.ceil(n / nu)))
-    u = np.linspace(-np.pi / 2, np.pi / 2, nu)
-    if not include_bottom:
-        u = u[u >= -np.pi / 4]
-    v = np.linspace(-np.pi, np.pi, nv, endpoint=False)
-    U, V = np.meshgrid(u, v, indexing="ij")
-
-    def sp(w, e):
-        return np.sign(w) * np.abs(w) ** e
-
-    cu, su = sp(np.cos(U), e1), sp(np.sin(U), e1)
-    cv, sv = sp(np.cos(V), e2), sp(np.sin(V), e2)
-    P = np.stack([a1 * cu * cv, a2 * cu * sv, a3 * su], axis=-1).reshape(-1, 3)
-    if P.shape[0] >= n:
-        idx = np.linspace(0, P.shape[0] - 1, n).astype(np.int64)
-        P = P[idx]
-    return P
+    a1, a2, a3 = a
+    area = 8.0 * (a1 * a2 + a2 * a3 + a1 * a3)
+    sp = np.sqrt(area / max(int(n), 8))
+    out = []
+    for ax in range(3):
+        o1, o2 = [i for i in range(3) if i != ax]
+        m1 = max(2, int(np.ceil(2 * a[o1] / sp)))
+        m2 = max(2, int(np.ceil(2 * a[o2] / sp)))
+        g1 = (np.arange(m1) + 0.5) / m1 * 2 * a[o1] - a[o1]
+        g2 = (np.arange(m2) + 0.5) / m2 * 2 * a[o2] - a[o2]
+        G1, G2 = np.meshgrid(g1, g2, indexing="ij")
+        for sgn in (-1.0, 1.0):
+            if ax == 2 and sgn < 0 and not include_bottom:
+                continue
+            P = np.empty((G1.size, 3))
+            P[:, ax] = sgn * a[ax]
+            P[:, o1] = G1.ravel()
+            P[:, o2] = G2.ravel()
+            out.append(P)
+    P = np.concatenate(out)
+    F = sq_implicit(P[:, 0], P[:, 1], P[:, 2], a1, a2, a3, e1, e2)
+    return P * (F ** (-e1 / 2.0))[:, None]
 
 
 def superquadric_mesh(fit: SuperquadricFit, nu: int = 16, nv: int = 32) -> np.ndarray:
