@@ -14,7 +14,6 @@ pipeline:
     # Start playing once these topics have a subscriber (at most --wait-timeout s):
     wait_for_subscribers:
       - /camera/points
-      - /camera/color/image_raw
       - /tactile/left/state
       - /tactile/right/state
       - /gripper/action
