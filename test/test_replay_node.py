@@ -200,3 +200,26 @@ def test_corrupt_and_truncated_bags_never_hang(tmp_path):
         res = run_module(MOD, str(tmp_path / name), "--max-rate", timeout=60)
         assert res.returncode == 4, (name, res.stderr)
         assert "bag unreadable" in res.stderr
+
+
+def test_loop_repeats_until_sigint(tmp_path, bag):
+    path, written = bag
+    out = tmp_path / "loop.json"
+    probe = popen_probe(out, {"/chatter": TYPES["/chatter"]}, seconds=20.0, until=25)
+    try:
+        wait_ready(probe)
+        rp = popen_module(MOD, str(path), "--loop", "--rate", "4", "-q", "--topics", "/chatter",
+                          "--wait-for-subscribers", "/chatter", "--stats-json", str(tmp_path / "s.json"))
+        probe.wait(timeout=30)  # 25 messages = 2.5 passes of the 10-message topic
+        rp.send_signal(signal.SIGINT)
+        rp.wait(timeout=15)
+    finally:
+        for p in (probe, rp):
+            if p.poll() is None:
+                p.kill()
+    assert rp.returncode == 130
+    got = json.loads(out.read_text())["/chatter"]
+    one = [raw for _, raw in written["/chatter"]]
+    assert all(same_payload(h, one[i % 10]) for i, (_, h) in enumerate(got[:25]))
+    stats = json.loads((tmp_path / "s.json").read_text())
+    assert stats["interrupted"] and stats["loops"] >= 2
