@@ -120,14 +120,14 @@ def synthetic_bag(path: Path, seconds: float) -> None:
 def raw_read(bag: Path) -> dict:
     from rosbags.rosbag2 import Reader
 
-    t = time.perf_counter()
     n = nbytes = 0
-    with Reader(bag) as r:
+    with Reader(bag) as r:  # opening is not timed (the replay's msgs/s does not count it either)
+        t = time.perf_counter()
         for _c, _t, raw in r.messages():
             n += 1
             nbytes += len(raw)
+        el = time.perf_counter() - t
         dur = (r.end_time - r.start_time) / 1e9
-    el = time.perf_counter() - t
     return {"messages": n, "bytes": nbytes, "elapsed_s": el, "msgs_per_s": n / el, "real_time_factor": dur / el,
             "bag_seconds": dur}
 
@@ -190,6 +190,13 @@ def main() -> int:
 
         with BagReader(bag) as r:
             topics = {n: (t.msgtype, replay_qos(t.qos).reliable, replay_qos(t.qos).latched) for n, t in r.topics.items()}
+        from cmlf_ros.nodes.replay_node import import_msg_class
+
+        for n in list(topics):  # the replay skips topics of unknown type; so does the subscriber
+            try:
+                import_msg_class(topics[n][0])
+            except Exception:  # noqa: BLE001
+                del topics[n]
             count = r.message_count
         raw_read(bag)  # warm the page cache
         ref = raw_read(bag)
@@ -197,17 +204,22 @@ def main() -> int:
         max_sub = run_replay(bag, ["--max-rate"], topics, tmp, "max_sub")
         ref2 = raw_read(bag)  # again, after the replays: the reference under the same conditions
         timing = run_replay(bag, ["--rate", "1", "--playback-duration", str(a.timing_seconds)], topics, tmp, "timing")
+        timing_rt = run_replay(bag, ["--rate", "1", "--playback-duration", str(a.timing_seconds), "--realtime"],
+                               topics, tmp, "timing_rt")
+        load_end = os.getloadavg()[0]
     ref_rate = (ref["msgs_per_s"] + ref2["msgs_per_s"]) / 2
     result = {
         "benchmark": "replay", "machine": mach, "bag": str(a.bag or bag.name), "messages": count,
         "bag_seconds": ref["bag_seconds"], "raw_read": {"first": ref, "second": ref2, "msgs_per_s_mean": ref_rate},
         "max_rate_no_subscriber": max_nosub, "max_rate_with_subscriber": max_sub, "timing_1x": timing,
+        "timing_1x_realtime": timing_rt, "load_avg_1m_at_end": load_end,
         "ratio_vs_raw_read": {"no_subscriber": max_nosub["msgs_per_s"] / ref_rate,
                               "with_subscriber": max_sub["msgs_per_s"] / ref_rate},
         "targets": {"ratio_vs_raw_read_min": 0.5, "timing_p99_ms_max": 2.0},
     }
     result["pass"] = {"ratio": result["ratio_vs_raw_read"]["with_subscriber"] >= 0.5,
-                      "timing_p99": timing["timing_error_ms"]["p99"] <= 2.0}
+                      "timing_p99": timing["timing_error_ms"]["p99"] <= 2.0,
+                      "timing_p99_realtime": timing_rt["timing_error_ms"]["p99"] <= 2.0}
     rows = [
         ("raw read (rosbags Reader iteration)", ref_rate, ref["real_time_factor"], "", ""),
         ("replay --max-rate, no subscriber", max_nosub["msgs_per_s"], max_nosub["real_time_factor"],
@@ -222,9 +234,12 @@ def main() -> int:
     print(f"{'run':40s} {'msgs/s':>10s} {'RTF':>8s} {'vs raw':>8s} {'received':>12s}")
     for name, mps, rtf, rel, rec in rows:
         print(f"{name:40s} {mps:10.0f} {rtf:8.2f} {rel:>8s} {rec:>12s}")
-    te = timing["timing_error_ms"]
-    print(f"\ntiming error at 1x (publish - scheduled, {te['n']} msgs): p50 {te['p50']:.3f} ms, "
-          f"p99 {te['p99']:.3f} ms, max {te['max']:.3f} ms  (target p99 <= 2 ms)")
+    print("\ntiming error at 1x (publish - scheduled), target p99 <= 2 ms:")
+    for name, t in (("default scheduling", timing), ("--realtime (SCHED_RR)", timing_rt)):
+        te = t["timing_error_ms"]
+        print(f"  {name:24s} {te['n']} msgs: p50 {te['p50']:.3f} ms, p99 {te['p99']:.3f} ms, max {te['max']:.3f} ms"
+              f", received {t['received']}/{t['messages']}")
+    print(f"load average (1 min) at start {mach['load_avg_1m_at_start']:.2f}, at end {load_end:.2f}")
     print(f"pass: {result['pass']}")
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(result, indent=2))

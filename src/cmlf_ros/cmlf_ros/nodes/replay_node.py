@@ -4,7 +4,7 @@ this workspace, which has no rosbag2_py).
     ros2 run cmlf_ros replay BAG [--rate R | --max-rate] [--loop] [--start-offset S]
         [--playback-duration S] [--topics T ...] [--exclude-topics T ...]
         [--start-paused] [--delay S] [--clock-rate HZ] [--keep-alive]
-        [--wait-for-subscribers T ...] [--ros-args ...]
+        [--wait-for-subscribers T ...] [--realtime [PRIO]] [--ros-args ...]
 
 * Publishes the recorded raw CDR bytes (no deserialisation) with the QoS offered at
   recording time (reliable unless recorded best effort; transient local when the
@@ -95,6 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="before playing, wait until each of these topics has a subscriber")
     p.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
                    help="give up waiting for subscribers after S s and play anyway (default 30)")
+    p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
+                   help="run the paced playback thread with SCHED_RR priority PRIO (default 10) for sub-ms "
+                        "timing on a loaded machine (needs CAP_SYS_NICE / root; ignored at max rate)")
     p.add_argument("--keep-alive", action="store_true",
                    help="after the end, stay up (latched topics stay available) until interrupted")
     p.add_argument("--progress-period", type=float, default=None, metavar="S",
@@ -352,6 +355,16 @@ def _play(args, argv, bag: BagReader) -> int:
             log.warning(f"no subscriber after {args.wait_timeout:g} s on {missing}; playing anyway")
     if args.delay > 0:
         idle(time.monotonic_ns() + int(args.delay * 1e9))
+
+    if args.realtime is not None:
+        if clock.max_rate:
+            log.warning("--realtime ignored at max rate (it would hog a core)")
+        else:
+            try:
+                os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(int(args.realtime)))
+                log.info(f"playback thread runs SCHED_RR priority {args.realtime}")
+            except (OSError, AttributeError, ValueError) as exc:
+                log.warning(f"--realtime: cannot set SCHED_RR ({exc}); continuing with normal scheduling")
 
     # ---------------------------------------------------------------- the playback loop
     lateness = array("q")  # publish wall time - scheduled wall time (ns), paced messages only
