@@ -141,7 +141,8 @@ def _small_rotation(rng, sigma):
 
 def phase_durations(duration_scale: float) -> list[tuple[int, float]]:
     s = float(duration_scale)
-    return [(PALPATION, max(2.5, 4.0 * s)), (GRASP, max(3.0, 4.0 * s)), (LIFT, 6.0 * s),
+    # palpation and grasp keep (almost) their full length: finger speeds are physical
+    return [(PALPATION, 4.0), (GRASP, max(3.5, 4.0 * s)), (LIFT, 6.0 * s),
             (ROTATE, 9.0 * s), (PLACE, 10.0 * s)]
 
 
@@ -534,7 +535,9 @@ def _tactile_streams(stamps, delta, N, F, tau, slip, contacts, share_left, mu_s,
         x, y = PILLAR_XY[:, 0], PILLAR_XY[:, 1]
         gtx = (force[:, :, 2] * y).sum(1)
         gty = -(force[:, :, 2] * x).sum(1)
-        gtz = (x * force[:, :, 1] - y * force[:, :, 0]).sum(1)
+        # torsion about the normal = the contact torque the sensor carries (equilibrium), also when
+        # peripheral pillars slip locally
+        gtz = torque
         gtorque = np.stack([gtx, gty, gtz], axis=1) * gain + rng.normal(0.0, 4e-5, (T, 3))
         # sensor resolution: 1 mN, 1 um, 1e-5 N m (also keeps the recorded bags compact)
         meas = np.round(meas / 1e-3) * 1e-3

@@ -7,7 +7,7 @@
   rotation velocity v_beta                           0.10, 0.15, 0.20, 0.25 rad/s
 
 Protocol after palpation onset t0 (seconds, scaled by duration_scale):
-  PALPATION 4.0  approach to the grasp pose (2.0), light press to 0.3 N and release
+  PALPATION 4.0  approach to the grasp pose (2.0), light press to 0.3 N and release (never shortened)
   GRASP     4.0  fingers close at 5 mm/s until the mean normal force reaches the grip force, then hold
   LIFT      6.0  0.5 hold, lift at v_z for 5.0 (0.25 s acceleration ramps), 0.5 hold
   ROTATE    9.0  about the grasp axis: +w 2 s, -w 4 s, +w 2 s (0.15 s ramps), 1.0 settle
