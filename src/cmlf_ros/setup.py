@@ -27,6 +27,7 @@ EXECUTABLES: list[str] = [
     "build_dataset = cmlf_ros.training.build_dataset:main",
     "train = cmlf_ros.training.trainer:main",
     "evaluate = cmlf_ros.training.evaluate:main",
+    "simulate = cmlf_ros.tools.simulate:main",
 ]
 
 setup(
