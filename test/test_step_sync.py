@@ -88,3 +88,15 @@ def test_flush_releases_remaining_steps_and_new_episode_resets():
 def test_rejects_nonpositive_timeout():
     with pytest.raises(ValueError, match="timeout_s"):
         StepSynchronizer(timeout_s=0)
+
+
+def test_no_timeout_release_while_caller_was_busy():
+    s = make(timeout=0.5)
+    s.add_tactile(step_time_ns(T0, 0), "t0", now_s=0.0)
+    assert s.ready(5.0, busy_until_s=4.8) == []          # busy until 4.8 s: clock restarts there
+    s.add_visual(step_time_ns(T0, 0), "v0", now_s=5.1)   # the queued observation shows up
+    out = s.ready(5.1, busy_until_s=4.8)
+    assert [(o.visual, o.tactile) for o in out] == [("v0", "t0")]
+    s.add_tactile(step_time_ns(T0, 1), "t1", now_s=5.1)
+    assert s.ready(5.5, busy_until_s=5.2) == []
+    assert len(s.ready(5.7, busy_until_s=5.2)) == 1

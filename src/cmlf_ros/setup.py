@@ -1,4 +1,5 @@
 """ament_python package cmlf_ros: executables install into lib/cmlf_ros (what `ros2 run` looks for)."""
+import os
 from pathlib import Path
 
 from setuptools import find_packages, setup
@@ -15,18 +16,24 @@ def tree(src: Path, dest: str) -> list[tuple[str, list[str]]]:
         for f in sorted(src.rglob("*")):
             if f.is_file() and "__pycache__" not in f.parts:
                 rel = f.parent.relative_to(src)
-                out.setdefault(str(Path("share", PACKAGE, dest, rel)), []).append(str(f))
+                # colcon wants data_files relative to the package directory
+                out.setdefault(str(Path("share", PACKAGE, dest, rel)), []).append(os.path.relpath(f, HERE))
     return list(out.items())
 
 
 # One line per executable, added with the issue that implements it.
 EXECUTABLES: list[str] = [
+    "superquadric_node = cmlf_ros.nodes.superquadric_node:main",
+    "mask_projector_node = cmlf_ros.nodes.mask_projector_node:main",
+    "tactile_restructurer_node = cmlf_ros.nodes.tactile_restructurer_node:main",
     "replay = cmlf_ros.nodes.replay_node:main",
     "record = cmlf_ros.nodes.record_node:main",
     "pipeline = cmlf_ros.tools.pipeline:main",
     "build_dataset = cmlf_ros.training.build_dataset:main",
     "train = cmlf_ros.training.trainer:main",
     "evaluate = cmlf_ros.training.evaluate:main",
+    "filter_node = cmlf_ros.nodes.filter_node:main",
+    "belief_report = cmlf_ros.tools.belief_report:main",
     "simulate = cmlf_ros.tools.simulate:main",
 ]
 

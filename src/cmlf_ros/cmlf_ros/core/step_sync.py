@@ -135,8 +135,14 @@ class StepSynchronizer:
         return True
 
     # ------------------------------------------------------------------ output
-    def ready(self, now_s: float) -> list[StepInputs]:
-        """Steps that can be released now, in order."""
+    def ready(self, now_s: float, busy_until_s: float = float("-inf")) -> list[StepInputs]:
+        """Steps that can be released now, in order.
+
+        ``busy_until_s``: when the caller last finished being busy (e.g. running filter
+        steps). The timeout clock of a step starts no earlier than that, because while
+        the caller was busy, observations may have queued up unprocessed: its own
+        stall must never turn into a missing observation.
+        """
         out: list[StepInputs] = []
         while self.t0_ns is not None and self._next_k < self.num_steps and self._pending:
             k = self._next_k
@@ -146,7 +152,7 @@ class StepSynchronizer:
             else:
                 # the oldest arrival of this or any later step starts the clock
                 first = min(p.first_arrival_s for p in self._pending.values())
-                if now_s - first < self.timeout_s:
+                if now_s - max(first, busy_until_s) < self.timeout_s:
                     break
             entry = self._pending.pop(k, None) or _Pending(first_arrival_s=float(now_s))
             if entry.visual is None:

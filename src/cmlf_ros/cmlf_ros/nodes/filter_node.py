@@ -66,6 +66,7 @@ class FilterNode(Node):
                                                   "visual_missing", "tactile_missing", "episodes"))
         self.warn = c.ThrottledWarner(self)
         self.latency_ms: list[float] = []
+        self._busy_until = float("-inf")
 
         self.sq: Superquadric | None = None
         self.T_world_obj0: np.ndarray | None = None
@@ -77,7 +78,8 @@ class FilterNode(Node):
         obs_qos = c.reliable_qos(100)
         self.create_subscription(VisualObservation, "/cmlf/visual_obs", self.on_visual, obs_qos)
         self.create_subscription(TactileObservation, "/cmlf/tactile_obs", self.on_tactile, obs_qos)
-        self.create_subscription(InteractionAction, "/gripper/action", self.on_action, c.sensor_qos(200))
+        # /gripper/action is recorded reliable: a lost first action would shift the whole step grid
+        self.create_subscription(InteractionAction, "/gripper/action", self.on_action, c.reliable_qos(200))
         self.create_subscription(Superquadric, "/object/superquadric", self.on_superquadric, c.latched_qos())
         self.create_subscription(PoseStamped, "/gripper/pose", self.on_gripper_pose, c.sensor_qos(50))
         self.create_service(Trigger, "~/reset", self.on_reset)
@@ -145,9 +147,7 @@ class FilterNode(Node):
         self.tool_poses.add(c.stamp_to_ns(msg.header.stamp), c.pose_stamped_to_matrix(msg))
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self.reset_belief()
-        if self.tracker.t0_ns is not None:
-            self.sync.start_episode(self.tracker.t0_ns)
+        self.reset_belief()  # the step grid goes on: the next step keeps its index k
         response.success = True
         response.message = "belief reset to the prior"
         return response
@@ -158,12 +158,18 @@ class FilterNode(Node):
 
     # ------------------------------------------------------------------ stepping
     def tick(self) -> None:
-        for inputs in self.sync.ready(time.monotonic()):
+        # While this node was busy stepping, observations may have queued up unprocessed:
+        # timeouts count from the end of that work (see StepSynchronizer.ready).
+        steps = self.sync.ready(time.monotonic(), busy_until_s=self._busy_until)
+        for inputs in steps:
             self.run_step(inputs)
+        if steps:
+            self._busy_until = time.monotonic()
 
     def _finish_episode(self) -> None:
         for inputs in self.sync.flush():
             self.run_step(inputs)
+        self._busy_until = time.monotonic()
 
     def run_step(self, inputs) -> None:
         vis = None if inputs.visual is _MISSING else inputs.visual
