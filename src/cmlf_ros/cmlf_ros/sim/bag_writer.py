@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import heapq
 import shutil
-import uuid
 from io import BytesIO
 from pathlib import Path
 
@@ -300,7 +299,12 @@ def write_episode_bag(episode: Episode, path, *, overwrite: bool = False) -> Pat
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists; pass overwrite=True (CLI: --overwrite) to replace it")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.partial-{uuid.uuid4().hex[:8]}"
+    # written as <parent>/.<name>.partial/<name>, then moved into place: the storage file and the
+    # metadata already carry the final name, and a crash leaves only the hidden .partial folder
+    wrap = path.parent / f".{path.name}.partial"
+    shutil.rmtree(wrap, ignore_errors=True)
+    wrap.mkdir(parents=True)
+    tmp = wrap / path.name
     M = _Msgs()
     try:
         writer = _Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP)
@@ -311,16 +315,11 @@ def write_episode_bag(episode: Episode, path, *, overwrite: bool = False) -> Pat
                 conns[topic] = writer.add_connection(topic, msgtype, typestore=M.ts, offered_qos_profiles=[_qos(topic)])
             for st, _, topic, data in heapq.merge(*_streams(episode, M), key=lambda x: (x[0], x[1])):
                 writer.write(conns[topic], st, data)
-        # rosbags names the storage file after the directory: rename it to the final name
-        (tmp / f"{tmp.name}.mcap").rename(tmp / f"{path.name}.mcap")
-        meta = tmp / "metadata.yaml"
-        meta.write_text(meta.read_text().replace(f"{tmp.name}.mcap", f"{path.name}.mcap"))
         if path.exists():
             shutil.rmtree(path)
         tmp.rename(path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    finally:
+        shutil.rmtree(wrap, ignore_errors=True)
     return path
 
 
