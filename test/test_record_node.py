@@ -13,7 +13,10 @@ def _record_while_replaying(tmp_path, bag, out, *rec_args):
                        "/chatter", "/not/published", *rec_args)
     try:
         time.sleep(1.0)  # the topics do not exist yet: the recorder must pick them up when they appear
-        res = run_module("cmlf_ros.nodes.replay_node", str(bag), "-q", "--delay", "1.0", timeout=60)
+        # the recorder subscribes once it sees the publishers: the replay waits for it
+        res = run_module("cmlf_ros.nodes.replay_node", str(bag), "-q", "--wait-for-subscribers",
+                         "/camera/color/camera_info", "/tactile/left/state", "/chatter", "--wait-timeout", "30",
+                         "--delay", "0.5", timeout=90)
         assert res.returncode == 0, res.stderr
         time.sleep(0.5)
     finally:

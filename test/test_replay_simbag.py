@@ -4,10 +4,7 @@ import json
 
 import pytest
 
-from test_replay_util import popen_probe, run_module, same_payload, wait_ready
-
-KIND = {"reliable": "reliable", "best_effort": "best_effort"}
-
+from test_replay_util import assert_same, popen_probe, run_module, wait_ready
 
 @pytest.fixture(scope="module")
 def simbag(tmp_path_factory):
@@ -50,7 +47,6 @@ def test_sim_bag_replays_byte_identical(simbag, tmp_path):
     assert res.returncode == 0, res.stderr
     got = json.loads(out.read_text())
     for topic, msgs in recorded.items():
-        assert len(got.get(topic, [])) == len(msgs), topic
-        assert all(same_payload(h, raw) for (_, h), raw in zip(got[topic], msgs)), topic
+        assert_same(got.get(topic, []), msgs, topic, want[topic][1] == "best_effort")
     clk = [c for _, c in got["/clock"]]
     assert clk == sorted(clk) and t_lo <= clk[0] and clk[-1] <= t_hi

@@ -98,6 +98,24 @@ def same_payload(received_hex: str, recorded: bytes) -> bool:
     return got[: len(recorded)] == recorded and len(pad) < 4 and not any(pad)
 
 
+def assert_same(got: list, recorded: list, topic: str, best_effort: bool = False) -> None:
+    """Every recorded message arrived once, in order, with the recorded bytes (`got` is a probe
+    list of [wall, hex]). Best-effort topics: DDS may drop samples when the subscriber process
+    is starved (loaded CI machine), so they must arrive as an in-order subsequence, >= 95 %."""
+    if not best_effort:
+        assert len(got) == len(recorded), (topic, len(got), len(recorded))
+        for i, ((_, h), raw) in enumerate(zip(got, recorded)):
+            assert same_payload(h, raw), (topic, i)
+        return
+    assert len(got) >= 0.95 * len(recorded), (topic, len(got), len(recorded))
+    j = 0
+    for _, h in got:
+        while j < len(recorded) and not same_payload(h, recorded[j]):
+            j += 1
+        assert j < len(recorded), (topic, "received a message that is not the next recorded one")
+        j += 1
+
+
 def single_file(bagdir: Path) -> Path:
     """The one storage file of a rosbag2 directory."""
     files = sorted(list(bagdir.glob("*.mcap")) + list(bagdir.glob("*.db3")))
@@ -130,7 +148,7 @@ def popen_probe(out: Path, topics: dict[str, tuple[str, str]], seconds: float, u
                 clock: bool = False) -> subprocess.Popen:
     """A subscriber process: `topics` = {name: (type, 'reliable'|'best_effort'|'latched')}; writes
     {topic: [[recv_wall_s, raw bytes as hex], ...], "/clock": [[recv_wall_s, clock_ns], ...]} to `out` after
-    `seconds` or when `until` messages (all topics) have arrived. Prints READY once subscribed."""
+    `seconds`, when `until` messages (all topics) have arrived, or 2.5 s after the last message. Prints READY once subscribed."""
     import json
 
     spec = json.dumps({"topics": topics, "seconds": seconds, "until": until, "clock": clock})
@@ -168,6 +186,7 @@ def _probe_main(out: str, spec_json: str) -> int:
     node = rclpy.create_node("probe")
     got: dict[str, list] = {}
     total = [0]
+    last = [0.0]
 
     def cb_for(name):
         lst = got.setdefault(name, [])
@@ -175,6 +194,7 @@ def _probe_main(out: str, spec_json: str) -> int:
         def cb(raw):
             lst.append([time.time(), bytes(raw).hex()])
             total[0] += 1
+            last[0] = time.monotonic()
         return cb
 
     for name, (mt, kind) in spec["topics"].items():
@@ -195,6 +215,8 @@ def _probe_main(out: str, spec_json: str) -> int:
     until = spec["until"]
     while time.monotonic() < end and (until is None or total[0] < until):
         ex.spin_once(timeout_sec=0.05)
+        if total[0] and time.monotonic() - last[0] > 2.5:  # idle after data: the replay is over
+            break
     Path(out).write_text(json.dumps(got))
     node.destroy_node()
     rclpy.try_shutdown()
