@@ -177,10 +177,10 @@ def test_interrupted_write_leaves_nothing(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []          # no bag, no partial folder
 
 
-def test_write_refuses_existing(tmp_path):
+def test_write_refuses_existing(tmp_path, bags):
     (tmp_path / "x").mkdir()
     with pytest.raises(FileExistsError):
-        bw.write_episode_bag(_episode(3), tmp_path / "x")
+        bw.write_episode_bag(bags[0], tmp_path / "x")
 
 
 def test_cli(tmp_path, capsys):
