@@ -216,3 +216,18 @@ def test_loop_repeats_until_sigint(tmp_path, bag):
     assert all(same_payload(h, one[i % 10]) for i, (_, h) in enumerate(got[:25]))
     stats = json.loads((tmp_path / "s.json").read_text())
     assert stats["interrupted"] and stats["loops"] >= 2
+
+
+def test_qos_overrides_make_best_effort_topics_reliable(tmp_path, bag):
+    path, written = bag
+    (tmp_path / "qos.yaml").write_text("/tactile/left/state: {reliability: reliable, depth: 2000}\n")
+    # a reliable subscription does not match a best-effort publisher: data only arrives if overridden
+    topics = {t: (TYPES[t][0], "reliable") for t in ("/tactile/left/state", "/tactile/right/state")}
+    res, got, _ = play_with_probe(tmp_path, path, ["--qos-profile-overrides-path", str(tmp_path / "qos.yaml"),
+                                                   "--reliable-topics", "/tactile/right/*", "--rate", "2"],
+                                  topics, until=2400)
+    assert res.returncode == 0, res.stderr
+    for topic in topics:
+        assert_same(got[topic], [raw for _, raw in written[topic]], topic)
+    res = run_module(MOD, str(path), "--qos-profile-overrides-path", str(tmp_path / "missing.yaml"), timeout=30)
+    assert res.returncode == 2 and "QoS overrides file not found" in res.stderr

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from cmlf_ros.bagio.reader import (BagCorruptError, BagFormatError, BagNotFoundError, BagReader,
-                                   QosProfile, replay_qos)
+                                   QosProfile, apply_qos_override, replay_qos)
 from test_replay_util import T0, single_file, write_test_bag
 
 
@@ -66,6 +66,8 @@ def test_qos_parsing_from_rosbag2_yaml_string():
     assert replay_qos([a]).latched and replay_qos([a], min_depth=50).depth == 50
     mixed = replay_qos([a, b])
     assert not mixed.latched and mixed.reliability == "best_effort" and mixed.depth == 7
+    o = apply_qos_override(mixed, {"reliability": "reliable", "depth": 1000, "durability": 1})
+    assert o == QosProfile("reliable", "transient_local", "keep_last", 1000)
 
 
 def test_errors(tmp_path):

@@ -43,6 +43,8 @@ __all__ = [
     "BagReader",
     "QosProfile",
     "Skipped",
+    "apply_qos_override",
+    "load_qos_overrides",
     "TopicInfo",
     "replay_qos",
     "select_topics",
@@ -149,6 +151,33 @@ def replay_qos(offered: Sequence[QosProfile], min_depth: int = 1) -> QosProfile:
     durability = "transient_local" if all(p.latched for p in offered) else "volatile"
     depth = max([p.depth for p in offered] + [1, min_depth])
     return QosProfile(reliability=reliability, durability=durability, history="keep_last", depth=depth)
+
+
+def load_qos_overrides(path: str | Path) -> dict[str, dict]:
+    """QoS overrides in rosbag2's ``--qos-profile-overrides-path`` format: a YAML mapping
+    ``topic -> {reliability, durability, history, depth}`` (any subset; strings or ints).
+    Topic keys may be shell globs."""
+    import yaml
+
+    try:
+        doc = yaml.safe_load(Path(path).read_text()) or {}
+    except FileNotFoundError:
+        raise BagError(f"QoS overrides file not found: {path}") from None
+    except yaml.YAMLError as exc:
+        raise BagError(f"QoS overrides file {path}: invalid YAML: {exc}") from None
+    if not isinstance(doc, dict) or not all(isinstance(v, dict) for v in doc.values()):
+        raise BagError(f"QoS overrides file {path}: expected 'topic: {{reliability: ..., depth: ...}}' entries")
+    return doc
+
+
+def apply_qos_override(q: QosProfile, override: dict) -> QosProfile:
+    """``q`` with the fields given in ``override`` (rosbag2 override names) replaced."""
+    return QosProfile(
+        reliability=_enum_name(override["reliability"], _RELIABILITY) if "reliability" in override else q.reliability,
+        durability=_enum_name(override["durability"], _DURABILITY) if "durability" in override else q.durability,
+        history=_enum_name(override["history"], _HISTORY) if "history" in override else q.history,
+        depth=int(override["depth"]) if "depth" in override else q.depth,
+    )
 
 
 # --------------------------------------------------------------------------- topics

@@ -4,11 +4,13 @@ this workspace, which has no rosbag2_py).
     ros2 run cmlf_ros replay BAG [--rate R | --max-rate] [--loop] [--start-offset S]
         [--playback-duration S] [--topics T ...] [--exclude-topics T ...]
         [--start-paused] [--delay S] [--clock-rate HZ] [--keep-alive]
-        [--wait-for-subscribers T ...] [--realtime [PRIO]] [--ros-args ...]
+        [--wait-for-subscribers T ...] [--reliable-topics T ...] [--qos-profile-overrides-path YAML]
+        [--realtime [PRIO]] [--ros-args ...]
 
 * Publishes the recorded raw CDR bytes (no deserialisation) with the QoS offered at
   recording time (reliable unless recorded best effort; transient local when the
-  topic was latched), paced on wall time (a monotonic clock), and publishes
+  topic was latched; ``--reliable-topics`` / ``--qos-profile-overrides-path`` change
+  that per topic), paced on wall time (a monotonic clock), and publishes
   ``/clock`` (rosgraph_msgs/Clock) at ``--clock-rate`` Hz (default 100; 0 = off) with
   the current bag time - also while paused and during ``--delay``.
 * ``--rate 0`` or ``--max-rate``: publish as fast as possible.
@@ -47,6 +49,8 @@ from cmlf_ros.bagio.reader import (
     BagNotFoundError,
     BagReader,
     Skipped,
+    apply_qos_override,
+    load_qos_overrides,
     replay_qos,
     select_topics,
 )
@@ -91,6 +95,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="publish /clock at HZ Hz of wall time (default 100; 0 = no /clock)")
     p.add_argument("--min-depth", type=int, default=100,
                    help="minimum keep-last depth of every publisher (default 100; recorded depth if larger)")
+    p.add_argument("--qos-profile-overrides-path", metavar="YAML", default=None,
+                   help="override the offered QoS per topic (rosbag2 format: 'topic: {reliability: reliable, "
+                        "durability: volatile, depth: 1000}'; topic keys may be globs)")
+    p.add_argument("--reliable-topics", nargs="+", default=None, metavar="T",
+                   help="offer these topics (names or globs) reliable even if recorded best effort, so that "
+                        "reliable subscribers get flow control (no drops at high rate); compatible with "
+                        "best-effort subscribers")
     p.add_argument("--wait-for-subscribers", nargs="+", default=None, metavar="T",
                    help="before playing, wait until each of these topics has a subscriber")
     p.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
@@ -204,6 +215,13 @@ def _play(args, argv, bag: BagReader) -> int:
         for pat in args.topics:
             if not select_topics(bag.topics, [pat]):
                 skipped.append(Skipped(pat, "requested topic is not in the bag"))
+    try:
+        overrides = load_qos_overrides(args.qos_profile_overrides_path) if args.qos_profile_overrides_path else {}
+    except BagError as exc:
+        log.error(str(exc))
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return EXIT_USAGE
     publishers = {}
     raw_publish = {}
     for name in selected:
@@ -219,8 +237,13 @@ def _play(args, argv, bag: BagReader) -> int:
             skipped.append(Skipped(name, f"unknown message type {info.msgtype} ({exc})"))
             continue
         q = replay_qos(info.qos, args.min_depth)
+        if args.reliable_topics and select_topics([name], args.reliable_topics):
+            q = apply_qos_override(q, {"reliability": "reliable"})
+        for pattern, override in overrides.items():
+            if select_topics([name], [pattern]):
+                q = apply_qos_override(q, override)
         profile = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST,
+            history=HistoryPolicy.KEEP_ALL if q.history == "keep_all" else HistoryPolicy.KEEP_LAST,
             depth=q.depth,
             reliability=ReliabilityPolicy.BEST_EFFORT if q.reliability == "best_effort" else ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL if q.latched else DurabilityPolicy.VOLATILE,
