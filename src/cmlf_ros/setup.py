@@ -34,6 +34,7 @@ EXECUTABLES: list[str] = [
     "evaluate = cmlf_ros.training.evaluate:main",
     "filter_node = cmlf_ros.nodes.filter_node:main",
     "belief_report = cmlf_ros.tools.belief_report:main",
+    "infer_bag = cmlf_ros.tools.infer_bag:main",
     "simulate = cmlf_ros.tools.simulate:main",
 ]
 

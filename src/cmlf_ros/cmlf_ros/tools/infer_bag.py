@@ -1,0 +1,79 @@
+"""Offline batch inference on a recorded episode bag (no ROS graph needed).
+
+    ros2 run cmlf_ros infer_bag EPISODE_BAG [--model DIR] [--no-cross-modal] [--png belief.png] [--json out.json]
+
+Decodes the bag (``bagio.episode_reader``), pre-processes it with the front end's
+core functions exactly as the dataset builder does (``training.episode_features``),
+runs the batched CMLF pass (``core.model.offline``) and prints the belief per step
+and the final estimate vs ground truth. The filter node fed by a replay of the same
+bag must publish the same numbers (test/test_end_to_end.py checks it).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..bagio.episode_reader import read_episode
+from ..core.model import load_model
+from ..core.model.offline import EpisodeBelief, infer_episode
+from ..core.step_grid import step_times_ns
+from ..training.episode_features import episode_features
+from .belief_report import BeliefTrace, format_final, format_table, plot_belief
+
+
+def infer_bag(bag: str | Path, model_dir: str | Path | None = None, cross_modal: bool = True
+              ) -> tuple[EpisodeBelief, dict[str, float], object]:
+    """(belief per step, ground-truth properties, loaded model) for one episode bag."""
+    loaded = load_model(model_dir)
+    episode, truth = read_episode(bag)
+    f = episode_features(episode)
+    belief = infer_episode(loaded, f["vision"], f["tactile"], f["action"], f["mask_v"], f["mask_t"], cross_modal)
+    return belief, truth, loaded
+
+
+def as_trace(belief: EpisodeBelief, t0_ns: int, names, units, model_id: str) -> BeliefTrace:
+    T = len(belief.property_mean)
+    return BeliefTrace(steps=np.arange(T), stamps_ns=step_times_ns(t0_ns, T), names=tuple(names),
+                       units=tuple(units), mean=belief.property_mean, std=belief.property_std,
+                       visual_observed=belief.visual_observed, tactile_observed=belief.tactile_observed,
+                       model_id=model_id)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="infer_bag", description=__doc__.split("\n\n")[0])
+    ap.add_argument("bag", help="episode bag (rosbag2 directory, .mcap or .db3)")
+    ap.add_argument("--model", help="model directory (default: the shipped default model)")
+    ap.add_argument("--no-cross-modal", action="store_true", help="switch the cross-modal connections off")
+    ap.add_argument("--every", type=int, default=1, help="print every N-th step")
+    ap.add_argument("--png", help="write the belief plot here")
+    ap.add_argument("--json", help="write the per-step belief here (JSON)")
+    args = ap.parse_args(argv)
+    t = time.perf_counter()
+    try:
+        belief, truth, loaded = infer_bag(args.bag, args.model, not args.no_cross_modal)
+    except (OSError, ValueError, RuntimeError) as e:
+        print(f"infer_bag: error: {e}", file=sys.stderr)
+        return 1
+    a = loaded.alignment
+    trace = as_trace(belief, 0, a.names, a.units, loaded.model_id)
+    print(format_table(trace, every=max(1, args.every)))
+    print(f"\nfinal belief after step {trace.steps[-1]} (offline batch inference, {time.perf_counter() - t:.1f} s):")
+    print(format_final(trace, truth))
+    if args.png:
+        print(f"\nplot: {plot_belief(trace, truth, args.png)}")
+    if args.json:
+        Path(args.json).write_text(json.dumps({
+            "model_id": loaded.model_id, "names": list(a.names), "units": list(a.units), "truth": truth,
+            "mean": belief.property_mean.tolist(), "std": belief.property_std.tolist(),
+            "visual_observed": belief.visual_observed.tolist(), "tactile_observed": belief.tactile_observed.tolist(),
+        }, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
