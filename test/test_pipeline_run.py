@@ -161,3 +161,27 @@ def test_config_errors(setup, tmp_path):
     assert res.returncode == 2 and "not found" in res.stderr
     res = run_pipeline(tmp_path / "missing.yaml")
     assert res.returncode == 2 and "config file not found" in res.stderr
+
+
+def test_children_die_with_a_killed_pipeline(setup, tmp_path):
+    d, _ = setup
+    long_bag = tmp_path / "long2"
+    write_test_bag(long_bag, seconds=30.0, tactile_hz=20)
+    cfg = make_config(d, record=False, rate=1.0, bag=long_bag)
+    proc = subprocess.Popen([sys.executable, "-m", "cmlf_ros.tools.pipeline", "--config", str(cfg)], env=env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    end = time.monotonic() + 40
+    while time.monotonic() < end:
+        line = proc.stdout.readline()
+        if "[replay]" in line and "playing" in line:
+            break
+    proc.kill()  # SIGKILL: no chance to clean up
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline:
+        ps = subprocess.run(["ps", "-eo", "pid,args"], capture_output=True, text=True).stdout
+        if str(long_bag) not in ps and str(d / "fake_filter.py") not in ps:
+            break
+        time.sleep(0.3)
+    else:
+        raise AssertionError("children outlived the killed pipeline:\n" + ps)

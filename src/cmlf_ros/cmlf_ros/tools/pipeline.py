@@ -237,6 +237,17 @@ def build_processes(doc: dict, params_file: str | None, opts) -> tuple[list[Proc
 
 
 # --------------------------------------------------------------------------- running
+def _die_with_parent() -> None:
+    """In the child before exec: get SIGTERM when the pipeline dies (even by SIGKILL), so no
+    node outlives it (Linux prctl PR_SET_PDEATHSIG; a no-op elsewhere)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)
+    except Exception:  # noqa: BLE001
+        pass
+
+
 class Child:
     def __init__(self, spec: ProcSpec, width: int):
         self.spec = spec
@@ -244,7 +255,8 @@ class Child:
         env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="0")
         env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
         self.proc = subprocess.Popen(spec.command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, start_new_session=True, env=env)
+                                     stdin=subprocess.DEVNULL, start_new_session=True, env=env,
+                                     preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
         self.thread = threading.Thread(target=self._pump, daemon=True)
         self.thread.start()
 
