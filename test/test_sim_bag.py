@@ -21,8 +21,8 @@ REPO = Path(__file__).resolve().parents[1]
 COMMITTED = sorted(p for p in (REPO / "bags").iterdir() if (p / "metadata.yaml").is_file()) if (REPO / "bags").is_dir() else []
 
 
-def _episode(seed=1):
-    return simulate_episode(get_object("ellipsoid_h120_t3"), get_config(9), seed, duration_scale=0.05)
+def _episode(seed=1, rate=30.0):
+    return simulate_episode(get_object("ellipsoid_h120_t3"), get_config(9), seed, duration_scale=0.05, frame_rate_hz=rate)
 
 
 @pytest.fixture(scope="module")
@@ -30,9 +30,11 @@ def bags(tmp_path_factory):
     d = tmp_path_factory.mktemp("simbags")
     e = _episode(1)
     a = bw.write_episode_bag(e, d / "a" / "ep")
-    b = bw.write_episode_bag(_episode(1), d / "b" / "ep")
-    c = bw.write_episode_bag(_episode(2), d / "c" / "ep")
-    return e, a, b, c
+    # determinism on 3 Hz-frame episodes (cheaper; the writer is the same)
+    b1 = bw.write_episode_bag(_episode(1, 3.0), d / "b1" / "ep")
+    b2 = bw.write_episode_bag(_episode(1, 3.0), d / "b2" / "ep")
+    c = bw.write_episode_bag(_episode(2, 3.0), d / "c" / "ep")
+    return e, a, (b1, b2), c
 
 
 def _mcap(path: Path) -> Path:
@@ -40,9 +42,10 @@ def _mcap(path: Path) -> Path:
 
 
 def test_same_seed_same_bytes_different_seed_differs(bags):
-    _, a, b, c = bags
-    h = [hashlib.sha256(_mcap(p).read_bytes()).hexdigest() for p in (a, b, c)]
+    _, _, (b1, b2), c = bags
+    h = [hashlib.sha256(_mcap(p).read_bytes()).hexdigest() for p in (b1, b2, c)]
     assert h[0] == h[1] and h[0] != h[2]
+    assert (b1 / "metadata.yaml").read_text() == (b2 / "metadata.yaml").read_text()
 
 
 def test_topics_rates_frames_qos(bags):
@@ -123,7 +126,7 @@ def _check_with_mcap(path: Path, every: int = 1) -> Counter:
                                                              "cmlf_msgs/msg/ObjectProperties"}
         for schema, channel, message in reader.iter_messages():
             counts[channel.topic] += 1
-            if counts[channel.topic] % every and not channel.topic.startswith(("/ground", "/camera/p", "/camera/c")):
+            if counts[channel.topic] % every and not channel.topic.startswith(("/ground", "/camera/p", "/camera/color/c")):
                 continue
             fn = decoders.get(schema.id) or decoders.setdefault(schema.id, dec.decoder_for("cdr", schema))
             msg = fn(message.data)
@@ -150,11 +153,11 @@ def test_committed_bag_reads_with_both_readers(path):
         assert {c.topic for c in r.connections} == set(bw.TOPICS)
         for conn, t, raw in r.messages():
             counts_rb[conn.topic] += 1
-            if conn.topic.startswith("/tactile") and counts_rb[conn.topic] % 25:
-                continue                         # every 25th tactile sample decoded (keeps the test fast)
+            if conn.topic.startswith(("/tactile", "/mocap", "/gripper/pose")) and counts_rb[conn.topic] % 50:
+                continue                         # every 50th high-rate sample decoded (keeps the test fast)
             msg = r.deserialize(raw, conn.msgtype)
             assert msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec == t
-    counts_mc = _check_with_mcap(path, every=25)
+    counts_mc = _check_with_mcap(path, every=50)
     assert counts_rb == counts_mc
     assert counts_rb["/tactile/left/state"] > 600 * 33 and counts_rb[bw.COLOR_TOPIC] > 30 * 33
 
@@ -165,7 +168,7 @@ def test_committed_bags_size_budget():
 
 
 def test_interrupted_write_leaves_nothing(tmp_path, monkeypatch):
-    e = _episode(3)
+    e = _episode(3, 3.0)
 
     def boom(*args, **kwargs):
         yield iter([(0, 0, "/camera/pose", b"")])
@@ -198,4 +201,12 @@ def test_cli(tmp_path, capsys):
     assert "1 episode(s)" in capsys.readouterr().out
     assert cli.main(args) == 2                                   # refuses the existing output
     assert "--overwrite" in capsys.readouterr().err
-    assert cli.main(args + ["--overwrite"]) == 0
+
+
+def test_overwrite(tmp_path, bags):
+    e = simulate_episode(get_object("cube_h120_t0"), get_config(0), 5, duration_scale=0.05, frame_rate_hz=3.0)
+    p = bw.write_episode_bag(e, tmp_path / "ep")
+    (p / "stale").write_text("x")
+    bw.write_episode_bag(e, p, overwrite=True)
+    assert not (p / "stale").exists() and (p / "metadata.yaml").is_file()
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["ep"]

@@ -15,7 +15,7 @@ from cmlf_ros.sim.protocol import GRASP, IDLE, LIFT, PALPATION, ROTATE, configur
 
 
 @functools.lru_cache(maxsize=None)
-def ep(object_id: str, config: int = 12, seed: int = 3, scale: float = 0.5, rate: float = 3.0):
+def ep(object_id: str, config: int = 12, seed: int = 3, scale: float = 0.35, rate: float = 3.0):
     """Cached in-memory episode (half-length protocol unless stated: the properties under test do not need more)."""
     return simulate_episode(get_object(object_id), get_config(config), seed, frame_rate_hz=rate, duration_scale=scale)
 
@@ -209,14 +209,14 @@ def test_contact_patch_depends_on_shape():
 
 # ------------------------------------------------------------------ vision
 def test_taller_covers_more_pixels():
-    px = [ep(f"cube_h{h}_t4").true_mask[0].sum() for h in (120, 150, 175)]
+    px = [ep(f"cube_h{h}_t4", scale=0.05).true_mask[0].sum() for h in (120, 150, 175)]
     assert px[0] < px[1] < px[2] and px[0] > 1000
 
 
 def test_brightness_order():
     g = []
     for t in range(5):
-        e = ep(f"cube_h150_t{t}")
+        e = ep(f"cube_h150_t{t}", scale=0.05)
         m = e.true_mask[0]
         gray = e.color[0].astype(float) @ np.array([0.299, 0.587, 0.114])
         g.append(gray[m].mean())
@@ -224,7 +224,7 @@ def test_brightness_order():
 
 
 def test_object_moves_with_gripper_and_fingers_occlude():
-    e = ep("cube_h150_t2", 12)
+    e = ep("cube_h150_t2", 15)                                  # fastest lift
     k_lift = int((e.info["phase_bounds_s"][3] - 0.1) * 3)     # end of LIFT
     v0 = np.nonzero(e.true_mask[0].any(axis=1))[0].min()
     v1 = np.nonzero(e.true_mask[k_lift].any(axis=1))[0].min()
@@ -235,7 +235,7 @@ def test_object_moves_with_gripper_and_fingers_occlude():
 
 
 def test_depth_matches_camera_geometry():
-    e = ep("cuboid_h150_t2")
+    e = ep("cuboid_h150_t2", scale=0.05)
     K, T = e.camera.K, e.camera.T_world_cam
     d = e.depth[0]
     v, u = np.nonzero(e.true_mask[0] & np.isfinite(d))

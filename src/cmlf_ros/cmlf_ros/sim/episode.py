@@ -1,8 +1,9 @@
 """Simulate one grasp-lift-rotate episode: all streams of DESIGN.md section 3 in memory.
 
 Frames and conventions
-  world   z up, table top at z = 0; the object stands near (0.55, 0, 0), the camera
-          looks along +x from (-0.15, 0, 0.24) towards (0.55, 0, 0.13).
+  world   z up, table top at z = 0; the object stands near (0.55, 0, 0) (+-2 cm, yaw
+          25..55 deg), the camera looks along +x from (0, 0, 0.28) towards (0.55, 0, 0.15),
+          fx = fy = 320 px at 640 x 240 (90 x 41 deg).
   object  at the object's centre, z up; the grasp axis is object y.
   tool0   gripper TCP between the finger tips; z = approach direction (world down at
           the start), y = finger closing axis = grasp axis (rotation axis of ROTATE),
@@ -46,6 +47,10 @@ T0_NS = 1_760_000_000 * NS      # palpation onset of every simulated episode (20
 GRAVITY = 9.81
 IMAGE_W, IMAGE_H = 640, 240
 APPROACH_HEIGHT = 0.07          # m, pre-grasp height of the TCP above the grasp point
+# camera (per trial: +-5 mm position and ~0.25 deg orientation jitter, published on /camera/pose)
+CAMERA_EYE = np.array([0.0, 0.0, 0.28])
+CAMERA_TARGET = np.array([0.55, 0.0, 0.15])
+CAMERA_K = np.array([[320.0, 0.0, 319.5], [0.0, 320.0, 119.5], [0.0, 0.0, 1.0]])   # HFOV 90 deg, VFOV 41 deg
 
 PHASE_IDLE, PHASE_PALPATION, PHASE_GRASP, PHASE_LIFT, PHASE_ROTATE, PHASE_PLACE = IDLE, PALPATION, GRASP, LIFT, ROTATE, PLACE
 
@@ -193,10 +198,10 @@ def simulate_episode(obj: ObjectSpec, config: InteractionConfig, seed: int, repe
     R_tool0 = np.stack([np.cross(g_axis, -up), g_axis, -up], axis=1)
     p_g0 = centre0 + R_obj0 @ r_g_obj                             # world grasp point (TCP at grasp)
     # camera
-    eye = np.array([-0.15, 0.0, 0.24]) + rng_place.normal(0.0, 0.005, 3)
-    T_cam = _look_at(eye, np.array([0.55, 0.0, 0.13]))
+    eye = CAMERA_EYE + rng_place.normal(0.0, 0.005, 3)
+    T_cam = _look_at(eye, CAMERA_TARGET)
     T_cam[:3, :3] = T_cam[:3, :3] @ _small_rotation(rng_place, 0.004)
-    K = np.array([[380.0, 0.0, 319.5], [0.0, 380.0, 119.5], [0.0, 0.0, 1.0]])
+    K = CAMERA_K.copy()
     camera = CameraModel(IMAGE_W, IMAGE_H, K, T_cam)
 
     # ---------------------------------------------------------------- physical parameters (per trial)
@@ -431,9 +436,13 @@ def simulate_episode(obj: ObjectSpec, config: InteractionConfig, seed: int, repe
 
     ey = np.array([0.0, 1.0, 0.0])
     rot_tool0 = Rotation.from_matrix(R_tool0)
-    rot_tool = rot_tool0 * Rotation.from_rotvec(beta[:, None] * ey[None, :])
-    rot_obj = rot_tool0 * Rotation.from_rotvec(rec_obj[:, 2][:, None] * ey[None, :]) * rot_tool0.inv() \
-        * Rotation.from_matrix(R_obj0)
+    rot_obj0 = Rotation.from_matrix(R_obj0)
+
+    def rot_tool(sel):
+        return rot_tool0 * Rotation.from_rotvec(beta[sel, None] * ey[None, :])
+
+    def rot_obj(sel):
+        return rot_tool0 * Rotation.from_rotvec(rec_obj[sel, 2][:, None] * ey[None, :]) * rot_tool0.inv() * rot_obj0
 
     def tool_T(i):
         Tm = np.eye(4)
@@ -451,10 +460,10 @@ def simulate_episode(obj: ObjectSpec, config: InteractionConfig, seed: int, repe
         return np.where(q[:, 3:4] < 0, -q, q)
 
     sel_g = np.nonzero(idx % (SIM_RATE // GRIPPER_RATE) == 0)[0]
-    gripper_pose = np.concatenate([tool_pos[sel_g], _canon(rot_tool[sel_g].as_quat())], axis=1)
+    gripper_pose = np.concatenate([tool_pos[sel_g], _canon(rot_tool(sel_g).as_quat())], axis=1)
     sel_m = np.nonzero(idx % (SIM_RATE // MOCAP_RATE) == 0)[0]
     rng_m = np.random.default_rng(s_phys.spawn(1)[0])
-    object_pose = np.concatenate([obj_pos[sel_m], _canon(rot_obj[sel_m].as_quat())], axis=1)
+    object_pose = np.concatenate([obj_pos[sel_m], _canon(rot_obj(sel_m).as_quat())], axis=1)
     object_pose[:, :3] += rng_m.normal(0.0, 0.0002, (sel_m.size, 3))
     sel_a = np.nonzero(idx % (SIM_RATE // CAMERA_RATE) == 0)[0]
     action = np.stack([rec_d[sel_a], vz_up[sel_a], vb[sel_a]], axis=1).astype(np.float32)
