@@ -1,41 +1,50 @@
-"""The record executable: a topic that appears late, latched + best-effort QoS recorded as
-offered, bags read back in rosbags and mcap, sqlite3 storage, output-exists handling."""
+"""The record executable: topics that appear after it started, latched + best-effort QoS
+recorded as offered, MCAP and sqlite3 bags that read back in rosbags and mcap, output-exists
+handling. Two recorders (MCAP, sqlite3) record the same replay."""
 import signal
-import time
+
+import pytest
 
 from test_replay_util import popen_module, run_module, same_payload, write_test_bag
 
 REC = "cmlf_ros.nodes.record_node"
+TOPICS = ["/camera/color/camera_info", "/tactile/left/state", "/chatter"]
 
 
-def _record_while_replaying(tmp_path, bag, out, *rec_args):
-    rec = popen_module(REC, "-o", str(out), "--topics", "/camera/color/camera_info", "/tactile/left/state",
-                       "/chatter", "/not/published", *rec_args)
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rec")
+    written = write_test_bag(d / "in", seconds=1.0)
+    recs = {
+        "mcap": popen_module(REC, "-o", str(d / "rec_mcap"), "--topics", *TOPICS, "/not/published"),
+        "sqlite3": popen_module(REC, "-o", str(d / "rec_db3"), "--storage", "sqlite3", "--topics", *TOPICS,
+                                "--ros-args", "-r", "__node:=record2"),
+    }
     try:
-        time.sleep(1.0)  # the topics do not exist yet: the recorder must pick them up when they appear
-        # the recorder subscribes once it sees the publishers: the replay waits for it
-        res = run_module("cmlf_ros.nodes.replay_node", str(bag), "-q", "--wait-for-subscribers",
-                         "/camera/color/camera_info", "/tactile/left/state", "/chatter", "--wait-timeout", "30",
-                         "--delay", "0.5", timeout=90)
+        # the topics appear only now; the recorders subscribe when they see the publishers and
+        # the replay waits for those subscriptions
+        res = run_module("cmlf_ros.nodes.replay_node", str(d / "in"), "-q", "--wait-for-subscribers", *TOPICS,
+                         "--wait-timeout", "30", timeout=90)
         assert res.returncode == 0, res.stderr
-        time.sleep(0.5)
     finally:
-        rec.send_signal(signal.SIGINT)
-        _, err = rec.communicate(timeout=20)
-    assert rec.returncode == 0, err
-    return err
+        errs = {}
+        for k, p in recs.items():
+            p.send_signal(signal.SIGINT)
+            errs[k] = p.communicate(timeout=20)[1]
+    for k, p in recs.items():
+        assert p.returncode == 0, errs[k]
+    return d, written, errs
 
 
-def test_record_mcap_reads_back(tmp_path):
-    written = write_test_bag(tmp_path / "in", seconds=1.0)
-    out = tmp_path / "rec"
-    err = _record_while_replaying(tmp_path, tmp_path / "in", out)
-    assert "wrote" in err and "/chatter: 10" in err
+def test_record_mcap_reads_back(recorded):
+    d, written, errs = recorded
+    out = d / "rec_mcap"
+    assert "wrote" in errs["mcap"] and "/chatter: 10" in errs["mcap"]
     from rosbags.highlevel import AnyReader
     from cmlf_ros.bagio.typestore import typestore
     with AnyReader([out], default_typestore=typestore()) as r:
         conns = {c.topic: c for c in r.connections}
-        assert set(conns) == {"/camera/color/camera_info", "/tactile/left/state", "/chatter"}
+        assert set(conns) == set(TOPICS)
         q = {t: c.ext.offered_qos_profiles[0] for t, c in conns.items()}
         assert q["/camera/color/camera_info"].durability.name == "TRANSIENT_LOCAL"
         assert q["/tactile/left/state"].reliability.name == "BEST_EFFORT"
@@ -58,8 +67,16 @@ def test_record_mcap_reads_back(tmp_path):
     assert "cmlf_msgs/msg/TactileSensorState" in schemas
 
 
-def test_record_sqlite3_and_output_exists(tmp_path):
-    write_test_bag(tmp_path / "in", seconds=0.5)
+def test_record_sqlite3(recorded):
+    d, written, _ = recorded
+    from cmlf_ros.bagio.reader import BagReader
+    with BagReader(d / "rec_db3") as r:
+        assert r.topics["/chatter"].count == len(written["/chatter"])
+        assert r.topics["/camera/color/camera_info"].latched
+        assert next((d / "rec_db3").glob("*.db3"))
+
+
+def test_output_exists(tmp_path):
     out = tmp_path / "rec"
     out.mkdir()
     (out / "keep.txt").write_text("x")
@@ -67,9 +84,3 @@ def test_record_sqlite3_and_output_exists(tmp_path):
     assert res.returncode == 1 and "exists" in res.stderr
     res = run_module(REC, "-o", str(out), "--overwrite", timeout=30)
     assert res.returncode == 1 and "not a rosbag2 directory" in res.stderr
-    out2 = tmp_path / "rec2"
-    _record_while_replaying(tmp_path, tmp_path / "in", out2, "--storage", "sqlite3")
-    from cmlf_ros.bagio.reader import BagReader
-    with BagReader(out2) as r:
-        assert r.topics["/chatter"].count == 5
-        assert next(out2.glob("*.db3"))
