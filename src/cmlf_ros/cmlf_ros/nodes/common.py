@@ -623,7 +623,9 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *, 
         ex = make_executor(executor)
         ex.add_node(node)
         try:
-            ex.spin()
+            # spin_once loop: the EventsExecutor's spin() does not return on SIGINT
+            while rclpy.ok():
+                ex.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             pass
     finally:

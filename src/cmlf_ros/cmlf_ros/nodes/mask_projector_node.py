@@ -1,0 +1,379 @@
+"""mask_projector_node: camera frames + superquadric + gripper pose -> /object/mask, /cmlf/visual_obs per step t_k.
+
+Thin adapter over core.mask_projection (object_mask, ObjectPoseTracker) and
+core.visual_preproc (crop_for_episode, make_visual_observation).
+
+Subscribes
+  /camera/color/image_raw              sensor_msgs/Image rgb8 / bgr8 (sensor QoS)
+  /camera/color/image_raw/compressed   sensor_msgs/CompressedImage (jpeg / png)
+  /camera/depth/image_raw              sensor_msgs/Image 32FC1 (m) or 16UC1 (mm)
+  /camera/color/camera_info            sensor_msgs/CameraInfo (latched or volatile)
+  /camera/pose                         geometry_msgs/PoseStamped world <- camera optical (latched)
+  /object/superquadric                 cmlf_msgs/Superquadric (latched)
+  /gripper/pose                        geometry_msgs/PoseStamped world <- tool
+  /gripper/action                      cmlf_msgs/InteractionAction (step grid, grasp / release)
+Publishes (stamp t_k, frame_id = the camera optical frame)
+  /object/mask       sensor_msgs/Image mono8 (255 = object), full resolution
+  /cmlf/visual_obs   cmlf_msgs/VisualObservation (reliable, depth 100)
+  /diagnostics
+
+Step k is processed once both the color and the depth stream delivered a frame stamped at
+or after t_k (or `step_timeout_s` of wall time after it became due): the frame used is the
+latest color frame at or before t_k and newer than t_k - `max_frame_age_s` (else an invalid
+observation); depth is the latest depth frame at or before t_k in the same age window.
+Object pose at t_k: initial superquadric pose until grasp onset (first action with phase
+>= GRASP), then rigidly attached to the gripper pose (latest at or before t_k), frozen when
+the fingers open in PLACE. The crop is fixed per episode (see core.visual_preproc).
+"""
+from __future__ import annotations
+
+import bisect
+import time
+from collections import deque
+
+import numpy as np
+from rclpy.node import Node
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, RegionOfInterest
+
+from cmlf_msgs.msg import InteractionAction, Superquadric, VisualObservation
+
+from ..core.mask_projection import ObjectPoseTracker, object_mask
+from ..core.step_grid import NS_PER_S, NUM_STEPS
+from ..core.visual_preproc import crop_for_episode, invalid_observation, make_visual_observation
+from . import common as c
+from .superquadric_node import msg_to_fit
+
+
+class StampedBuffer:
+    """Bounded, stamp-sorted buffer; `latest(t)` = newest item with stamp <= t."""
+
+    def __init__(self, maxlen: int):
+        self.maxlen = int(maxlen)
+        self.stamps: list[int] = []
+        self.items: list = []
+
+    def add(self, stamp: int, item) -> None:
+        i = bisect.bisect_right(self.stamps, stamp)
+        self.stamps.insert(i, stamp)
+        self.items.insert(i, item)
+        if len(self.stamps) > self.maxlen:
+            del self.stamps[0]
+            del self.items[0]
+
+    def latest(self, t: int):
+        i = bisect.bisect_right(self.stamps, t) - 1
+        return (self.stamps[i], self.items[i]) if i >= 0 else (None, None)
+
+    def newest_stamp(self) -> int | None:
+        return self.stamps[-1] if self.stamps else None
+
+    def clear(self) -> None:
+        self.stamps.clear()
+        self.items.clear()
+
+
+class MaskProjectorNode(Node):
+    def __init__(self):
+        super().__init__("mask_projector_node")
+        P = c.Param
+        self.p = c.declare_parameters(self, {
+            "color_topic": P("/camera/color/image_raw", "raw color images", read_only=True),
+            "compressed_topic": P("/camera/color/image_raw/compressed", "compressed color images", read_only=True),
+            "depth_topic": P("/camera/depth/image_raw", "depth images (32FC1 m or 16UC1 mm)", read_only=True),
+            "camera_info_topic": P("/camera/color/camera_info", "camera intrinsics", read_only=True),
+            "camera_pose_topic": P("/camera/pose", "world <- camera optical frame", read_only=True),
+            "superquadric_topic": P("/object/superquadric", "fitted superquadric", read_only=True),
+            "gripper_pose_topic": P("/gripper/pose", "world <- tool", read_only=True),
+            "action_topic": P("/gripper/action", "gripper actions", read_only=True),
+            "world_frame": P("world", "frame of the camera pose, gripper pose and superquadric"),
+            "crop_size_px": P(240, "side of the fixed square crop (pixels, clamped to the image)", min=16, max=8192),
+            "lift_margin_m": P(0.12, "crop centred this much / 2 above the initial object centre (m)",
+                               min=0.0, max=2.0),
+            "dilate_px": P(1, "mask dilation (pixels)", min=0, max=50),
+            "refine_with_depth": P(True, "depth-consistency refinement of the projected mask"),
+            "margin_front_m": P(0.005, "occluder threshold in front of the rendered surface (m)", min=0.0, max=1.0),
+            "margin_back_m": P(0.015, "background threshold behind the rendered surface (m)", min=0.0, max=1.0),
+            "release_open_margin_m": P(0.003, "finger opening in PLACE that releases the object (m)",
+                                       min=0.0, max=0.1),
+            "max_frame_age_s": P(1.0 / 3.0, "a frame older than this before t_k is not used (s)", min=0.0, max=10.0),
+            "step_timeout_s": P(0.5, "process a step after this much wall time without newer frames (s)",
+                                min=0.0, max=30.0),
+            "frame_buffer": P(45, "frames kept per stream", min=2, max=10000),
+            "num_steps": P(NUM_STEPS, "steps per episode", min=1, max=100000),
+            "superquadric_timeout_s": P(3.0, "wait this long (wall) for the episode's superquadric before "
+                                        "processing steps without it (s)", min=0.0, max=120.0),
+            "min_coverage": P(1e-3, "mask coverage of the crop below which the observation is invalid",
+                              min=0.0, max=1.0),
+        })
+        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
+                                                  "invalid_steps"))
+        self.warn = c.ThrottledWarner(self)
+        nb = int(self.p.frame_buffer)
+        self.color = StampedBuffer(nb)
+        self.depth = StampedBuffer(nb)
+        self.gripper = StampedBuffer(2000)
+        self.K = None
+        self.cam_size = None
+        self.cam_frame = ""
+        self.T_world_cam = None
+        self.fit = None
+        self.fit_stamp = None
+        self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
+        self.prev_episode_end_ns = None   # a superquadric for the new episode is stamped after this
+        self.episode_wall = None
+        self.pending: deque = deque()
+        self._new_episode_state()
+
+        self.pub_mask = self.create_publisher(Image, "/object/mask", c.reliable_qos(10))
+        self.pub_obs = self.create_publisher(VisualObservation, "/cmlf/visual_obs", c.reliable_qos(100))
+        sq = c.sensor_qos(10)
+        self.create_subscription(Image, self.p.color_topic, self.on_color, sq)
+        self.create_subscription(CompressedImage, self.p.compressed_topic, self.on_compressed, sq)
+        self.create_subscription(Image, self.p.depth_topic, self.on_depth, sq)
+        c.subscribe_latched(self, CameraInfo, self.p.camera_info_topic, self.on_info)
+        c.subscribe_latched(self, PoseStamped, self.p.camera_pose_topic, self.on_cam_pose)
+        c.subscribe_latched(self, Superquadric, self.p.superquadric_topic, self.on_superquadric)
+        self.create_subscription(PoseStamped, self.p.gripper_pose_topic, self.on_gripper, c.sensor_qos(500))
+        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.sensor_qos(200))
+        self.create_timer(0.05, self.on_timer)
+
+    def _new_episode_state(self) -> None:
+        self.grasp_ns = None
+        self.release_ns = None
+        self.min_width = np.inf
+        self.pose_tracker: ObjectPoseTracker | None = None
+        self.crop = None
+        self.episode_fit = None
+
+    # ----------------------------------------------------------------- inputs
+    def on_info(self, msg: CameraInfo) -> None:
+        K = np.asarray(msg.k, dtype=np.float64).reshape(3, 3)
+        if K[0, 0] <= 0 or K[1, 1] <= 0 or msg.width == 0 or msg.height == 0:
+            self.diag.inc("rejected")
+            self.warn.warn("info", f"camera_info unusable (fx={K[0, 0]}, fy={K[1, 1]}, {msg.width}x{msg.height})")
+            return
+        self.K = K
+        self.cam_size = (int(msg.width), int(msg.height))
+        self.cam_frame = msg.header.frame_id
+
+    def on_cam_pose(self, msg: PoseStamped) -> None:
+        if msg.header.frame_id and msg.header.frame_id != self.p.world_frame:
+            self.diag.inc("rejected")
+            self.warn.warn("campose", f"/camera/pose frame_id '{msg.header.frame_id}' != world_frame "
+                                      f"'{self.p.world_frame}': ignored")
+            return
+        self.T_world_cam = c.pose_stamped_to_matrix(msg)
+
+    def on_superquadric(self, msg: Superquadric) -> None:
+        if msg.header.frame_id and msg.header.frame_id != self.p.world_frame:
+            self.diag.inc("rejected")
+            self.warn.warn("sqframe", f"superquadric frame_id '{msg.header.frame_id}' != '{self.p.world_frame}'")
+            return
+        self.fit = msg_to_fit(msg)
+        self.fit_stamp = c.stamp_to_ns(msg.header.stamp)
+
+    def on_gripper(self, msg: PoseStamped) -> None:
+        if msg.header.frame_id and msg.header.frame_id != self.p.world_frame:
+            self.diag.inc("rejected")
+            self.warn.warn("gripframe", f"/gripper/pose frame_id '{msg.header.frame_id}' != '{self.p.world_frame}'")
+            return
+        self.gripper.add(c.stamp_to_ns(msg.header.stamp), c.pose_stamped_to_matrix(msg))
+
+    def _check_frame(self, kind: str, msg) -> bool:
+        if self.cam_frame and msg.header.frame_id and msg.header.frame_id != self.cam_frame:
+            self.diag.inc("rejected")
+            self.warn.warn(f"frame_{kind}", f"{kind} frame_id '{msg.header.frame_id}' != camera_info frame "
+                                            f"'{self.cam_frame}': frame ignored")
+            return False
+        return True
+
+    def on_color(self, msg: Image) -> None:
+        self.diag.inc("received")
+        if msg.encoding not in ("rgb8", "bgr8", "rgba8", "bgra8", "mono8"):
+            self.diag.inc("rejected")
+            self.warn.warn("color_enc", f"color image encoding '{msg.encoding}' not supported (rgb8/bgr8/mono8)")
+            return
+        if self._check_frame("color", msg):
+            self.color.add(c.stamp_to_ns(msg.header.stamp), ("raw", msg))
+            self._process()
+
+    def on_compressed(self, msg: CompressedImage) -> None:
+        self.diag.inc("received")
+        if self._check_frame("compressed color", msg):
+            self.color.add(c.stamp_to_ns(msg.header.stamp), ("compressed", msg))
+            self._process()
+
+    def on_depth(self, msg: Image) -> None:
+        self.diag.inc("received")
+        if msg.encoding not in ("32FC1", "16UC1", "mono16"):
+            self.diag.inc("rejected")
+            self.warn.warn("depth_enc", f"depth image encoding '{msg.encoding}' not supported (32FC1 m / 16UC1 mm)")
+            return
+        if self._check_frame("depth", msg):
+            self.depth.add(c.stamp_to_ns(msg.header.stamp), msg)
+            self._process()
+
+    def on_action(self, msg: InteractionAction) -> None:
+        stamp = c.stamp_to_ns(msg.header.stamp)
+        phase = int(msg.phase)
+        if phase == InteractionAction.IDLE and self.tracker.active:
+            self._enqueue(self.tracker.due_steps(stamp))
+        ev = self.tracker.update(stamp, phase)
+        if ev == "end":
+            self.prev_episode_end_ns = stamp
+        if ev == "start":
+            self._flush_pending(force=True)
+            self._new_episode_state()
+            self.episode_wall = time.monotonic()
+            self.get_logger().info(f"episode {self.tracker.episode}: t0 = {stamp} ns")
+        if self.tracker.active:
+            if phase >= InteractionAction.GRASP and self.grasp_ns is None:
+                self.grasp_ns = stamp
+            if self.grasp_ns is not None and self.release_ns is None:
+                self.min_width = min(self.min_width, float(msg.gripper_width))
+                if phase == InteractionAction.PLACE and msg.gripper_width > self.min_width + \
+                        self.p.release_open_margin_m:
+                    self.release_ns = stamp
+        self._process()
+
+    def on_timer(self) -> None:
+        self._process(timer=True)
+
+    # ----------------------------------------------------------------- steps
+    def _enqueue(self, steps) -> None:
+        now = time.monotonic()
+        for k, t_k in steps:
+            self.pending.append((k, t_k, now))
+
+    def _process(self, timer: bool = False) -> None:
+        nc, nd = self.color.newest_stamp(), self.depth.newest_stamp()
+        newest = max((s for s in (nc, nd) if s is not None), default=None)
+        if newest is not None and self.tracker.active:
+            self._enqueue(self.tracker.due_steps(newest))
+        if self.pending and self.pose_tracker is None and not self._superquadric_ready():
+            return
+        while self.pending:
+            k, t_k, since = self.pending[0]
+            ready = nc is not None and nc >= t_k and (nd is None or nd >= t_k)
+            if nd is None and nc is not None and not timer:
+                ready = False  # wait a little for depth to show up (timeout below)
+            if not ready and not (timer and time.monotonic() - since >= self.p.step_timeout_s):
+                return
+            self.pending.popleft()
+            self._emit(k, t_k)
+
+    def _superquadric_ready(self) -> bool:
+        """The episode's superquadric has arrived (stamped after the previous episode), or the
+        wait timed out."""
+        if self.fit is not None and (self.prev_episode_end_ns is None or self.fit_stamp > self.prev_episode_end_ns):
+            return True
+        return self.episode_wall is not None and time.monotonic() - self.episode_wall >= self.p.superquadric_timeout_s
+
+    def _flush_pending(self, force: bool) -> None:
+        while self.pending:
+            k, t_k, _ = self.pending.popleft()
+            self._emit(k, t_k)
+
+    def _emit(self, k: int, t_k: int) -> None:
+        obs, mask, frame_id = self._observe(k, t_k)
+        stamp = c.ns_to_stamp(t_k)
+        m = VisualObservation()
+        m.header.stamp = stamp
+        m.header.frame_id = frame_id
+        m.gray = c.numpy_to_image(obs.gray, "32FC1", stamp=stamp, frame_id=frame_id)
+        m.depth = c.numpy_to_image(obs.depth, "32FC1", stamp=stamp, frame_id=frame_id)
+        x, y, w, h = (int(v) for v in obs.roi)
+        m.roi = RegionOfInterest(x_offset=max(x, 0), y_offset=max(y, 0), width=w, height=h, do_rectify=False)
+        m.mask_coverage = float(obs.mask_coverage)
+        m.valid = bool(obs.valid)
+        if mask is not None:
+            self.pub_mask.publish(c.numpy_to_image(mask.astype(np.uint8) * 255, "mono8", stamp=stamp,
+                                                   frame_id=frame_id))
+        self.pub_obs.publish(m)
+        self.diag.inc("steps")
+        if not obs.valid:
+            self.diag.inc("invalid_steps")
+        self.diag.set_value("last_step", k)
+
+    def _observe(self, k: int, t_k: int):
+        frame_id = self.cam_frame or "camera_color_optical_frame"
+        if self.K is None:
+            self.warn.warn("noinfo", f"step {k}: no camera_info received yet: invalid observation")
+            return invalid_observation(self.crop), None, frame_id
+        if self.T_world_cam is None:
+            self.warn.warn("nopose", f"step {k}: no /camera/pose received yet: invalid observation")
+            return invalid_observation(self.crop), None, frame_id
+        if self.fit is None:
+            self.warn.warn("nosq", f"step {k}: no /object/superquadric received yet: invalid observation")
+            return invalid_observation(self.crop), None, frame_id
+        W, H = self.cam_size
+        if self.pose_tracker is None:
+            self.episode_fit = self.fit
+            self.pose_tracker = ObjectPoseTracker(self.fit.T_world_obj)
+            self.crop = crop_for_episode(self.fit.T_world_obj, self.K, self.T_world_cam, W, H,
+                                         size_px=int(self.p.crop_size_px), lift_margin_m=float(self.p.lift_margin_m))
+        max_age = int(self.p.max_frame_age_s * NS_PER_S)
+        cs, citem = self.color.latest(t_k)
+        if cs is None or cs <= t_k - max_age:
+            self.diag.inc("dropped")
+            self.warn.warn("noframe", f"step {k}: no color frame in ({t_k - max_age}, {t_k}] ns: invalid observation")
+            return invalid_observation(self.crop), None, frame_id
+        try:
+            kind, msg = citem
+            rgb = c.image_to_rgb(msg) if kind == "raw" else c.compressed_to_numpy(msg)
+        except (c.ImageFormatError, ValueError) as e:
+            self.diag.inc("rejected")
+            self.warn.warn("colordec", f"step {k}: color frame unusable: {e}")
+            return invalid_observation(self.crop), None, frame_id
+        if rgb.shape[:2] != (H, W):
+            self.diag.inc("rejected")
+            self.warn.warn("colorsize", f"step {k}: color frame {rgb.shape[1]}x{rgb.shape[0]} != camera_info {W}x{H}")
+            return invalid_observation(self.crop), None, frame_id
+        ds, dmsg = self.depth.latest(t_k)
+        depth = None
+        if ds is not None and ds > t_k - max_age:
+            try:
+                depth = c.depth_image_to_metres(dmsg)
+                if depth.shape != (H, W):
+                    self.diag.inc("rejected")
+                    self.warn.warn("depthsize", f"depth {depth.shape[1]}x{depth.shape[0]} != camera_info {W}x{H}")
+                    depth = None
+            except c.ImageFormatError as e:
+                self.diag.inc("rejected")
+                self.warn.warn("depthdec", f"depth frame unusable: {e}")
+                depth = None
+        if depth is None:
+            self.diag.inc("repaired")
+            self.warn.warn("nodepth", f"step {k}: no usable depth frame; depth channel zero, mask unrefined")
+            depth_for_obs = np.full((H, W), np.nan, np.float32)
+        else:
+            depth_for_obs = depth
+        # object pose at t_k
+        tr = self.pose_tracker
+        if self.grasp_ns is not None and t_k >= self.grasp_ns and not tr.grasped:
+            _, Tg = self.gripper.latest(self.grasp_ns)
+            if Tg is not None:
+                tr.grasp(Tg)
+            else:
+                self.warn.warn("nogrip", "no /gripper/pose at grasp onset: object kept at its initial pose")
+        if self.release_ns is not None and t_k >= self.release_ns and tr.grasped and not tr.released:
+            _, Tr = self.gripper.latest(self.release_ns)
+            if Tr is not None:
+                tr.release(Tr)
+        _, Tn = self.gripper.latest(t_k)
+        T_wo = tr.pose(Tn)
+        fit = self.episode_fit
+        mask = object_mask(fit, T_wo, self.K, self.T_world_cam, W, H, depth,
+                           dilate_px=int(self.p.dilate_px), refine=bool(self.p.refine_with_depth),
+                           margin_front=float(self.p.margin_front_m), margin_back=float(self.p.margin_back_m))
+        obs = make_visual_observation(rgb, depth_for_obs, mask, self.crop, min_coverage=float(self.p.min_coverage))
+        return obs, mask, frame_id
+
+
+def main(args=None):
+    return c.run_node(MaskProjectorNode, args, executor="single")
+
+
+if __name__ == "__main__":
+    main()
