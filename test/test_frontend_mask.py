@@ -1,0 +1,163 @@
+"""core.mask_projection + core.visual_preproc: IoU against the simulator's true mask per
+phase (before and after grasp), rigid attachment / release, visual observation layout."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cmlf_ros.core.geometry import pose_to_matrix
+from cmlf_ros.core.mask_projection import (ObjectPoseTracker, RigidAttachment, mask_iou, object_mask,
+                                           project_mask, project_points)
+from cmlf_ros.core.superquadric import fit_superquadric
+from cmlf_ros.core.visual_preproc import (OBS_SIZE, CropSpec, clamp_crop, crop_for_episode, depth_mm_to_m,
+                                          invalid_observation, make_visual_observation)
+
+PHASES = ("IDLE", "PALPATION", "GRASP", "LIFT", "ROTATE", "PLACE")
+
+
+def _latest(st, t):
+    return int(np.searchsorted(st, t, side="right") - 1)
+
+
+def episode_masks(ep):
+    """Replays the node's logic offline: per frame (phase, IoU) of object_mask vs true_mask."""
+    fit = fit_superquadric(np.concatenate([np.asarray(p).reshape(-1, 3) for _, p in ep.clouds]), rng=0)
+    a_st, ph, g = ep.action_stamps_ns, ep.phase, ep.gripper_stamps_ns
+    K, Twc = ep.camera.K, ep.camera.T_world_cam
+    W, H = ep.camera.width, ep.camera.height
+    events, det = [], ObjectPoseTracker(fit.T_world_obj)
+    for i, st in enumerate(a_st):
+        e = det.update_action(int(ph[i]), float(ep.action[i, 0]))
+        if e:
+            events.append((e, int(st)))
+            (det.grasp if e == "grasp" else det.release)(pose_to_matrix(ep.gripper_pose[_latest(g, st)]))
+    tr, j, out = ObjectPoseTracker(fit.T_world_obj), 0, []
+    for fi, st in enumerate(ep.frame_stamps_ns):
+        while j < len(events) and events[j][1] <= st:
+            e, es = events[j]
+            (tr.grasp if e == "grasp" else tr.release)(pose_to_matrix(ep.gripper_pose[_latest(g, es)]))
+            j += 1
+        T = tr.pose(pose_to_matrix(ep.gripper_pose[_latest(g, st)]))
+        m = object_mask(fit, T, K, Twc, W, H, ep.depth[fi])
+        out.append((int(ph[max(0, _latest(a_st, st))]), mask_iou(m, ep.true_mask[fi])))
+    return fit, [e for e, _ in events], out
+
+
+@pytest.fixture(scope="module")
+def episodes():
+    pytest.importorskip("cmlf_ros.sim.episode")
+    from cmlf_ros.sim.catalog import get_object
+    from cmlf_ros.sim.episode import simulate_episode
+    from cmlf_ros.sim.protocol import get_config
+
+    return [simulate_episode(get_object(o), get_config(5), seed=3, frame_rate_hz=3.0, duration_scale=0.2)
+            for o in ("cuboid_h150_t2", "hexagonal_prism_h120_t1")]
+
+
+def test_mask_iou_per_phase(episodes):
+    allv, before, after = [], [], []
+    for ep in episodes:
+        _, events, res = episode_masks(ep)
+        assert events == ["grasp", "release"]
+        for p, iou in res:
+            allv.append(iou)
+            (before if p <= 1 else after).append(iou)
+        per_phase = {PHASES[p]: round(float(np.median([i for q, i in res if q == p])), 3) for p in {q for q, _ in res}}
+        print(ep.obj.object_id, per_phase)
+    assert np.median(allv) >= 0.9
+    assert np.median(before) >= 0.9
+    assert np.median(after) >= 0.85
+
+
+def test_projection_of_a_known_point():
+    K = np.array([[300.0, 0, 320], [0, 300, 120], [0, 0, 1]])
+    T = np.eye(4)
+    uv, z = project_points(np.array([[0.1, -0.05, 1.0]]), K, T)
+    assert np.allclose(uv, [[350.0, 105.0]]) and np.allclose(z, 1.0)
+
+
+def test_mask_follows_attachment_and_release():
+    from cmlf_ros.core.superquadric import SuperquadricFit
+
+    fit = SuperquadricFit(scale=np.array([0.03, 0.03, 0.06]), epsilon=np.array([0.1, 1.0]),
+                          T_world_obj=np.eye(4), rmse=0.0, num_points=0, shape_class="cylinder")
+    K = np.array([[300.0, 0, 320], [0, 300, 120], [0, 0, 1]])
+    Twc = np.eye(4)
+    Twc[:3, 3] = [0, 0, -0.6]
+    tool0 = np.eye(4)
+    tool0[:3, 3] = [0, 0, 0.1]
+    tr = ObjectPoseTracker(np.eye(4))
+    assert tr.update_action(1, 0.08) is None
+    assert tr.update_action(2, 0.08) == "grasp"
+    tr.grasp(tool0)
+    for w in (0.07, 0.06, 0.061):
+        assert tr.update_action(3, w) is None
+    moved = tool0.copy()
+    moved[:3, 3] += [0.05, 0, 0]
+    assert np.allclose(tr.pose(moved)[:3, 3], [0.05, 0, 0])
+    assert tr.update_action(5, 0.0605) is None
+    assert tr.update_action(5, 0.066) == "release"
+    tr.release(moved)
+    far = moved.copy()
+    far[:3, 3] += [0, 0.2, 0]
+    assert np.allclose(tr.pose(far)[:3, 3], [0.05, 0, 0])  # stays where it was put down
+    m0 = project_mask(fit, np.eye(4), K, Twc, 640, 240, dilate_px=0)
+    m1 = project_mask(fit, tr.pose(far), K, Twc, 640, 240, dilate_px=0)
+    xs0, xs1 = np.nonzero(m0)[1], np.nonzero(m1)[1]
+    # 5 cm shift seen end-on between depth 0.54 (near cap) and 0.66 m (far cap)
+    assert 0.05 * 300 / 0.66 - 1 < xs1.mean() - xs0.mean() < 0.05 * 300 / 0.54 + 1
+    # diameter 0.06 m: the near cap at 0.54 m is 33 px wide
+    assert abs((xs0.max() - xs0.min() + 1) - 0.06 * 300 / 0.54) <= 2
+    d = project_mask(fit, np.eye(4), K, Twc, 640, 240, dilate_px=2)
+    assert d.sum() > m0.sum() and (d | m0).sum() == d.sum()
+    ra = RigidAttachment.capture(tool0, np.eye(4))
+    assert np.allclose(ra.object_pose(tool0), np.eye(4))
+
+
+def test_visual_observation():
+    H, W = 240, 640
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+    depth = np.full((H, W), 0.7, np.float32)
+    depth[100:110, 300:310] = np.nan
+    depth[0:10, :] = 3.0
+    mask = np.zeros((H, W), bool)
+    mask[80:160, 290:350] = True
+    crop = clamp_crop(320, 120, 240, W, H)
+    assert crop == CropSpec(200, 0, 240)
+    o = make_visual_observation(rgb, depth, mask, crop)
+    assert o.gray.shape == o.depth.shape == (OBS_SIZE, OBS_SIZE)
+    assert o.gray.dtype == np.float32 and 0 <= o.gray.min() and o.gray.max() <= 1
+    assert o.depth.max() <= 0.7 + 1e-6 and np.all(np.isfinite(o.depth))
+    assert o.roi == (200, 0, 240, 240) and o.valid
+    assert o.mask_coverage == pytest.approx(80 * 60 / 240**2)
+    # outside the mask everything is zero
+    s = OBS_SIZE / 240
+    assert np.all(o.gray[: int(80 * s) - 1] == 0) and np.all(o.depth[:, : int(90 * s) - 1] == 0)
+    # the crop never rescales with the object: a smaller mask -> smaller footprint
+    small = np.zeros_like(mask)
+    small[100:140, 300:330] = True
+    o2 = make_visual_observation(rgb, depth, small, crop)
+    assert np.count_nonzero(o2.depth) < np.count_nonzero(o.depth) / 2
+    assert not make_visual_observation(rgb, depth, np.zeros_like(mask), crop).valid
+    inv = invalid_observation(crop)
+    assert not inv.valid and inv.gray.shape == (OBS_SIZE, OBS_SIZE)
+    mm = np.array([[0, 1000, 65535]], np.uint16)
+    m = depth_mm_to_m(mm)
+    assert np.isnan(m[0, 0]) and m[0, 1] == pytest.approx(1.0) and m[0, 2] == pytest.approx(65.535)
+    with pytest.raises(ValueError, match="sizes differ"):
+        make_visual_observation(rgb[:10], depth, mask, crop)
+
+
+def test_crop_for_episode_is_fixed_and_inside():
+    K = np.array([[320.0, 0, 319.5], [0, 320, 119.5], [0, 0, 1]])
+    Twc = np.eye(4)
+    Twc[:3, :3] = np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]])  # optical z along world x
+    Twc[:3, 3] = [-0.15, 0, 0.1]
+    T0 = np.eye(4)
+    T0[:3, 3] = [0.55, 0.1, 0.075]
+    c = crop_for_episode(T0, K, Twc, 640, 240, size_px=200)
+    assert c.size == 200 and 0 <= c.x <= 440 and 0 <= c.y <= 40
+    uv, _ = project_points(T0[:3, 3][None], K, Twc)
+    assert abs(c.x + 100 - uv[0, 0]) <= 1
+    assert crop_for_episode(T0, K, Twc, 640, 240, size_px=1000).size == 240  # clamped to the image
