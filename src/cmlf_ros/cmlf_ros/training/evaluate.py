@@ -129,6 +129,7 @@ def parse_args(argv=None):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--max-test", type=int, default=0)
+    p.add_argument("--skip-logreg", action="store_true")
     return p.parse_args(argv)
 
 
@@ -157,10 +158,18 @@ def main(argv=None) -> int:
     # ---------------------------------------------------------------- Table 1
     per_ep: dict[tuple[str, str], np.ndarray] = {}      # (cond, variant) -> (N, 7) NMSE x100 per episode
     temporal: dict[str, np.ndarray] = {}
+    al_idx = np.concatenate([store.indices(s) for s in ("train", "val", "test")])
+    nominal_all: dict[str, np.ndarray] = {}     # variant -> (N_aligned, T, D), reused for test nominal + logreg
+    pos = {int(i): j for j, i in enumerate(al_idx)}
     for v in order:
         lm = models[v]
+        if not args.skip_logreg:
+            nominal_all[v] = run_episodes(lm.model, store, al_idx, "none", 0.0, seed=args.seed)["feat"]
         for cname, kind, level in CONDITIONS:
-            r = run_episodes(lm.model, store, test_idx, kind, level, seed=args.seed)
+            if kind == "none" and v in nominal_all:
+                r = {"feat": nominal_all[v][[pos[int(i)] for i in test_idx]]}
+            else:
+                r = run_episodes(lm.model, store, test_idx, kind, level, seed=args.seed)
             se = sq_errors(lm.alignment, r["feat"], truth[test_idx]) * 100.0   # (N,T,6)
             e = se.mean(1)
             per_ep[(cname, v)] = np.concatenate([e, e.mean(1, keepdims=True)], 1)
@@ -229,14 +238,12 @@ def main(argv=None) -> int:
                                                for j in range(len(rows))) + " |")
         (out / "surprise.md").write_text("\n".join(smd) + "\n")
     # ---------------------------------------------------------------- logistic regression
-    al_idx = np.concatenate([store.indices(s) for s in ("train", "val", "test")])
     obj = store.arr["obj_index"][al_idx]
     labels = {"object (75)": obj, "shape (5)": obj // 15, "height (3)": (obj // 5) % 3, "texture (5)": obj % 5}
     lr: dict[str, dict[str, Any]] = {}
-    for v in order:
+    for v in nominal_all:
         lm = models[v]
-        r = run_episodes(lm.model, store, al_idx, "none", 0.0, seed=args.seed)
-        fin = r["feat"][:, -1]
+        fin = nominal_all[v][:, -1]
         D = fin.shape[1]
         sets = {"all": fin}
         if lm.config.separate:

@@ -106,11 +106,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--cm-switch-frac", type=float, default=0.25,
                    help="fraction of training after which the cross-modal connections switch on")
     p.add_argument("--recon-sigma", type=float, default=0.1)
+    p.add_argument("--recon-frac", type=float, default=1.0,
+                   help="decode a random fraction of the steps per batch (unbiased recon estimate; < 1 is faster)")
     p.add_argument("--max-train", type=int, default=0, help="use at most this many training episodes (0 = all)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--export", default="", help="model directory to write (weights, config, alignment)")
     p.add_argument("--model-id", default="")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--schedule-minutes", type=float, default=0.0,
+                   help="if > 0, training progress (for KL annealing and cross-modal switch-on) is "
+                        "max(step / total steps, wall minutes / this), so both happen in time on a busy machine")
     p.add_argument("--max-minutes", type=float, default=0.0,
                    help="stop after the epoch that exceeds this wall time (0 = no limit)")
     return p.parse_args(argv)
@@ -168,9 +173,12 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         bar = tqdm(loader, desc=f"{args.variant} ep {epoch + 1}/{args.epochs}", leave=False,
                    disable=args.no_progress or rank != 0, file=sys.stderr)
         for vis, tac, act, mv, mt, obj in bar:
-            beta, gate = schedule(global_step / total, args)
+            progress = global_step / total
+            if args.schedule_minutes > 0:
+                progress = max(progress, (elapsed_prev + time.time() - t_start) / 60.0 / args.schedule_minutes)
+            beta, gate = schedule(min(progress, 1.0), args)
             model.cm_gate.fill_(gate if model.cfg.cross_modal else 0.0)
-            terms = net(vis, tac, act, mv, mt, obj, args.recon_sigma)
+            terms = net(vis, tac, act, mv, mt, obj, args.recon_sigma, args.recon_frac)
             loss = terms["recon_v"] + terms["recon_t"] + beta * (terms["kl_z"] + terms["kl_y"])
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -183,7 +191,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             bar.set_postfix({k: f"{float(terms[k].detach()):.1f}" for k in TERMS} | {"beta": f"{beta:.2f}",
                                                                                     "cm": int(gate)})
         n = max(1, steps_per_epoch)
-        rec = {"epoch": epoch + 1, "global_step": global_step, "seconds": time.time() - t_ep,
+        rec = {"epoch": epoch + 1, "global_step": global_step, "seconds": time.time() - t_ep, "progress": progress,
                "beta": beta, "cm_gate": float(model.cm_gate), **{k: v / n for k, v in sums.items()}}
         if world > 1:
             tl = torch.tensor([rec["loss"]])

@@ -241,14 +241,25 @@ class CMLF(nn.Module):
         return rv.view(B, T, *rv.shape[1:]), rt.view(B, T, *rt.shape[1:])
 
     def elbo_terms(self, vis_p: Tensor, tac_p: Tensor, action: Tensor, mask_v: Tensor, mask_t: Tensor,
-                   obj_index: Tensor, recon_sigma: float = 0.1) -> dict[str, Tensor]:
-        """Negative-ELBO terms per step (averaged over batch and time): recon_v, recon_t, kl_z, kl_y."""
+                   obj_index: Tensor, recon_sigma: float = 0.1, recon_frac: float = 1.0) -> dict[str, Tensor]:
+        """Negative-ELBO terms per step (averaged over batch and time): recon_v, recon_t, kl_z, kl_y.
+        recon_frac < 1 decodes only a random subset of the steps (unbiased, cheaper)."""
         res = self.forward_sequence(vis_p, tac_p, action, mask_v, mask_t, sample=True)
-        rv, rt = self.decode(res)
         mv, mt = mask_v.float(), mask_t.float()
+        T = action.shape[1]
+        if recon_frac < 1.0:
+            # unbiased estimate of the reconstruction term from a random subset of steps
+            k = max(1, int(round(recon_frac * T)))
+            ti = torch.randperm(T, device=action.device)[:k].sort().values
+            sub = {key: res[key][:, ti] for key in ("zV_in", "zT_in", "zS_in") if key in res}
+            rv, rt = self.decode(sub)
+            vis_p, tac_p, mv_r, mt_r, scale = vis_p[:, ti], tac_p[:, ti], mv[:, ti], mt[:, ti], T / k
+        else:
+            rv, rt = self.decode(res)
+            mv_r, mt_r, scale = mv, mt, 1.0
         inv = 0.5 / recon_sigma ** 2
-        rec_v = (((rv - vis_p) ** 2).flatten(2).sum(-1) * inv * mv).sum() / mv.numel()
-        rec_t = (((rt - tac_p) ** 2).flatten(2).sum(-1) * inv * mt).sum() / mt.numel()
+        rec_v = scale * (((rv - vis_p) ** 2).flatten(2).sum(-1) * inv * mv_r).sum() / mv.numel()
+        rec_t = scale * (((rt - tac_p) ** 2).flatten(2).sum(-1) * inv * mt_r).sum() / mt.numel()
         kl_z = sum(kl_diag(res[f"z{s}_mu"], res[f"z{s}_var"], res[f"z{s}_prior_mu"], res[f"z{s}_prior_var"])
                    for s in self.streams).mean()
         terms = {"recon_v": rec_v, "recon_t": rec_t, "kl_z": kl_z}
@@ -266,6 +277,6 @@ class CMLF(nn.Module):
         return terms
 
     def forward(self, vis_p: Tensor, tac_p: Tensor, action: Tensor, mask_v: Tensor, mask_t: Tensor,
-                obj_index: Tensor, recon_sigma: float = 0.1) -> dict[str, Tensor]:
+                obj_index: Tensor, recon_sigma: float = 0.1, recon_frac: float = 1.0) -> dict[str, Tensor]:
         """Training forward (what DistributedDataParallel wraps): the negative-ELBO terms."""
-        return self.elbo_terms(vis_p, tac_p, action, mask_v, mask_t, obj_index, recon_sigma)
+        return self.elbo_terms(vis_p, tac_p, action, mask_v, mask_t, obj_index, recon_sigma, recon_frac)
