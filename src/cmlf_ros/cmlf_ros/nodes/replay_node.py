@@ -34,6 +34,7 @@ import importlib
 import json
 import math
 import os
+import queue
 import signal
 import sys
 import threading
@@ -109,6 +110,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
                    help="run the paced playback thread with SCHED_RR priority PRIO (default 10) for sub-ms "
                         "timing on a loaded machine (needs CAP_SYS_NICE / root; ignored at max rate)")
+    p.add_argument("--no-prefetch", action="store_true",
+                   help="read the bag in the playback thread instead of a background reader thread")
     p.add_argument("--keep-alive", action="store_true",
                    help="after the end, stay up (latched topics stay available) until interrupted")
     p.add_argument("--progress-period", type=float, default=None, metavar="S",
@@ -131,6 +134,106 @@ def describe(bag: BagReader) -> str:
     if bag.skipped:
         lines.append("skipped: " + "; ".join(map(str, bag.skipped)))
     return "\n".join(lines)
+
+
+class Prefetcher:
+    """Reads the bag in a background thread, in batches, into a bounded queue, so that
+    reading (chunk decompression, a few ms at chunk boundaries) overlaps the waits of paced
+    playback instead of delaying the messages behind it. Batches are cut at
+    ``max_batch`` messages or ``max_bytes``, at most ``depth`` batches are buffered."""
+
+    def __init__(self, messages, should_stop, max_batch: int = 256, max_bytes: int = 8 << 20, depth: int = 4):
+        self._gen = messages
+        self._stop = should_stop
+        self._closed = False
+        self.error: BaseException | None = None
+        self._q: queue.Queue = queue.Queue(maxsize=depth)
+        self._first: list = []
+        self._max_batch, self._max_bytes = max_batch, max_bytes
+        self._thread = threading.Thread(target=self._run, name="bag-prefetch", daemon=True)
+        self._thread.start()
+
+    def _put(self, item) -> bool:
+        while not (self._closed or self._stop()):
+            try:
+                self._q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _run(self) -> None:
+        batch, nbytes, limit = [], 0, 16  # a small first batch: playback starts sooner
+        try:
+            for item in self._gen:
+                batch.append(item)
+                nbytes += len(item[2])
+                if len(batch) >= limit or nbytes >= self._max_bytes:
+                    if not self._put(batch):
+                        return
+                    batch, nbytes, limit = [], 0, self._max_batch
+            if batch:
+                self._put(batch)
+        except BaseException as exc:  # noqa: BLE001 - handed to the playback thread
+            self.error = exc
+        finally:
+            self._put(None)
+
+    def _next_batch(self):
+        while True:
+            try:
+                return self._q.get(timeout=0.1)
+            except queue.Empty:
+                if self._stop() or self._closed:
+                    return None
+                if not self._thread.is_alive() and self._q.empty():
+                    return None
+
+    def prime(self) -> None:
+        """Wait for the first batch (so the first messages are not late)."""
+        b = self._next_batch()
+        self._first = b if b is not None else []
+        if b is None:
+            self._closed = True
+
+    def __iter__(self):
+        if self._first:
+            yield from self._first
+            self._first = []
+        while not self._closed:
+            b = self._next_batch()
+            if b is None:
+                return
+            yield from b
+
+    def close(self) -> None:
+        self._closed = True
+        try:
+            while True:
+                self._q.get_nowait()
+        except queue.Empty:
+            pass
+        self._thread.join(timeout=2.0)
+
+
+class _Direct:
+    """--no-prefetch: read in the playback thread (the first message still before the clock starts)."""
+
+    def __init__(self, messages):
+        self._it = iter(messages)
+        self._first = None
+        self.error = None
+
+    def prime(self) -> None:
+        self._first = next(self._it, None)
+
+    def __iter__(self):
+        if self._first is not None:
+            yield self._first
+        yield from self._it
+
+    def close(self) -> None:
+        pass
 
 
 class Progress:
@@ -346,6 +449,9 @@ def _play(args, argv, bag: BagReader) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     should_stop = lambda: state["stop"]  # noqa: E731
+    # The bag is read in a second thread: hand the GIL over quickly when the playback
+    # thread wakes up to publish (default 5 ms would be the timing error).
+    sys.setswitchinterval(0.0005)
 
     tty = sys.stderr.isatty()
     period = args.progress_period if args.progress_period is not None else (0.5 if tty else 5.0)
@@ -391,15 +497,19 @@ def _play(args, argv, bag: BagReader) -> int:
 
     # ---------------------------------------------------------------- the playback loop
     lateness = array("q")  # publish wall time - scheduled wall time (ns), paced messages only
+    late_msgs: list = []  # (lateness, index, stamp, topic) of messages more than 1 ms late
     count = 0
     loops = 0
     t_play0 = time.monotonic_ns()
     monotonic_ns = time.monotonic_ns
     try:
         while not state["stop"]:
+            messages = bag.messages(list(publishers), None, window.start_ns, window.stop_ns)
+            source = Prefetcher(messages, should_stop) if not args.no_prefetch else _Direct(messages)
+            source.prime()  # the first chunk is read before bag time starts running
             clock.jump(window.start_ns)
             next_house = monotonic_ns()
-            for topic, stamp, raw in bag.messages(list(publishers), None, window.start_ns, window.stop_ns):
+            for topic, stamp, raw in source:
                 if clock.max_rate and not clock.paused:
                     clock.advance(stamp)
                     now = monotonic_ns()
@@ -419,12 +529,17 @@ def _play(args, argv, bag: BagReader) -> int:
                     due = clock.wall_for(stamp)
                     if due is not None:
                         lateness.append(now - due)
+                        if now - due > 1_000_000 and len(late_msgs) < 1000:
+                            late_msgs.append((now - due, count, stamp, topic))
                 raw_publish[topic](raw)
                 count += 1
                 if now >= next_house:
                     publish_clock(clock.now())
                     progress.show(now, (stamp - window.start_ns) / 1e9, total_s, clock.rate, clock.paused, count)
                     next_house = now + clock_period
+            source.close()
+            if source.error is not None:
+                raise source.error
             loops += 1
             if not args.loop:
                 break
@@ -452,6 +567,8 @@ def _play(args, argv, bag: BagReader) -> int:
             "real_time_factor": (total_s * max(1, loops)) / elapsed if elapsed > 0 else float("nan"),
             "timing_error_ms": {"n": len(lat_ms), "p50": percentile(lat_ms, 50), "p99": percentile(lat_ms, 99),
                                 "max": max(lat_ms) if lat_ms else float("nan")},
+            "latest_messages": [{"late_ms": d / 1e6, "index": i, "bag_time_s": (t - window.start_ns) / 1e9, "topic": tp}
+                                for d, i, t, tp in sorted(late_msgs, reverse=True)[:20]],
             "skipped": [str(s) for s in all_skipped], "interrupted": bool(state["stop"]),
         }
         if args.stats_json:
