@@ -31,10 +31,11 @@ def bags(tmp_path_factory):
     e = _episode(1)
     a = bw.write_episode_bag(e, d / "a" / "ep")
     # determinism on 3 Hz-frame episodes (cheaper; the writer is the same)
-    b1 = bw.write_episode_bag(_episode(1, 3.0), d / "b1" / "ep")
+    e3 = _episode(1, 3.0)
+    b1 = bw.write_episode_bag(e3, d / "b1" / "ep")
     b2 = bw.write_episode_bag(_episode(1, 3.0), d / "b2" / "ep")
     c = bw.write_episode_bag(_episode(2, 3.0), d / "c" / "ep")
-    return e, a, (b1, b2), c
+    return e, a, (b1, b2), c, e3
 
 
 def _mcap(path: Path) -> Path:
@@ -42,14 +43,14 @@ def _mcap(path: Path) -> Path:
 
 
 def test_same_seed_same_bytes_different_seed_differs(bags):
-    _, _, (b1, b2), c = bags
+    _, _, (b1, b2), c, _ = bags
     h = [hashlib.sha256(_mcap(p).read_bytes()).hexdigest() for p in (b1, b2, c)]
     assert h[0] == h[1] and h[0] != h[2]
     assert (b1 / "metadata.yaml").read_text() == (b2 / "metadata.yaml").read_text()
 
 
 def test_topics_rates_frames_qos(bags):
-    e, a, _, _ = bags
+    e, a = bags[0], bags[1]
     stamps: dict[str, list[int]] = {}
     frames: dict[str, set] = {}
     with AnyReader([a], default_typestore=typestore()) as r:
@@ -88,6 +89,20 @@ def test_topics_rates_frames_qos(bags):
     assert frames["/camera/points"] == {"world"} and frames["/mocap/object_pose"] == {"world"}
     assert frames[bw.COLOR_TOPIC] == {"camera_color_optical_frame"}
     assert frames["/camera/color/camera_info"] == {"camera_color_optical_frame"}
+
+
+def test_30hz_and_3hz_give_the_same_step_frames(bags):
+    e30, e3 = bags[0], bags[4]
+    st = e30.frame_stamps_ns
+    assert abs((st.size - 1) / ((st[-1] - st[0]) * 1e-9) - 30.0) < 0.15
+    pos = np.searchsorted(st, e3.frame_stamps_ns)
+    assert len(pos) > 20 and np.array_equal(st[pos], e3.frame_stamps_ns)
+    for k in (0, len(pos) // 2, len(pos) - 1):
+        assert np.array_equal(e30.color[pos[k]], e3.color[k])
+        assert np.array_equal(e30.depth[pos[k]], e3.depth[k], equal_nan=True)
+        assert np.array_equal(e30.true_mask[pos[k]], e3.true_mask[k])
+    for a, b in zip(e30.tactile, e3.tactile):
+        assert np.array_equal(a.pillar_force, b.pillar_force)
 
 
 def test_fast_tactile_cdr_matches_rosbags_serializer(bags):
@@ -139,7 +154,7 @@ def _check_with_mcap(path: Path, every: int = 1) -> Counter:
 
 
 def test_fresh_bag_reads_with_mcap_ros2(bags):
-    e, a, _, _ = bags
+    e, a = bags[0], bags[1]
     counts = _check_with_mcap(a)
     assert counts["/tactile/left/state"] == e.tactile[0].stamps_ns.size
     assert counts["/gripper/action"] == e.action_stamps_ns.size

@@ -98,20 +98,6 @@ def test_rates_counts_stamps_frames():
     assert np.allclose(np.linalg.norm(e.gripper_pose[:, 3:], axis=1), 1.0, atol=1e-6)
 
 
-def test_30hz_and_3hz_give_the_same_step_frames():
-    e30 = ep("cylinder_h150_t3", 5, 1, 0.1, 30.0)
-    e3 = ep("cylinder_h150_t3", 5, 1, 0.1, 3.0)
-    st = e30.frame_stamps_ns
-    assert abs((st.size - 1) / ((st[-1] - st[0]) * 1e-9) - 30.0) < 0.15
-    pos = np.searchsorted(st, e3.frame_stamps_ns)
-    assert np.array_equal(st[pos], e3.frame_stamps_ns)
-    for k in (0, len(pos) // 2, len(pos) - 1):
-        assert np.array_equal(e30.color[pos[k]], e3.color[k])
-        assert np.array_equal(e30.depth[pos[k]], e3.depth[k], equal_nan=True)
-    for a, b in zip(e30.tactile, e3.tactile):
-        assert np.array_equal(a.pillar_force, b.pillar_force)
-
-
 def test_same_seed_identical_different_seed_differs():
     a = simulate_episode(get_object("cuboid_h120_t1"), get_config(3), 7, duration_scale=0.1, frame_rate_hz=3.0)
     b = simulate_episode(get_object("cuboid_h120_t1"), get_config(3), 7, duration_scale=0.1, frame_rate_hz=3.0)
