@@ -58,6 +58,14 @@ NS_PER_S = 1_000_000_000
 # --------------------------------------------------------------------------- QoS
 
 
+def create_wall_timer(node: Node, period_s: float, callback):
+    """Timer on the steady (wall) clock, independent of use_sim_time (rclpy timers follow the
+    node clock, so they stop with a replayed /clock)."""
+    from rclpy.clock import Clock, ClockType
+
+    return node.create_timer(float(period_s), callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
 def sensor_qos(depth: int = 10) -> QoSProfile:
     """Sensor-data QoS: best effort, volatile, keep last `depth` (like qos_profile_sensor_data)."""
     return QoSProfile(
@@ -223,7 +231,8 @@ class Diagnostics:
         self._error: str | None = None
         self._message = "ok"
         self._pub = node.create_publisher(DiagnosticArray, topic, reliable_qos(10))
-        self._timer = node.create_timer(float(period_s), self.publish)
+        # steady clock: keeps reporting when a replayed /clock stops or pauses
+        self._timer = create_wall_timer(node, float(period_s), self.publish)
 
     def inc(self, counter: str, n: int = 1) -> None:
         self.counts[counter] = self.counts.get(counter, 0) + int(n)

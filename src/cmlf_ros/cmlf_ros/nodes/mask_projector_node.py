@@ -136,7 +136,7 @@ class MaskProjectorNode(Node):
         c.subscribe_latched(self, Superquadric, self.p.superquadric_topic, self.on_superquadric)
         self.create_subscription(PoseStamped, self.p.gripper_pose_topic, self.on_gripper, c.sensor_qos(500))
         self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.sensor_qos(200))
-        self.create_timer(0.05, self.on_timer)
+        c.create_wall_timer(self, 0.05, self.on_timer)
 
     def _new_episode_state(self) -> None:
         self.grasp_ns = None

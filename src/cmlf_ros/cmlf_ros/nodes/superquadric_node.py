@@ -105,7 +105,7 @@ class SuperquadricNode(Node):
         self.pub_pose = self.create_publisher(PoseStamped, "/object/initial_pose", c.latched_qos(1))
         self.create_subscription(PointCloud2, self.p.points_topic, self.on_points, c.sensor_qos(20))
         self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.sensor_qos(100))
-        self.create_timer(0.05, self.on_timer)
+        c.create_wall_timer(self, 0.05, self.on_timer)
 
     # ----------------------------------------------------------------- callbacks
     def on_points(self, msg: PointCloud2) -> None:

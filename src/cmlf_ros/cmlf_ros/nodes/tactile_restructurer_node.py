@@ -142,7 +142,7 @@ class TactileRestructurerNode(Node):
             cb = (lambda m, s=sid: self.on_raw(s, m)) if raw else (lambda m, s=sid: self.on_typed(s, m))
             self.create_subscription(TactileSensorState, topic, cb, qos, raw=raw)
         self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.sensor_qos(100))
-        self.create_timer(0.05, self.on_timer)
+        c.create_wall_timer(self, 0.05, self.on_timer)
 
     # ----------------------------------------------------------------- inputs
     def on_raw(self, sid: int, raw: bytes) -> None:
