@@ -1,1 +1,23 @@
-"""Synthetic visuo-tactile interaction simulator (ROS-free)."""
+"""Synthetic visuo-tactile interaction simulator (ROS-free: numpy / scipy / opencv).
+
+  catalog.py     75 aligned + 6 surprise objects (ObjectSpec), PROPERTY_NAMES/UNITS/RANGES, geometry
+  protocol.py    16 InteractionConfig (4 grip forces x 4 speeds) and the phase timeline
+  contact.py     foam-cover normal law with relaxation, pad/pillar load sharing, pillar slip
+  render.py      analytic ray casting (object primitive, gripper boxes, table, wall), Lambertian shading
+  episode.py     simulate_episode(): 600 Hz contact dynamics loop + all streams in memory (Episode)
+  bag_writer.py  write_episode_bag(): rosbag2 directory, MCAP + zstd, metadata v9, offered QoS
+
+Frames (see episode.py for the full statement): world z up with the table at z = 0;
+tool0 z = approach (down), y = closing/grasp axis (the ROTATE axis); tactile_left/right
+z = pad normal into the object, y = -tool z (up), forces are forces on the pillars;
+camera_color_optical_frame REP 103 optical. Poses are [x y z qx qy qz qw], qw >= 0.
+
+Modelling choices worth knowing downstream:
+  * contact friction between the pillars and the skin is 0.7 + 1.2 * mu (mu = catalog value),
+    kinetic/static 0.8; with mu alone no 0.3-0.7 kg object could be held at 2.5-3.5 N;
+  * after gross slip during LIFT/ROTATE the gripper re-grips (raises its force target, up to
+    3x the configuration's grip force), as an incipient-slip controller would;
+  * tactile values are quantised to 1 mN / 1 um / 1e-5 N m (sensor resolution);
+  * Episode.info carries simulator internals (true normal force, closing distance, gross
+    slip flag, phase bounds, ...) at 600 Hz for tests and analysis; it is not written to bags.
+"""
