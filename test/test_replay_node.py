@@ -46,10 +46,13 @@ def play_with_probe(tmp_path, bag_path, replay_args, topics, seconds=20.0, until
 def test_every_message_arrives_identical_and_clock_advances(tmp_path, bag):
     path, written = bag
     n = sum(len(written[t]) for t in TYPES)
-    res, got, stats = play_with_probe(tmp_path, path, ["--progress-period", "0.2"], TYPES, until=n, clock=True)
+    # --reliable-topics: the reliable subscription on /tactile/right/state only matches if it works
+    topics = {**TYPES, "/tactile/right/state": (TYPES["/tactile/right/state"][0], "reliable")}
+    res, got, stats = play_with_probe(tmp_path, path, ["--progress-period", "0.2", "--reliable-topics",
+                                                       "/tactile/right/*"], topics, until=n, clock=True)
     assert res.returncode == 0, res.stderr
-    for topic in TYPES:
-        assert_same(got[topic], [raw for _, raw in written[topic]], topic, TYPES[topic][1] == "best_effort")
+    for topic, (_, kind) in topics.items():
+        assert_same(got[topic], [raw for _, raw in written[topic]], topic, kind == "best_effort")
     # the unknown type is skipped and listed, the rest played
     assert "/mystery" in res.stderr and "unknown message type nonexistent_msgs/msg/Mystery" in res.stderr
     assert stats["messages"] == n and stats["skipped"]
@@ -64,17 +67,21 @@ def test_every_message_arrives_identical_and_clock_advances(tmp_path, bag):
     assert (c1 - c0) / 1e9 == pytest.approx(w1 - w0, rel=0.5)  # loose: receive times on a loaded machine
 
 
-def test_topic_filters_and_rate_2x_on_db3(tmp_path):
+def test_topic_filters_qos_override_and_rate_2x_on_db3(tmp_path):
     written = write_test_bag(tmp_path / "d", seconds=2.0, storage="db3")
-    want = {k: TYPES[k] for k in ("/chatter", "/gripper/action", "/tactile/left/state")}
+    (tmp_path / "qos.yaml").write_text("/tactile/left/*: {reliability: reliable, depth: 2000}\n")
+    # /tactile/left/state was recorded best effort; a reliable subscription only matches a
+    # reliable publisher, so data arrives only if the override works - and then all of it
+    want = {"/chatter": TYPES["/chatter"], "/gripper/action": TYPES["/gripper/action"],
+            "/tactile/left/state": (TYPES["/tactile/left/state"][0], "reliable")}
     res, got, stats = play_with_probe(
         tmp_path, single_file(tmp_path / "d"),
         ["--rate", "2", "--topics", "/chatter", "/gripper/action", "/tactile/*", "--exclude-topics",
-         "/tactile/right/state"], {**want, "/tactile/right/state": TYPES["/tactile/right/state"]},
-        seconds=6.0)
+         "/tactile/right/state", "--qos-profile-overrides-path", str(tmp_path / "qos.yaml")],
+        {**want, "/tactile/right/state": TYPES["/tactile/right/state"]}, seconds=6.0)
     assert res.returncode == 0, res.stderr
     for topic in want:
-        assert_same(got[topic], [raw for _, raw in written[topic]], topic, TYPES[topic][1] == "best_effort")
+        assert_same(got[topic], [raw for _, raw in written[topic]], topic)
     assert not got.get("/tactile/right/state") and not got.get("/camera/color/camera_info")
     # 2 s of bag at 2x: ~1 s (loose bound)
     assert stats["elapsed_s"] == pytest.approx(1.0, rel=0.3)
@@ -169,10 +176,12 @@ def test_pause_resume_and_set_rate_services(tmp_path):
         rclpy.try_shutdown()
 
 
-def test_missing_path_exits_nonzero_with_message(tmp_path):
+def test_missing_path_exits_nonzero_with_message(tmp_path, bag):
     res = run_module(MOD, str(tmp_path / "no_such_bag"), timeout=30)
     assert res.returncode == 3
     assert "bag not found" in res.stderr and "no_such_bag" in res.stderr
+    res = run_module(MOD, str(bag[0]), "--qos-profile-overrides-path", str(tmp_path / "missing.yaml"), timeout=30)
+    assert res.returncode == 2 and "QoS overrides file not found" in res.stderr
 
 
 def test_corrupt_and_truncated_bags_never_hang(tmp_path):
@@ -217,17 +226,3 @@ def test_loop_repeats_until_sigint(tmp_path, bag):
     stats = json.loads((tmp_path / "s.json").read_text())
     assert stats["interrupted"] and stats["loops"] >= 2
 
-
-def test_qos_overrides_make_best_effort_topics_reliable(tmp_path, bag):
-    path, written = bag
-    (tmp_path / "qos.yaml").write_text("/tactile/left/state: {reliability: reliable, depth: 2000}\n")
-    # a reliable subscription does not match a best-effort publisher: data only arrives if overridden
-    topics = {t: (TYPES[t][0], "reliable") for t in ("/tactile/left/state", "/tactile/right/state")}
-    res, got, _ = play_with_probe(tmp_path, path, ["--qos-profile-overrides-path", str(tmp_path / "qos.yaml"),
-                                                   "--reliable-topics", "/tactile/right/*", "--rate", "2"],
-                                  topics, until=2400)
-    assert res.returncode == 0, res.stderr
-    for topic in topics:
-        assert_same(got[topic], [raw for _, raw in written[topic]], topic)
-    res = run_module(MOD, str(path), "--qos-profile-overrides-path", str(tmp_path / "missing.yaml"), timeout=30)
-    assert res.returncode == 2 and "QoS overrides file not found" in res.stderr

@@ -75,6 +75,20 @@ def import_msg_class(msgtype: str):
         raise ImportError(f"{pkg}.{kind} has no type {name}") from None
 
 
+def strip_ros_args(argv: list[str]) -> list[str]:
+    """argv without the ROS arguments (``--ros-args ... [--]``), like rclpy's remove_ros_args,
+    without importing rclpy (bag errors and --list answer faster)."""
+    out, in_ros = [], False
+    for a in argv:
+        if a == "--ros-args":
+            in_ros = True
+        elif in_ros and a == "--":
+            in_ros = False
+        elif not in_ros:
+            out.append(a)
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="replay", description="Play a rosbag2 directory, .mcap or .db3 over ROS 2.",
                                 epilog="Exit codes: 0 done, 2 usage, 3 bag not found, 4 unreadable/corrupt, "
@@ -259,13 +273,7 @@ class Progress:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
-    try:
-        from rclpy.utilities import remove_ros_args
-
-        cli = remove_ros_args(argv)[1:]
-    except Exception:  # noqa: BLE001 - rclpy missing: --list still works
-        cli = argv[1:]
-    args = build_parser().parse_args(cli)
+    args = build_parser().parse_args(strip_ros_args(argv)[1:])
     if args.max_rate:
         args.rate = 0.0
     if args.rate is not None and (args.rate < 0 or math.isnan(args.rate)):
