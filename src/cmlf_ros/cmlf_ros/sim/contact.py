@@ -140,7 +140,6 @@ def distribute_tangential(fz: np.ndarray, f_lin: np.ndarray, torque: np.ndarray,
     locally (capped at the kinetic limit, the excess goes to the sticking pillars).
     Returns (ft (T, 9, 2), ratio (T, 9) = |ft| / (mu_s fz) before capping, local_slip (T, 9)).
     """
-    T = fz.shape[0]
     inc = fz > 1e-4
     n = np.maximum(inc.sum(axis=1, keepdims=True), 1)
     share = np.where(inc[:, :, None], f_lin[:, None, :] / n[:, :, None], 0.0)
@@ -173,5 +172,4 @@ def distribute_tangential(fz: np.ndarray, f_lin: np.ndarray, torque: np.ndarray,
         m2 = np.linalg.norm(ft, axis=2)
         lim = np.where(gs, np.minimum(m2, kin), m2)
         ft = ft * np.where(m2 > 0, lim / np.maximum(m2, 1e-12), 1.0)[:, :, None]
-    del T
     return ft, ratio, local

@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ..core.geometry import matrix_to_pose
 from ..core.step_grid import NUM_STEPS, step_times_ns
 from .catalog import ObjectSpec
 from .contact import (G_INF, K_PILLAR_T, K_PILLAR_Z, MU_KINETIC_RATIO, PILLAR_XY, TAU_RELAX, FoamContact,
