@@ -123,7 +123,7 @@ class TactileRestructurerNode(Node):
                                 min=0.0, max=30.0),
             "num_steps": P(NUM_STEPS, "steps per episode", min=1, max=100000),
             "buffer_s": P(2.0, "per-sensor ring buffer length (s)", min=0.5, max=60.0, read_only=True),
-            "frame_id": P("tool", "frame_id of the published observations (gripper tool frame)"),
+            "frame_id": P("tool0", "frame_id of the published observations (gripper tool frame)"),
         })
         self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows"))
         self.warn = c.ThrottledWarner(self)

@@ -1,0 +1,53 @@
+# Default parameters of the perception front end (ROS 2 params file).
+#   ros2 run cmlf_ros superquadric_node --ros-args --params-file $(ros2 pkg prefix cmlf_ros)/share/cmlf_ros/config/frontend.yaml
+# Every parameter is declared with a descriptor and range (ros2 param describe <node> <name>).
+superquadric_node:
+  ros__parameters:
+    points_topic: /camera/points
+    action_topic: /gripper/action
+    world_frame: world
+    table_z: 0.0            # support plane height (m)
+    quiet_time_s: 1.0       # fit when no new view came for this long (or at palpation onset)
+    min_points: 200
+    max_views: 16
+    max_points: 3000        # points subsampled for the fit
+    marker_alpha: 0.6
+    seed: 0
+
+mask_projector_node:
+  ros__parameters:
+    color_topic: /camera/color/image_raw
+    compressed_topic: /camera/color/image_raw/compressed
+    depth_topic: /camera/depth/image_raw
+    camera_info_topic: /camera/color/camera_info
+    camera_pose_topic: /camera/pose
+    superquadric_topic: /object/superquadric
+    gripper_pose_topic: /gripper/pose
+    action_topic: /gripper/action
+    world_frame: world
+    crop_size_px: 240       # fixed square crop side (px); never rescaled with the object
+    lift_margin_m: 0.12     # crop centred lift_margin/2 above the initial object centre
+    dilate_px: 1
+    refine_with_depth: true
+    margin_front_m: 0.005   # occluders (fingers) in front of the rendered surface
+    margin_back_m: 0.015    # background behind the rendered surface
+    release_open_margin_m: 0.003
+    max_frame_age_s: 0.3333333333333333
+    step_timeout_s: 0.5
+    superquadric_timeout_s: 3.0
+    frame_buffer: 45
+    num_steps: 99
+    min_coverage: 0.001
+
+tactile_restructurer_node:
+  ros__parameters:
+    left_topic: /tactile/left/state
+    right_topic: /tactile/right/state
+    action_topic: /gripper/action
+    output_topic: /cmlf/tactile_obs
+    raw_decode: true        # raw CDR subscription + numpy decode (typed: false)
+    qos_depth: 1000
+    step_timeout_s: 0.5
+    num_steps: 99
+    buffer_s: 2.0
+    frame_id: tool0
