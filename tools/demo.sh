@@ -1,12 +1,24 @@
 #!/usr/bin/env bash
-# `make demo`: shows the workspace working end to end on a bundled bag.
+# `make demo`: the whole pipeline on a bundled bag. Replays the episode at max rate
+# through superquadric_node, mask_projector_node, tactile_restructurer_node and
+# filter_node, records /object_properties, then prints the belief per step, the
+# final estimate vs ground truth, and writes a PNG of the belief.
+#   DEMO_BAG=bags/<name> make demo      another bundled (or your own) episode
+#   DEMO_RATE=1 make demo               replay in real time (33 s) instead of max rate
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 . tools/env.sh
+BAG="${DEMO_BAG:-bags/hexagonal_prism_h175_t4__c05__r0}"
+RATE="${DEMO_RATE:-0}"
+OUT="${DEMO_OUT:-out/demo}"
+mkdir -p "$OUT"
 echo "== cmlf_ros executables (ros2 pkg executables cmlf_ros)"
-ros2 pkg executables cmlf_ros
-echo "== cmlf_msgs over DDS: one filled message of every type, publisher and subscriber processes"
-python test/helpers/msg_exchange.py pub 1 & pub=$!
-python test/helpers/msg_exchange.py sub 1 | python -c 'import json,sys; r=json.loads(sys.stdin.read().splitlines()[-1]); [print("  %-20s %s" % (k, v or "all fields equal")) for k,v in r.items()]'
-kill -INT $pub 2>/dev/null || true; wait $pub 2>/dev/null || true
+ros2 pkg executables cmlf_ros | tr '\n' ' '; echo
+echo "== pipeline: replay $BAG (rate ${RATE}, 0 = max) through all nodes, recording /object_properties"
+SECONDS=0
+ros2 run cmlf_ros pipeline --bag "$BAG" --rate "$RATE" --record "$OUT/beliefs" --grace-period 10 \
+  > "$OUT/pipeline.log" 2>&1 || { tail -40 "$OUT/pipeline.log"; echo "demo: pipeline failed (log: $OUT/pipeline.log)"; exit 1; }
+echo "   pipeline finished in ${SECONDS} s (log: $OUT/pipeline.log)"
+echo "== belief per step (every 5th step; obs: V vision fused, T touch fused)"
+ros2 run cmlf_ros belief_report "$OUT/beliefs" --truth "$BAG" --every 5 --png "$OUT/belief.png"

@@ -4,19 +4,26 @@
 # `parameters` (ROS 2 params-file content, handed to every process with --params-file).
 # Relative paths are relative to the directory the pipeline is started from.
 pipeline:
-  grace_period: 3.0        # s the nodes get to flush after the replay has finished
+  grace_period: 15.0       # s the nodes get at most to flush after the replay has finished
+  flush:                   # ... but stop as soon as these topics were quiet for `idle` s
+    topics: [/object_properties]
+    idle: 2.0
   shutdown_timeout: 5.0    # s per escalation step: SIGINT -> SIGTERM -> SIGKILL
-  startup_delay: 1.0       # s between starting the nodes and starting the replay
+  startup_timeout: 30.0    # s to wait for every node to be in the ROS graph (and the recorder
+                           # to have subscribed) before the replay starts anyway
+  startup_delay: 0.5       # s more before the replay starts
 
   replay:
-    bag: bags/episode_000  # rosbag2 directory, .mcap or .db3 (override: --bag)
+    bag: bags/hexagonal_prism_h175_t4__c05__r0  # rosbag2 directory, .mcap or .db3 (override: --bag)
     rate: 1.0              # playback rate, 0 = max rate (override: --rate)
     # Start playing once these topics have a subscriber (at most --wait-timeout s):
+    # superquadric, mask projector, tactile restructurer and filter all listen to the actions
     wait_for_subscribers:
       - /camera/points
       - /tactile/left/state
       - /tactile/right/state
-      - /gripper/action
+      - /gripper/action:4
+    qos_overrides: replay_qos_lossless.yaml   # lossless max-rate replay (see that file)
     args: [--delay, "0.5", --wait-timeout, "30"]   # any other replay option (replay --help)
 
   record:
@@ -38,12 +45,12 @@ pipeline:
     - name: filter_node
       package: cmlf_ros
       executable: filter_node
-      enabled: false       # switch on once filter_node is an executable
 
 parameters:
   /**:
     ros__parameters:
       use_sim_time: true   # every node follows the replay's /clock (the replay itself ignores this)
+      reliable_inputs: true  # lossless replay: nodes subscribe sensor streams reliable (see qos_overrides)
   superquadric_node:
     ros__parameters: {}
   mask_projector_node:

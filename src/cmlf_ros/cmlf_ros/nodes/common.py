@@ -101,6 +101,22 @@ def latched_qos(depth: int = 1) -> QoSProfile:
     )
 
 
+# Topics that define the step grid are subscribed reliable: a single lost
+# /gripper/action at episode start would shift t0 and every step after it.
+ACTION_QOS_DEPTH = 1000
+
+
+def input_qos(reliable: bool, depth: int) -> QoSProfile:
+    """Sensor-stream subscription QoS: sensor-data (best effort, keep last `depth`) on a live
+    rig; reliable keep-last `depth` when `reliable` (lossless replay with flow control)."""
+    return reliable_qos(depth) if reliable else sensor_qos(depth)
+
+
+def action_qos() -> QoSProfile:
+    """QoS for /gripper/action subscriptions (reliable, deep: see ACTION_QOS_DEPTH)."""
+    return reliable_qos(ACTION_QOS_DEPTH)
+
+
 def subscribe_latched(node: Node, msg_type, topic: str, callback, *, depth: int = 1) -> list:
     """Subscribe a latched-style topic so that it matches any publisher: a reliable +
     transient-local subscription (gets the last sample from a latched publisher, e.g. a
@@ -200,6 +216,13 @@ class Params:
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self._values)
+
+
+# Parameter shared by every node that reads recorded sensor streams.
+RELIABLE_INPUTS_PARAM = Param(
+    False, "subscribe the sensor streams reliable with a deep queue instead of sensor-data QoS "
+           "(best effort). For lossless max-rate bag replay: the replay must offer them reliable too "
+           "(config/replay_qos_lossless.yaml)", read_only=True)
 
 
 def declare_parameters(node: Node, specs: Mapping[str, Param]) -> Params:

@@ -55,6 +55,7 @@ class FilterNode(Node):
                                          "before stepping predict-only for it", min=0.01, max=60.0),
             "num_steps": c.Param(99, "filter steps per episode (3 Hz)", min=1, max=10000),
             "frame_id": c.Param("world", "frame of the published belief and pose", read_only=True),
+            "reliable_inputs": c.RELIABLE_INPUTS_PARAM,
         })
         model_path = self.p.model or None
         loaded = load_model(model_path, threads=int(self.p.threads))
@@ -78,10 +79,10 @@ class FilterNode(Node):
         obs_qos = c.reliable_qos(100)
         self.create_subscription(VisualObservation, "/cmlf/visual_obs", self.on_visual, obs_qos)
         self.create_subscription(TactileObservation, "/cmlf/tactile_obs", self.on_tactile, obs_qos)
-        # /gripper/action is recorded reliable: a lost first action would shift the whole step grid
-        self.create_subscription(InteractionAction, "/gripper/action", self.on_action, c.reliable_qos(200))
+        self.create_subscription(InteractionAction, "/gripper/action", self.on_action, c.action_qos())
         self.create_subscription(Superquadric, "/object/superquadric", self.on_superquadric, c.latched_qos())
-        self.create_subscription(PoseStamped, "/gripper/pose", self.on_gripper_pose, c.sensor_qos(50))
+        self.create_subscription(PoseStamped, "/gripper/pose", self.on_gripper_pose,
+                                 c.input_qos(bool(self.p.reliable_inputs), 2000))
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_timer(0.02, self.tick)
         self.get_logger().info(

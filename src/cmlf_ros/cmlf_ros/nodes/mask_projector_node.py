@@ -100,6 +100,8 @@ class MaskProjectorNode(Node):
             "step_timeout_s": P(0.5, "process a step after this much wall time without newer frames (s)",
                                 min=0.0, max=30.0),
             "frame_buffer": P(45, "frames kept per stream", min=2, max=10000),
+            "reliable_inputs": c.RELIABLE_INPUTS_PARAM,
+            "qos_depth": P(300, "image subscription queue depth", min=1, max=10000, read_only=True),
             "num_steps": P(NUM_STEPS, "steps per episode", min=1, max=100000),
             "superquadric_timeout_s": P(3.0, "wait this long (wall) for the episode's superquadric before "
                                         "processing steps without it (s)", min=0.0, max=120.0),
@@ -127,15 +129,16 @@ class MaskProjectorNode(Node):
 
         self.pub_mask = self.create_publisher(Image, "/object/mask", c.reliable_qos(10))
         self.pub_obs = self.create_publisher(VisualObservation, "/cmlf/visual_obs", c.reliable_qos(100))
-        sq = c.sensor_qos(10)
+        sq = c.input_qos(bool(self.p.reliable_inputs), int(self.p.qos_depth))
         self.create_subscription(Image, self.p.color_topic, self.on_color, sq)
         self.create_subscription(CompressedImage, self.p.compressed_topic, self.on_compressed, sq)
         self.create_subscription(Image, self.p.depth_topic, self.on_depth, sq)
         c.subscribe_latched(self, CameraInfo, self.p.camera_info_topic, self.on_info)
         c.subscribe_latched(self, PoseStamped, self.p.camera_pose_topic, self.on_cam_pose)
         c.subscribe_latched(self, Superquadric, self.p.superquadric_topic, self.on_superquadric)
-        self.create_subscription(PoseStamped, self.p.gripper_pose_topic, self.on_gripper, c.sensor_qos(500))
-        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.sensor_qos(200))
+        self.create_subscription(PoseStamped, self.p.gripper_pose_topic, self.on_gripper,
+                                 c.input_qos(bool(self.p.reliable_inputs), 2000))
+        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.action_qos())
         c.create_wall_timer(self, 0.05, self.on_timer)
 
     def _new_episode_state(self) -> None:

@@ -118,7 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "reliable subscribers get flow control (no drops at high rate); compatible with "
                         "best-effort subscribers")
     p.add_argument("--wait-for-subscribers", nargs="+", default=None, metavar="T",
-                   help="before playing, wait until each of these topics has a subscriber")
+                   help="before playing, wait until each of these topics has a subscriber; TOPIC:N waits "
+                        "for at least N subscribers (e.g. /gripper/action:4 when four nodes listen)")
     p.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
                    help="give up waiting for subscribers after S s and play anyway (default 30)")
     p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
@@ -482,14 +483,19 @@ def _play(args, argv, bag: BagReader) -> int:
             time.sleep(max(0.0, min(0.05, (wake - time.monotonic_ns()) / 1e9)))
 
     if args.wait_for_subscribers:
-        names = [t for t in args.wait_for_subscribers if t in publishers]
-        for t in set(args.wait_for_subscribers) - set(names):
-            log.warning(f"--wait-for-subscribers {t}: not a played topic, ignored")
+        wanted: dict[str, int] = {}
+        for spec in args.wait_for_subscribers:
+            topic, _, count = spec.rpartition(":") if spec.rpartition(":")[2].isdigit() else (spec, "", "1")
+            if topic in publishers:
+                wanted[topic] = max(wanted.get(topic, 1), int(count))
+            else:
+                log.warning(f"--wait-for-subscribers {spec}: not a played topic, ignored")
         deadline = time.monotonic_ns() + int(args.wait_timeout * 1e9)
-        idle(deadline, lambda: all(publishers[t].get_subscription_count() > 0 for t in names))
-        missing = [t for t in names if publishers[t].get_subscription_count() == 0]
+        idle(deadline, lambda: all(publishers[t].get_subscription_count() >= n for t, n in wanted.items()))
+        missing = [f"{t} ({publishers[t].get_subscription_count()} of {n})" for t, n in wanted.items()
+                   if publishers[t].get_subscription_count() < n]
         if missing:
-            log.warning(f"no subscriber after {args.wait_timeout:g} s on {missing}; playing anyway")
+            log.warning(f"too few subscribers after {args.wait_timeout:g} s on {missing}; playing anyway")
     if args.delay > 0:
         idle(time.monotonic_ns() + int(args.delay * 1e9))
 

@@ -81,6 +81,7 @@ class SuperquadricNode(Node):
         P = c.Param
         self.p = c.declare_parameters(self, {
             "points_topic": P("/camera/points", "input point clouds (world frame)", read_only=True),
+            "reliable_inputs": c.RELIABLE_INPUTS_PARAM,
             "action_topic": P("/gripper/action", "gripper actions (palpation onset ends the exploration)", read_only=True),
             "world_frame": P("world", "expected frame_id of the clouds and of the outputs"),
             "table_z": P(0.0, "height of the support plane in the world frame (m)", min=-5.0, max=5.0),
@@ -103,8 +104,9 @@ class SuperquadricNode(Node):
         self.pub_sq = self.create_publisher(Superquadric, "/object/superquadric", c.latched_qos(1))
         self.pub_marker = self.create_publisher(Marker, "/object/superquadric/marker", c.latched_qos(1))
         self.pub_pose = self.create_publisher(PoseStamped, "/object/initial_pose", c.latched_qos(1))
-        self.create_subscription(PointCloud2, self.p.points_topic, self.on_points, c.sensor_qos(20))
-        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.sensor_qos(100))
+        self.create_subscription(PointCloud2, self.p.points_topic, self.on_points,
+                                 c.input_qos(bool(self.p.reliable_inputs), 20))
+        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.action_qos())
         c.create_wall_timer(self, 0.05, self.on_timer)
 
     # ----------------------------------------------------------------- callbacks

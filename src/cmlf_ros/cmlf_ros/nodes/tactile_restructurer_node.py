@@ -118,7 +118,8 @@ class TactileRestructurerNode(Node):
             "action_topic": P("/gripper/action", "gripper actions (step grid)", read_only=True),
             "output_topic": P("/cmlf/tactile_obs", "tactile observations", read_only=True),
             "raw_decode": P(True, "subscribe raw CDR and decode with the fast decoder", read_only=True),
-            "qos_depth": P(1000, "subscription queue depth", min=1, max=100000, read_only=True),
+            "qos_depth": P(10000, "subscription queue depth", min=1, max=100000, read_only=True),
+            "reliable_inputs": c.RELIABLE_INPUTS_PARAM,
             "step_timeout_s": P(0.5, "publish a window with what arrived this long after t_k + lookahead (s)",
                                 min=0.0, max=30.0),
             "num_steps": P(NUM_STEPS, "steps per episode", min=1, max=100000),
@@ -136,12 +137,12 @@ class TactileRestructurerNode(Node):
         self.arrival_wall: float | None = None
         self.names = list(CHANNEL_NAMES)
         self.pub = self.create_publisher(TactileObservation, self.p.output_topic, c.reliable_qos(100))
-        qos = c.sensor_qos(int(self.p.qos_depth))
+        qos = c.input_qos(bool(self.p.reliable_inputs), int(self.p.qos_depth))
         raw = bool(self.p.raw_decode)
         for sid, topic in ((0, self.p.left_topic), (1, self.p.right_topic)):
             cb = (lambda m, s=sid: self.on_raw(s, m)) if raw else (lambda m, s=sid: self.on_typed(s, m))
             self.create_subscription(TactileSensorState, topic, cb, qos, raw=raw)
-        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.sensor_qos(100))
+        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.action_qos())
         c.create_wall_timer(self, 0.05, self.on_timer)
 
     # ----------------------------------------------------------------- inputs

@@ -9,13 +9,19 @@ The YAML (default: share/cmlf_ros/config/pipeline.yaml, or src/cmlf_ros/config i
 source tree) has two top-level sections::
 
     pipeline:
-      grace_period: 3.0          # s the nodes get to flush after the replay ends
+      grace_period: 3.0          # s the nodes get to flush after the replay ends (at most)
+      flush:                     # optional: stop earlier, once these topics are quiet
+        topics: [/object_properties]
+        idle: 2.0                # s without a message (counted from the replay's end)
       shutdown_timeout: 5.0      # s per step of SIGINT -> SIGTERM -> SIGKILL
-      startup_delay: 0.5         # s between starting the nodes and starting the replay
+      startup_timeout: 30.0      # s to wait for every node to appear in the ROS graph (and the
+                                 # recorder to subscribe) before the replay starts anyway
+      startup_delay: 0.5         # s between that and starting the replay
       replay:
         bag: bags/episode_000    # relative paths are relative to the current directory
         rate: 1.0                # 0 = max rate
-        wait_for_subscribers: [/tactile/left/state]   # optional, see replay --help
+        wait_for_subscribers: [/tactile/left/state]   # optional, see replay --help (TOPIC:N = N subscribers)
+        qos_overrides: replay_qos_lossless.yaml   # optional; relative to this YAML file
         args: [--delay, "1.0"]   # any further replay options
       record:
         enabled: false
@@ -32,7 +38,8 @@ source tree) has two top-level sections::
           args: []                         # extra command-line arguments
           remappings: {}                   # {from: to} -> -r from:=to
           # or: command: [python3, my_script.py, --ros-args, --params-file, "{params_file}"]
-          #     (used as is; "{params_file}" and "{name}" are substituted)
+          #     (used as is; "{params_file}" and "{name}" are substituted), with
+          #     node_name: my_node   (optional: the ROS node to wait for before the replay)
     parameters:                  # ROS 2 params-file content, passed with --params-file
       /**:                       # to every process (replay and record included)
         ros__parameters:
@@ -45,7 +52,8 @@ ament index on AMENT_PREFIX_PATH); a package that is not installed is run from t
 source tree through the console_scripts of ``src/<package>/setup.py``.
 
 Every line a child prints is prefixed with ``[name]``. Exit codes: 0 the replay
-finished and every node shut down after the grace period; 1 a required process (or
+finished and every node shut down after the grace period (or after the flush topics
+were quiet for ``flush.idle`` s); 1 a required process (or
 the replay) died or failed; 2 configuration error; 130 stopped by SIGINT (Ctrl-C),
 143 by SIGTERM - in both cases all children are stopped first (SIGINT to each child's
 process group, then SIGTERM, then SIGKILL, ``shutdown_timeout`` apart).
@@ -100,6 +108,8 @@ class ProcSpec:
     required: bool = True
     stop_order: int = 0  # lower stops first (the recorder stops last)
     kind: str = "node"  # node | replay | record
+    ros_node: str | None = None  # the ROS node name to wait for before the replay starts
+    record_topics: list[str] = field(default_factory=list)
 
 
 def _package_prefix(package: str) -> Path | None:
@@ -162,6 +172,14 @@ def load_config(path: Path) -> dict:
     for node, body in params.items():
         if not isinstance(body, dict) or "ros__parameters" not in body:
             raise ConfigError(f"{path}: parameters.{node}: expected a 'ros__parameters' mapping")
+    replay = doc["pipeline"].get("replay") or {}
+    qos = replay.get("qos_overrides")
+    if qos:
+        # a file shipped next to the pipeline YAML: relative to the YAML, not to the cwd
+        qpath = Path(str(qos))
+        replay["qos_overrides"] = str(qpath if qpath.is_absolute() else (path.parent / qpath).resolve())
+        if not Path(replay["qos_overrides"]).is_file():
+            raise ConfigError(f"{path}: pipeline.replay.qos_overrides: file not found: {replay['qos_overrides']}")
     return doc
 
 
@@ -171,7 +189,13 @@ def build_processes(doc: dict, params_file: str | None, opts) -> tuple[list[Proc
         "grace_period": float(p.get("grace_period", 3.0) if opts.grace_period is None else opts.grace_period),
         "shutdown_timeout": float(p.get("shutdown_timeout", 5.0)),
         "startup_delay": float(p.get("startup_delay", 0.5)),
+        "startup_timeout": float(p.get("startup_timeout", 30.0)),
     }
+    flush = p.get("flush") or {}
+    if not isinstance(flush, dict):
+        raise ConfigError("pipeline.flush: expected {topics: [...], idle: S}")
+    settings["flush_topics"] = _as_list(flush.get("topics"), "pipeline.flush.topics")
+    settings["flush_idle"] = float(flush.get("idle", 2.0))
     ros_params = ["--params-file", params_file] if params_file else []
     procs: list[ProcSpec] = []
     names = set()
@@ -197,7 +221,9 @@ def build_processes(doc: dict, params_file: str | None, opts) -> tuple[list[Proc
                 remaps += ["-r", f"{src}:={dst}"]
             cmd = cmd + _as_list(n.get("args"), f"{name}.args") + ["--ros-args", "-r", f"__node:={name}",
                                                                     *remaps, *ros_params]
-        procs.append(ProcSpec(name, cmd, bool(n.get("required", True)), 0, "node"))
+        ros_node = n.get("node_name", None if "command" in n else name)
+        procs.append(ProcSpec(name, cmd, bool(n.get("required", True)), 0, "node",
+                              str(ros_node).lstrip("/") if ros_node else None))
 
     rec = dict(p.get("record") or {})
     if opts.record is not None:
@@ -214,7 +240,8 @@ def build_processes(doc: dict, params_file: str | None, opts) -> tuple[list[Proc
         if rec.get("overwrite", False):
             cmd.append("--overwrite")
         cmd += _as_list(rec.get("args"), "record.args") + ["--ros-args", *ros_params]
-        procs.append(ProcSpec("record", cmd, True, 1, "record"))
+        procs.append(ProcSpec("record", cmd, True, 1, "record", "record",
+                              _as_list(rec.get("topics") or ["/object_properties"], "record.topics")))
 
     rp = dict(p.get("replay") or {})
     if opts.bag is not None:
@@ -229,6 +256,8 @@ def build_processes(doc: dict, params_file: str | None, opts) -> tuple[list[Proc
             cmd += ["--rate", str(float(rp["rate"]))]
         if rp.get("wait_for_subscribers"):
             cmd += ["--wait-for-subscribers", *_as_list(rp["wait_for_subscribers"], "replay.wait_for_subscribers")]
+        if rp.get("qos_overrides"):
+            cmd += ["--qos-profile-overrides-path", str(rp["qos_overrides"])]
         cmd += _as_list(rp.get("args"), "replay.args") + ["--ros-args", *ros_params]
         procs.append(ProcSpec("replay", cmd, True, 0, "replay"))
     if not procs:
@@ -281,6 +310,89 @@ class Child:
                 pass
 
 
+class GraphWatcher:
+    """The pipeline's own view of the ROS graph, in a background thread with its own rclpy
+    context (no signal handlers: the pipeline handles SIGINT/SIGTERM itself): which nodes are
+    up (:meth:`missing`), and when a message last arrived on any of ``topics`` (raw
+    best-effort subscriptions, which match reliable and best-effort publishers alike)."""
+
+    def __init__(self, topics: list[str]):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+
+        self.topics = list(topics)
+        self.count = 0
+        self.last = time.monotonic()
+        self._stop = False
+        self._ctx = rclpy.Context()
+        rclpy.init(context=self._ctx, signal_handler_options=SignalHandlerOptions.NO)
+        self._node = rclpy.create_node("pipeline_graph_watch", context=self._ctx, start_parameter_services=False)
+        self._qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self._subs: dict = {}
+        self._ex = SingleThreadedExecutor(context=self._ctx)
+        self._ex.add_node(self._node)
+        self._thread = threading.Thread(target=self._run, name="graph-watch", daemon=True)
+        self._thread.start()
+
+    def _cb(self, _raw) -> None:
+        self.count += 1
+        self.last = time.monotonic()
+
+    def _discover(self) -> None:
+        from cmlf_ros.nodes.replay_node import import_msg_class
+
+        types = dict(self._node.get_topic_names_and_types())
+        for t in self.topics:
+            if t not in self._subs and types.get(t):
+                try:
+                    cls = import_msg_class(types[t][0])
+                except Exception:  # noqa: BLE001
+                    continue
+                self._subs[t] = self._node.create_subscription(cls, t, self._cb, self._qos, raw=True)
+
+    def missing(self, procs: list[ProcSpec]) -> list[str]:
+        """Processes not ready yet: their node is not in the graph, or (the recorder) it has not
+        subscribed yet to a record topic that already has a publisher."""
+        try:
+            names = {n.lstrip("/") for n in self._node.get_node_names()}
+            out = []
+            for p in procs:
+                if p.ros_node and p.ros_node not in names:
+                    out.append(p.name)
+                    continue
+                for t in p.record_topics:
+                    if self._node.count_publishers(t) and not any(
+                            i.node_name == p.ros_node for i in self._node.get_subscriptions_info_by_topic(t)):
+                        out.append(f"{p.name} ({t})")
+                        break
+            return out
+        except Exception:  # noqa: BLE001
+            return []
+
+    def _run(self) -> None:
+        next_discover = 0.0
+        try:
+            while not self._stop:
+                if time.monotonic() >= next_discover:
+                    self._discover()
+                    next_discover = time.monotonic() + 0.2
+                self._ex.spin_once(timeout_sec=0.05)
+        except Exception:  # noqa: BLE001 - shutdown races
+            pass
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join(timeout=2)
+        try:
+            self._ex.shutdown(timeout_sec=1)
+            self._node.destroy_node()
+            self._ctx.try_shutdown()
+        except Exception:  # noqa: BLE001
+            pass
+
+
 def describe_rc(rc: int) -> str:
     if rc < 0:
         try:
@@ -324,12 +436,30 @@ def run(procs: list[ProcSpec], settings: dict) -> int:
     width = max(len(p.name) for p in procs)
     children: list[Child] = []
     rc = EXIT_OK
+    watcher = None
     try:
+        if any(p.kind == "replay" for p in procs):
+            try:
+                watcher = GraphWatcher(settings["flush_topics"])
+            except Exception as exc:  # noqa: BLE001 - fall back to the fixed grace period
+                say(f"warning: cannot watch the ROS graph ({exc}); fixed startup delay and grace period only")
         replay_spec = [p for p in procs if p.kind == "replay"]
         others = [p for p in procs if p.kind != "replay"]
         for spec in others:
             say(f"starting {spec.name}: {shlex.join(spec.command)}")
             children.append(Child(spec, width))
+        if replay_spec and watcher is not None:
+            # the replay starts once every node is in the graph (and the recorder subscribed)
+            deadline = time.monotonic() + settings["startup_timeout"]
+            waiting = watcher.missing(others)
+            while waiting and time.monotonic() < deadline and stop["signal"] is None:
+                if any(c.poll() is not None and c.spec.required for c in children):
+                    break  # reported by the main loop
+                time.sleep(0.1)
+                waiting = watcher.missing(others)
+            if waiting and stop["signal"] is None:
+                say(f"warning: not ready after {settings['startup_timeout']:g} s: {', '.join(waiting)}; "
+                    "starting the replay anyway")
         end = time.monotonic() + (settings["startup_delay"] if replay_spec and others else 0)
         while time.monotonic() < end and stop["signal"] is None:
             time.sleep(0.05)
@@ -339,6 +469,7 @@ def run(procs: list[ProcSpec], settings: dict) -> int:
                 children.append(Child(spec, width))
         replay = next((c for c in children if c.spec.kind == "replay"), None)
         finish_at = None
+        replay_end = None
         while True:
             if stop["signal"] is not None:
                 name = signal.Signals(stop["signal"]).name
@@ -366,15 +497,30 @@ def run(procs: list[ProcSpec], settings: dict) -> int:
                     say(f"error: replay failed ({describe_rc(code)}); stopping the pipeline")
                     rc = EXIT_FAILED
                     break
-                say(f"replay finished; {settings['grace_period']:g} s grace period for the nodes to flush")
-                finish_at = time.monotonic() + settings["grace_period"]
+                replay_end = time.monotonic()
+                finish_at = replay_end + settings["grace_period"]
+                if watcher is not None and watcher.topics:
+                    say(f"replay finished; waiting until {', '.join(watcher.topics)} is quiet for "
+                        f"{settings['flush_idle']:g} s (at most {settings['grace_period']:g} s)")
+                else:
+                    say(f"replay finished; {settings['grace_period']:g} s grace period for the nodes to flush")
             if replay is None and all(c.poll() is not None for c in children):
                 break
-            if finish_at is not None and time.monotonic() >= finish_at:
-                break
+            if finish_at is not None:
+                now = time.monotonic()
+                if now >= finish_at:
+                    if watcher is not None and watcher.topics:
+                        say(f"grace period over ({watcher.count} messages seen on the flush topics)")
+                    break
+                if watcher is not None and watcher.topics and now - max(watcher.last, replay_end) >= settings["flush_idle"]:
+                    say(f"flushed: {', '.join(watcher.topics)} quiet for {settings['flush_idle']:g} s "
+                        f"({watcher.count} messages seen)")
+                    break
             time.sleep(0.05)
     finally:
         stop_all(children, settings["shutdown_timeout"])
+        if watcher is not None:
+            watcher.close()
         for s, h in old.items():
             signal.signal(s, h)
     for c in children:
