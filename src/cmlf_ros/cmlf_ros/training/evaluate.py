@@ -158,6 +158,7 @@ def main(argv=None) -> int:
     # ---------------------------------------------------------------- Table 1
     per_ep: dict[tuple[str, str], np.ndarray] = {}      # (cond, variant) -> (N, 7) NMSE x100 per episode
     temporal: dict[str, np.ndarray] = {}
+    final_err: dict[str, Any] = {}
     al_idx = np.concatenate([store.indices(s) for s in ("train", "val", "test")])
     nominal_all: dict[str, np.ndarray] = {}     # variant -> (N_aligned, T, D), reused for test nominal + logreg
     pos = {int(i): j for j, i in enumerate(al_idx)}
@@ -175,6 +176,12 @@ def main(argv=None) -> int:
             per_ep[(cname, v)] = np.concatenate([e, e.mean(1, keepdims=True)], 1)
             if kind == "none":
                 temporal[v] = se.mean(0)                                      # (T,6)
+                fin = lm.alignment.predict_norm(r["feat"][:, -1])
+                span = lm.alignment.ranges[:, 1] - lm.alignment.ranges[:, 0]
+                err = np.abs(fin - truth[test_idx]) * span                    # (N,6) SI
+                final_err[v] = {names[j]: {"p50": float(np.percentile(err[:, j], 50)),
+                                           "p95": float(np.percentile(err[:, j], 95)),
+                                           "max": float(err[:, j].max())} for j in range(6)}
             print(f"[eval] {v:>16} {cname:<16} overall NMSE x100 = {per_ep[(cname, v)][:, 6].mean():.2f}",
                   file=sys.stderr, flush=True)
     rows = list(names) + ["overall"]
@@ -302,6 +309,7 @@ def main(argv=None) -> int:
         "table1": {c: {v: {rows[j]: float(per_ep[(c, v)][:, j].mean()) for j in range(len(rows))}
                        for v in order} for c, _, _ in CONDITIONS},
         "w-cm_lowest_overall": wins, "convergence": conv, "logreg": lr,
+        "final_abs_error_si": final_err,
         "surprise": {v: {rows[j]: float(sur[v][:, j].mean()) for j in range(len(rows))} for v in sur},
         "seconds": time.time() - t0,
     }

@@ -1,0 +1,117 @@
+#!/usr/bin/env python3
+"""Write models/<model>/MODEL_CARD.md from the model's config.json, its training run
+(runs/<name>/metrics.jsonl, result.json), the dataset meta and the evaluation summary.
+
+    python models/make_cards.py --data data/cmlf_ds --eval models/eval --runs runs
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SHIPPED = {"w-cm": "cmlf_w-cm", "wo-cm": "cmlf_wo-cm", "joint": "cmlf_joint"}
+UNITS = {"shape": "class", "size": "m", "visual_texture": "1", "stiffness": "Pa", "mass": "kg", "friction": "1"}
+
+
+def card(variant: str, mdir: Path, run: Path, data_meta: dict, ev: dict, eval_dir: Path, notes: str) -> str:
+    cfg = json.loads((mdir / "config.json").read_text())
+    meta = cfg.get("meta", {})
+    a = meta.get("args", {})
+    hist = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()] if (run / "metrics.jsonl").exists() else []
+    res = json.loads((run / "result.json").read_text()) if (run / "result.json").exists() else {}
+    import torch
+    sd = torch.load(mdir / "weights.pt", weights_only=True)
+    n_params = sum(v.numel() for k, v in sd.items() if not k.startswith(("vis_", "tac_", "cm_gate")))
+    sizes = {f.name: f.stat().st_size for f in sorted(mdir.iterdir()) if f.is_file()}
+    b = data_meta.get("build", {})
+    cmd_args = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in a.items()
+                        if k not in ("no_progress", "resume") and v not in ("", 0, 0.0, False) and not isinstance(v, bool))
+    lines = [f"# Model card: {cfg['model_id']} ({variant})", "",
+             f"Cross-Modal Latent Filter, variant `{variant}`, preset `{cfg['model']['preset']}` "
+             f"({n_params / 1e3:.0f} k parameters), n_z = {cfg['model']['n_z']}, n_y = {cfg['model']['n_y']}. "
+             "See docs/model.md for the architecture and the online API.", "",
+             "## Files", "", "| file | bytes |", "|---|---|", *[f"| {k} | {v} |" for k, v in sizes.items()], "",
+             "`weights.pt`: state_dict (`torch.load(weights_only=True)`); `config.json`: model config, input shapes, "
+             "per-channel min/max normalisation of the training split, property names/units/ranges; "
+             "`alignment.npz`: RBF kernel-ridge arrays (`np.load(allow_pickle=False)`).", "",
+             "## Data", "",
+             f"Simulator episodes (cmlf_ros.sim, source sha1 `{b.get('sim_sha1', '?')[:12]}`), pre-processed by "
+             "cmlf_ros.training.episode_features (the front end's core functions), built with", "",
+             "```", "python -m cmlf_ros.training.build_dataset --out data/cmlf_ds --configs-per-object "
+             f"{b.get('args', {}).get('configs_per_object')} --reps {b.get('args', {}).get('reps')} --surprise-configs "
+             f"{b.get('args', {}).get('surprise_configs')} --workers {b.get('args', {}).get('workers')}", "```", "",
+             f"{data_meta.get('num_episodes')} episodes of 99 steps (3 Hz, 33 s): splits {data_meta.get('split_counts')} "
+             f"(split by trial = object x configuration; 75 aligned objects x 6 of the 16 configurations, 1 repetition; "
+             f"surprise = 6 objects x 4 configurations). Build time {b.get('seconds')} s with 2 workers on the shared "
+             f"2-core machine; visual observations valid {b.get('visual_valid_frac', 0):.3f}, superquadric shape "
+             f"class accuracy {b.get('shape_class_accuracy', 0):.2f}.", "",
+             "## Training", "", "```", "bash models/train_all.sh   # runs all variants in parallel; this model's line:",
+             f"python -m cmlf_ros.training.trainer {cmd_args}", "```", "",
+             f"Epochs completed: {meta.get('epochs')} (of {a.get('epochs')} planned; time box {a.get('max_minutes')} min). "
+             f"Measured training time: {meta.get('train_seconds')} s "
+             f"({meta.get('train_seconds', 0) / 60:.1f} min) with 1 thread, while 5 trainings ran in parallel on the "
+             f"2 shared cores (plus other users); "
+             + (f"mean {sum(h['seconds'] for h in hist) / len(hist):.0f} s/epoch over {len(hist)} epochs of "
+                f"{meta.get('train_episodes')} training episodes." if hist else ""), "",
+             ]
+    if hist:
+        lines += ["| epoch | s | loss | recon_v | recon_t | kl_z | kl_y | beta | cm gate | val loss |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for h in hist:
+            lines.append(f"| {h['epoch']} | {h['seconds']:.0f} | {h['loss']:.1f} | {h['recon_v']:.1f} | "
+                         f"{h['recon_t']:.1f} | {h['kl_z']:.2f} | {h['kl_y']:.2f} | {h['beta']:.2f} | "
+                         f"{h['cm_gate']:.0f} | {h.get('val', {}).get('loss', float('nan')):.1f} |")
+        lines.append("")
+    if ev:
+        t1 = ev["table1"]
+        conds = list(t1)
+        props = list(next(iter(t1.values()))[variant])
+        lines += ["## Evaluation (test split, " + f"{ev['test_episodes']} episodes)", "",
+                  "NMSE x 100 of [0,1]-normalised properties, averaged over test episodes and all 99 steps "
+                  f"(full tables, t-tests, curves: `models/eval/report.md`).", "",
+                  "| property | " + " | ".join(conds) + " |", "|---|" + "---|" * len(conds)]
+        for p in props:
+            lines.append(f"| {p} | " + " | ".join(f"{t1[c][variant][p]:.2f}" for c in conds) + " |")
+        lines.append("")
+        if variant in ev.get("surprise", {}):
+            s = ev["surprise"][variant]
+            lines += [f"Surprise set ({ev['surprise_episodes']} episodes), nominal: " +
+                      ", ".join(f"{k} {v:.2f}" for k, v in s.items()), ""]
+        fe = ev.get("final_abs_error_si", {}).get(variant)
+        if fe:
+            lines += ["### Tolerance of the final estimate (step 98, test split, absolute error in SI units)", "",
+                      "| property | unit | median | p95 | max |", "|---|---|---|---|---|"]
+            for p, d in fe.items():
+                lines.append(f"| {p} | {UNITS.get(p, '')} | {d['p50']:.4g} | {d['p95']:.4g} | {d['max']:.4g} |")
+            lines += ["", "An end-to-end check on an aligned-object episode should expect the final estimate "
+                      "within the p95 column (the max column bounds the test split).", ""]
+    lines += ["## Limitations", "", notes, ""]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser()
+    p.add_argument("--data", default=str(REPO / "data" / "cmlf_ds"))
+    p.add_argument("--eval", default=str(REPO / "models" / "eval"))
+    p.add_argument("--runs", default=str(REPO / "runs"))
+    p.add_argument("--notes", default="")
+    a = p.parse_args()
+    data_meta = json.loads((Path(a.data) / "meta.json").read_text())
+    data_meta.pop("trials", None)
+    ev_f = Path(a.eval) / "summary.json"
+    ev = json.loads(ev_f.read_text()) if ev_f.exists() else {}
+    for v, name in SHIPPED.items():
+        mdir = REPO / "models" / name
+        if not (mdir / "config.json").exists():
+            print(f"skip {name}: not trained")
+            continue
+        notes = a.notes or "Trained on simulator data only; a short, time-boxed CPU training (see epochs above)."
+        (mdir / "MODEL_CARD.md").write_text(card(v, mdir, Path(a.runs) / v, data_meta, ev, Path(a.eval), notes))
+        print(f"wrote {mdir / 'MODEL_CARD.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
