@@ -1,0 +1,139 @@
+"""The visual observation of one filter step, for the mask projector AND the dataset builder.
+
+One class holds every choice between camera frames and ``VisualObservation``, so the
+node (fed message by message) and the offline builder (fed whole arrays) produce the
+same numbers:
+
+* the superquadric as it travels in ``cmlf_msgs/Superquadric`` (:func:`as_published`);
+* a fixed square crop per episode (``visual_preproc.crop_for_episode``);
+* the object pose at t_k (``mask_projection.ObjectPoseTracker``): the initial fit until
+  grasp onset (first action with phase >= GRASP), then rigidly attached to the tool pose
+  at or before t_k, frozen when the fingers open in PLACE;
+* the frame for t_k: the latest color frame at or before t_k and newer than
+  t_k - ``max_frame_age_s``; depth likewise (missing depth: zero channel, unrefined mask);
+* the mask: ``mask_projection.object_mask`` (projected silhouette + depth refinement).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .geometry import matrix_to_pose, pose_to_matrix
+from .mask_projection import ObjectPoseTracker, object_mask
+from .step_grid import NS_PER_S
+from .superquadric import SuperquadricFit, fit_superquadric
+from .visual_preproc import CropSpec, VisualObs, crop_for_episode, invalid_observation, make_visual_observation
+
+PHASE_GRASP, PHASE_PLACE = 2, 5
+
+
+@dataclass(frozen=True)
+class VisualObserverConfig:
+    """Defaults of the mask projector's parameters (config/frontend.yaml)."""
+
+    crop_size_px: int = 240            # side of the fixed square crop (pixels)
+    lift_margin_m: float = 0.12        # crop centred this much / 2 above the initial object centre (m)
+    dilate_px: int = 1                 # mask dilation (pixels)
+    refine_with_depth: bool = True     # depth-consistency refinement of the projected mask
+    margin_front_m: float = 0.005      # occluder threshold in front of the rendered surface (m)
+    margin_back_m: float = 0.015       # background threshold behind it (m)
+    release_open_margin_m: float = 0.003   # finger opening in PLACE that releases the object (m)
+    max_frame_age_s: float = 1.0 / 3.0     # frames older than this before t_k are not used (s)
+    min_coverage: float = 1e-3         # mask coverage of the crop below which the observation is invalid
+
+
+def as_published(fit: SuperquadricFit) -> SuperquadricFit:
+    """The fit exactly as a consumer of /object/superquadric reconstructs it (pose through a
+    quaternion, float64 fields, no primitive details), so offline and node agree bit for bit."""
+    return SuperquadricFit(scale=np.array([float(v) for v in fit.scale]),
+                           epsilon=np.array([float(v) for v in fit.epsilon]),
+                           T_world_obj=pose_to_matrix(matrix_to_pose(fit.T_world_obj)),
+                           rmse=float(fit.rmse), num_points=int(fit.num_points), shape_class=str(fit.shape_class))
+
+
+SUPERQUADRIC_MAX_POINTS = 3000   # points subsampled for the fit (superquadric_node parameter max_points)
+
+
+def fit_exploration_clouds(clouds: list[np.ndarray], table_z: float = 0.0, seed: int = 0,
+                           max_points: int = SUPERQUADRIC_MAX_POINTS) -> SuperquadricFit:
+    """The superquadric of one exploration phase: all views (world frame, in stamp order)
+    stacked, fitted with a fixed seed, returned :func:`as_published`. Raises ValueError when
+    the points do not support a fit."""
+    pts = np.concatenate([np.asarray(p, np.float64).reshape(-1, 3) for p in clouds]) if clouds else np.zeros((0, 3))
+    return as_published(fit_superquadric(pts, table_z=table_z, rng=int(seed), max_points=int(max_points)))
+
+
+Lookup = Callable[[int], "tuple[int, object] | None"]   # t_ns -> (stamp, value) latest at or before t
+
+
+class EpisodeVisualObserver:
+    """Per-episode state of the visual pipeline (see the module docstring).
+
+    Feed every /gripper/action with :meth:`on_action` (in stamp order, as recorded), then call
+    :meth:`observe` for each step k in order.
+    """
+
+    def __init__(self, fit: SuperquadricFit, K: np.ndarray, T_world_cam: np.ndarray, width: int, height: int,
+                 cfg: VisualObserverConfig = VisualObserverConfig()):
+        self.fit = fit
+        self.K = np.asarray(K, np.float64).reshape(3, 3)
+        self.T_world_cam = np.asarray(T_world_cam, np.float64)
+        self.width, self.height = int(width), int(height)
+        self.cfg = cfg
+        self.crop: CropSpec = crop_for_episode(fit.T_world_obj, self.K, self.T_world_cam, self.width, self.height,
+                                               size_px=int(cfg.crop_size_px), lift_margin_m=float(cfg.lift_margin_m))
+        self.tracker = ObjectPoseTracker(fit.T_world_obj, open_margin_m=float(cfg.release_open_margin_m))
+        self.grasp_ns: int | None = None
+        self.release_ns: int | None = None
+        self._min_width = float("inf")
+
+    def on_action(self, stamp_ns: int, phase: int, gripper_width: float) -> None:
+        """Grasp onset and release times from the action stream (a pure function of the
+        stamped actions, so it does not matter how far ahead of the frames they arrive)."""
+        width = float(gripper_width)
+        if self.grasp_ns is None:
+            if int(phase) >= PHASE_GRASP:
+                self.grasp_ns = int(stamp_ns)
+                self._min_width = width
+            return
+        if self.release_ns is None:
+            self._min_width = min(self._min_width, width)
+            if int(phase) == PHASE_PLACE and width > self._min_width + float(self.cfg.release_open_margin_m):
+                self.release_ns = int(stamp_ns)
+
+    def object_pose(self, t_ns: int, tool_pose: Lookup) -> np.ndarray:
+        """World <- object at t_ns; `tool_pose(t)` gives the latest (stamp, 4x4 T_world_tool) <= t."""
+        tr = self.tracker
+        if self.grasp_ns is not None and t_ns >= self.grasp_ns and not tr.grasped:
+            at = tool_pose(self.grasp_ns)
+            if at is not None:
+                tr.grasp(at[1])
+        if self.release_ns is not None and t_ns >= self.release_ns and tr.grasped and not tr.released:
+            at = tool_pose(self.release_ns)
+            if at is not None:
+                tr.release(at[1])
+        now = tool_pose(t_ns)
+        return tr.pose(now[1] if now is not None else None)
+
+    def observe(self, t_k_ns: int, color: tuple[int, np.ndarray] | None, depth: tuple[int, np.ndarray] | None,
+                tool_pose: Lookup) -> tuple[VisualObs, np.ndarray | None, str]:
+        """Observation for step t_k from the latest color / depth (stamp, array) at or before t_k.
+
+        color: (H, W, 3) uint8 RGB; depth: (H, W) float32 metres (NaN = no return).
+        Returns (observation, full-resolution mask or None, status: "ok", "no_frame", "no_depth").
+        """
+        max_age = int(self.cfg.max_frame_age_s * NS_PER_S)
+        if color is None or color[0] <= t_k_ns - max_age:
+            return invalid_observation(self.crop), None, "no_frame"
+        rgb = color[1]
+        d = depth[1] if depth is not None and depth[0] > t_k_ns - max_age else None
+        T_wo = self.object_pose(t_k_ns, tool_pose)
+        c = self.cfg
+        mask = object_mask(self.fit, T_wo, self.K, self.T_world_cam, self.width, self.height, d,
+                           dilate_px=int(c.dilate_px), refine=bool(c.refine_with_depth),
+                           margin_front=float(c.margin_front_m), margin_back=float(c.margin_back_m))
+        depth_for_obs = d if d is not None else np.full((self.height, self.width), np.nan, np.float32)
+        obs = make_visual_observation(rgb, depth_for_obs, mask, self.crop, min_coverage=float(c.min_coverage))
+        return obs, mask, "ok" if d is not None else "no_depth"
