@@ -145,7 +145,7 @@ def clouds(seeds: int):
                     T = np.eye(4)
                     T[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
                     T[:3, 3] = t
-                    out.append(("analytic", shape, h, frac, P, T))
+                    out.append(("analytic", shape, h, frac, P, T, s))
     try:
         from cmlf_ros.sim.catalog import get_object
         from cmlf_ros.sim.episode import simulate_episode
@@ -168,7 +168,7 @@ def clouds(seeds: int):
                         k = int(round(frac * len(P) / (1 - frac)))
                         c = T[:3, 3]
                         Q = np.r_[P, rng.uniform(c - [0.1, 0.1, h / 2], c + [0.1, 0.1, h / 2 + 0.05], (k, 3))]
-                    out.append(("simulator", shape, h, frac, Q, T))
+                    out.append(("simulator", shape, h, frac, Q, T, s))
     return out
 
 
@@ -176,6 +176,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=3, help="clouds per (primitive, height, outlier level, source)")
     ap.add_argument("--no-reference", action="store_true", help="skip the unconstrained reference fit")
+    ap.add_argument("--ref-seeds", type=int, default=1, help="run the (slow) reference on the first N seeds only")
     ap.add_argument("--out", default=str(REPO / "bench" / "results" / "superquadric.json"))
     a = ap.parse_args(argv)
     info = machine()
@@ -183,7 +184,7 @@ def main(argv=None) -> int:
     fit_superquadric(data[0][4], rng=0)  # warm-up (imports, caches)
     rows = []
     surf_cache = {}
-    for src, shape, h, frac, P, T in data:
+    for src, shape, h, frac, P, T, seed in data:
         t, tc = time.perf_counter(), time.process_time()
         f = fit_superquadric(P, table_z=0.0, rng=0)
         ms, cpu_ms = (time.perf_counter() - t) * 1e3, (time.process_time() - tc) * 1e3
@@ -200,7 +201,7 @@ def main(argv=None) -> int:
                "dim_err_mm": float(np.max(np.abs(np.sort(f.primitive["a_xy_primitive"]) - np.sort(he[:2]))) * 1e3),
                "chamfer_mm": chamfer(fitted, truth) * 1e3, "class_ok": f.shape_class == shape,
                "class": f.shape_class}
-        if not a.no_reference:
+        if not a.no_reference and seed < a.ref_seeds:
             t, tc = time.perf_counter(), time.process_time()
             rf = reference_fit(P)
             row["ref_ms"], row["ref_cpu_ms"] = (time.perf_counter() - t) * 1e3, (time.process_time() - tc) * 1e3
@@ -222,7 +223,7 @@ def main(argv=None) -> int:
              "trans_err_mm_max": float(g("trans_err_mm").max()), "trans_err_mm_median": float(np.median(g("trans_err_mm"))),
              "dim_err_mm_max": float(g("dim_err_mm").max()), "chamfer_mm_median": float(np.median(g("chamfer_mm"))),
              "class_acc": float(np.mean(g("class_ok")))}
-        if "ref_ms" in r[0]:
+        if any("ref_ms" in x for x in r):
             s.update({"ref_median_ms": float(np.median(g("ref_ms"))), "ref_median_cpu_ms": float(np.median(g("ref_cpu_ms"))), "ref_p95_ms": float(np.percentile(g("ref_ms"), 95)),
                       "ref_height_err_mm_median": float(np.median(g("ref_height_err_mm"))),
                       "ref_height_err_mm_max": float(g("ref_height_err_mm").max()),

@@ -6,6 +6,7 @@ superquadric_node:
     points_topic: /camera/points
     action_topic: /gripper/action
     world_frame: world
+    reliable_inputs: false  # true for lossless max-rate replay (config/replay_qos_lossless.yaml)
     table_z: 0.0            # support plane height (m)
     quiet_time_s: 1.0       # fit when no new view came for this long (or at palpation onset)
     min_points: 200
@@ -25,6 +26,8 @@ mask_projector_node:
     gripper_pose_topic: /gripper/pose
     action_topic: /gripper/action
     world_frame: world
+    reliable_inputs: false
+    qos_depth: 300          # image subscription queue depth
     crop_size_px: 240       # fixed square crop side (px); never rescaled with the object
     lift_margin_m: 0.12     # crop centred lift_margin/2 above the initial object centre
     dilate_px: 1
@@ -46,7 +49,8 @@ tactile_restructurer_node:
     action_topic: /gripper/action
     output_topic: /cmlf/tactile_obs
     raw_decode: true        # raw CDR subscription + numpy decode (typed: false)
-    qos_depth: 1000
+    reliable_inputs: false
+    qos_depth: 10000
     step_timeout_s: 0.5
     num_steps: 99
     buffer_s: 2.0
