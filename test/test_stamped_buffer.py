@@ -23,3 +23,11 @@ def test_bounded_drops_oldest():
     assert b.at_or_before(2) is None and b.at_or_before(3) == (3, 3)
     with pytest.raises(ValueError, match="maxlen"):
         StampedBuffer(0)
+
+
+def test_drop_before_forgets_old_entries_only():
+    b = StampedBuffer(maxlen=100)
+    for t in (10, 20, 30, 40):
+        b.add(t, t)
+    assert b.drop_before(30) == 2
+    assert b.at_or_before(29) is None and b.at_or_before(30) == (30, 30)

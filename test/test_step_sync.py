@@ -100,3 +100,12 @@ def test_no_timeout_release_while_caller_was_busy():
     s.add_tactile(step_time_ns(T0, 1), "t1", now_s=5.1)
     assert s.ready(5.5, busy_until_s=5.2) == []
     assert len(s.ready(5.7, busy_until_s=5.2)) == 1
+
+
+def test_backlogged_modality_is_waited_for_dead_one_given_up():
+    s = make(timeout=0.5)
+    s.add_tactile(step_time_ns(T0, 0), "t0", now_s=0.0)
+    s.add_visual(step_time_ns(T0, 5), "v5", now_s=0.45)   # vision is delivering, just behind
+    assert s.ready(0.6) == []                              # so step 0 still waits for its vision
+    out = s.ready(1.0)                                     # vision quiet for 0.55 s: give up
+    assert out[0].k == 0 and out[0].visual is None

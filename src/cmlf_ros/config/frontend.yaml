@@ -9,6 +9,7 @@ superquadric_node:
     reliable_inputs: false  # true for lossless max-rate replay (config/replay_qos_lossless.yaml)
     table_z: 0.0            # support plane height (m)
     quiet_time_s: 1.0       # fit when no new view came for this long (or at palpation onset)
+    onset_settle_s: 0.2     # ... at onset: this long after the onset and the last view (views in flight)
     min_points: 200
     max_views: 16
     max_points: 3000        # points subsampled for the fit
@@ -38,7 +39,7 @@ mask_projector_node:
     max_frame_age_s: 0.3333333333333333
     step_timeout_s: 0.5
     superquadric_timeout_s: 3.0
-    frame_buffer: 45
+    frame_buffer: 1000
     num_steps: 99
     min_coverage: 0.001
 
@@ -53,5 +54,5 @@ tactile_restructurer_node:
     qos_depth: 10000
     step_timeout_s: 0.5
     num_steps: 99
-    buffer_s: 2.0
+    buffer_s: 10.0
     frame_id: tool0

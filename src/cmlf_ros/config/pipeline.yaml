@@ -4,10 +4,10 @@
 # `parameters` (ROS 2 params-file content, handed to every process with --params-file).
 # Relative paths are relative to the directory the pipeline is started from.
 pipeline:
-  grace_period: 15.0       # s the nodes get at most to flush after the replay has finished
+  grace_period: 120.0      # s the nodes get at most to flush after the replay has finished
   flush:                   # ... but stop as soon as these topics were quiet for `idle` s
     topics: [/object_properties]
-    idle: 2.0
+    idle: 10.0             # s of silence that ends the run (the replay has finished)
   shutdown_timeout: 5.0    # s per escalation step: SIGINT -> SIGTERM -> SIGKILL
   startup_timeout: 30.0    # s to wait for every node to be in the ROS graph (and the recorder
                            # to have subscribed) before the replay starts anyway
@@ -51,11 +51,20 @@ parameters:
     ros__parameters:
       use_sim_time: true   # every node follows the replay's /clock (the replay itself ignores this)
       reliable_inputs: true  # lossless replay: nodes subscribe sensor streams reliable (see qos_overrides)
+  # The replay is lossless (flow control), so a timeout only has to end a stream that really
+  # ended; generous values keep a loaded machine's scheduling hiccups from ever counting as
+  # missing data (a live rig would use config/frontend.yaml's shorter ones).
   superquadric_node:
-    ros__parameters: {}
+    ros__parameters:
+      quiet_time_s: 5.0
+      onset_settle_s: 2.0
   mask_projector_node:
-    ros__parameters: {}
+    ros__parameters:
+      step_timeout_s: 30.0
+      superquadric_timeout_s: 30.0
   tactile_restructurer_node:
-    ros__parameters: {}
+    ros__parameters:
+      step_timeout_s: 30.0
   filter_node:
-    ros__parameters: {}
+    ros__parameters:
+      step_timeout: 30.0

@@ -1,10 +1,12 @@
 # QoS the replay offers instead of the recorded one (rosbag2 --qos-profile-overrides-path
 # format; keys may be globs). Sensor streams are recorded best effort, as a live rig
-# publishes them; offering them reliable with deep keep-last queues lets subscribers
-# that set `reliable_inputs: true` get every message at max-rate replay (flow control
-# instead of drops). Depths hold several seconds of data at the recorded rates.
-/tactile/*: {reliability: reliable, depth: 10000}
-/camera/color/*: {reliability: reliable, depth: 300}
-/camera/depth/*: {reliability: reliable, depth: 300}
-/camera/points: {reliability: reliable, depth: 20}
-/gripper/pose: {reliability: reliable, depth: 2000}
+# publishes them. Offered reliable keep-all, to subscribers that set
+# `reliable_inputs: true` (reliable keep-all too), every message arrives at max-rate
+# replay: a subscriber that falls behind buffers (at most the bag's size) instead of
+# losing samples, which a keep-last writer or reader would overwrite.
+/tactile/*: {reliability: reliable, history: keep_all}
+/camera/color/image_raw: {reliability: reliable, history: keep_all}
+/camera/color/image_raw/compressed: {reliability: reliable, history: keep_all}
+/camera/depth/*: {reliability: reliable, history: keep_all}
+/camera/points: {reliability: reliable, history: keep_all}
+/gripper/pose: {reliability: reliable, history: keep_all}

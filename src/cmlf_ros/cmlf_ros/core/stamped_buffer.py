@@ -35,6 +35,13 @@ class StampedBuffer:
             del self._stamps[0]
             del self._values[0]
 
+    def drop_before(self, t_ns: int) -> int:
+        """Forget entries stamped before t_ns; returns how many were dropped."""
+        i = bisect.bisect_left(self._stamps, int(t_ns))
+        del self._stamps[:i]
+        del self._values[:i]
+        return i
+
     def at_or_before(self, t_ns: int) -> tuple[int, Any] | None:
         """(stamp, value) of the latest entry with stamp <= t_ns, None if there is none."""
         i = bisect.bisect_right(self._stamps, int(t_ns))

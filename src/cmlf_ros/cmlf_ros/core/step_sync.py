@@ -4,8 +4,9 @@ The mask projector and the tactile restructurer stamp the observation for step k
 with t_k exactly (``core.step_grid``), so the filter pairs them by stamp. A step is
 released when both modalities arrived, or when ``timeout_s`` (receive-clock
 seconds, normally wall time) passed since the first observation of that step or
-of any later step arrived; what is still missing then is reported as missing and
-the filter runs predict-only for it. Steps are released strictly in order, so a
+of any later step arrived and the missing modality's stream has been quiet that long
+(a stream still delivering is working through a backlog); what is still missing
+then is reported as missing and the filter runs predict-only for it. Steps are released strictly in order, so a
 slow modality delays the belief but never reorders it.
 
 The action for step k is the latest ``InteractionAction`` stamped at or before t_k.
@@ -68,6 +69,7 @@ class StepSynchronizer:
         self.t0_ns: int | None = None
         self._next_k = 0
         self._pending: dict[int, _Pending] = {}
+        self._last_arrival: dict[str, float] = {}   # receive time of each modality's latest observation
         self._action_stamps: list[int] = []
         self._actions: list[np.ndarray] = []
 
@@ -132,6 +134,7 @@ class StepSynchronizer:
             self.counters.duplicate += 1
             return False
         setattr(entry, modality, obs)
+        self._last_arrival[modality] = float(now_s)
         return True
 
     # ------------------------------------------------------------------ output
@@ -150,9 +153,11 @@ class StepSynchronizer:
             if entry is not None and entry.visual is not None and entry.tactile is not None:
                 pass
             else:
-                # the oldest arrival of this or any later step starts the clock
-                first = min(p.first_arrival_s for p in self._pending.values())
-                if now_s - max(first, busy_until_s) < self.timeout_s:
+                # The oldest arrival of this or any later step starts the clock; a missing
+                # modality whose stream is still delivering (a backlog) is waited for.
+                first = max(min(p.first_arrival_s for p in self._pending.values()), busy_until_s)
+                missing = [m for m in ("visual", "tactile") if entry is None or getattr(entry, m) is None]
+                if any(now_s - max(first, self._last_arrival.get(m, first)) < self.timeout_s for m in missing):
                     break
             entry = self._pending.pop(k, None) or _Pending(first_arrival_s=float(now_s))
             if entry.visual is None:

@@ -108,8 +108,12 @@ ACTION_QOS_DEPTH = 1000
 
 def input_qos(reliable: bool, depth: int) -> QoSProfile:
     """Sensor-stream subscription QoS: sensor-data (best effort, keep last `depth`) on a live
-    rig; reliable keep-last `depth` when `reliable` (lossless replay with flow control)."""
-    return reliable_qos(depth) if reliable else sensor_qos(depth)
+    rig; with `reliable`, reliable keep-all: a reader that falls behind at max-rate replay
+    buffers instead of losing samples (a keep-last reader or writer overwrites unread ones)."""
+    if not reliable:
+        return sensor_qos(depth)
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
 
 
 def action_qos() -> QoSProfile:

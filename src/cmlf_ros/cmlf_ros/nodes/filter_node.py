@@ -84,7 +84,7 @@ class FilterNode(Node):
         self.create_subscription(PoseStamped, "/gripper/pose", self.on_gripper_pose,
                                  c.input_qos(bool(self.p.reliable_inputs), 2000))
         self.create_service(Trigger, "~/reset", self.on_reset)
-        self.create_timer(0.02, self.tick)
+        c.create_wall_timer(self, 0.02, self.tick)  # wall clock: sim time stops with the replay
         self.get_logger().info(
             f"model '{self.model_id}' ({self.filter.config.variant}), cross_modal={bool(self.p.cross_modal)}, "
             f"step_timeout={self.p.step_timeout} s")

@@ -27,7 +27,6 @@ the fingers open in PLACE. The crop is fixed per episode (see core.visual_prepro
 """
 from __future__ import annotations
 
-import bisect
 import time
 from collections import deque
 
@@ -38,39 +37,12 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, RegionOfInterest
 
 from cmlf_msgs.msg import InteractionAction, Superquadric, VisualObservation
 
-from ..core.mask_projection import ObjectPoseTracker, object_mask
+from ..core.stamped_buffer import StampedBuffer
 from ..core.step_grid import NS_PER_S, NUM_STEPS
-from ..core.visual_preproc import crop_for_episode, invalid_observation, make_visual_observation
+from ..core.visual_observer import EpisodeVisualObserver, VisualObserverConfig
+from ..core.visual_preproc import invalid_observation
 from . import common as c
 from .superquadric_node import msg_to_fit
-
-
-class StampedBuffer:
-    """Bounded, stamp-sorted buffer; `latest(t)` = newest item with stamp <= t."""
-
-    def __init__(self, maxlen: int):
-        self.maxlen = int(maxlen)
-        self.stamps: list[int] = []
-        self.items: list = []
-
-    def add(self, stamp: int, item) -> None:
-        i = bisect.bisect_right(self.stamps, stamp)
-        self.stamps.insert(i, stamp)
-        self.items.insert(i, item)
-        if len(self.stamps) > self.maxlen:
-            del self.stamps[0]
-            del self.items[0]
-
-    def latest(self, t: int):
-        i = bisect.bisect_right(self.stamps, t) - 1
-        return (self.stamps[i], self.items[i]) if i >= 0 else (None, None)
-
-    def newest_stamp(self) -> int | None:
-        return self.stamps[-1] if self.stamps else None
-
-    def clear(self) -> None:
-        self.stamps.clear()
-        self.items.clear()
 
 
 class MaskProjectorNode(Node):
@@ -99,7 +71,8 @@ class MaskProjectorNode(Node):
             "max_frame_age_s": P(1.0 / 3.0, "a frame older than this before t_k is not used (s)", min=0.0, max=10.0),
             "step_timeout_s": P(0.5, "process a step after this much wall time without newer frames (s)",
                                 min=0.0, max=30.0),
-            "frame_buffer": P(45, "frames kept per stream", min=2, max=10000),
+            "frame_buffer": P(1000, "at most this many frames kept per stream; frames too old for the next "
+                                    "step are dropped as steps are processed", min=2, max=100000),
             "reliable_inputs": c.RELIABLE_INPUTS_PARAM,
             "qos_depth": P(300, "image subscription queue depth", min=1, max=10000, read_only=True),
             "num_steps": P(NUM_STEPS, "steps per episode", min=1, max=100000),
@@ -125,6 +98,17 @@ class MaskProjectorNode(Node):
         self.prev_episode_end_ns = None   # a superquadric for the new episode is stamped after this
         self.episode_wall = None
         self.pending: deque = deque()
+        # newest stamp and wall time of the last arrival per stream: a step waits until every
+        # stream has passed t_k, and gives a stream up only when it went quiet (a backlog of
+        # queued messages at max-rate replay is not a dead stream)
+        self.newest: dict[str, int] = {}
+        self.arrival: dict[str, float] = {}
+        self.cfg = VisualObserverConfig(
+            crop_size_px=int(self.p.crop_size_px), lift_margin_m=float(self.p.lift_margin_m),
+            dilate_px=int(self.p.dilate_px), refine_with_depth=bool(self.p.refine_with_depth),
+            margin_front_m=float(self.p.margin_front_m), margin_back_m=float(self.p.margin_back_m),
+            release_open_margin_m=float(self.p.release_open_margin_m),
+            max_frame_age_s=float(self.p.max_frame_age_s), min_coverage=float(self.p.min_coverage))
         self._new_episode_state()
 
         self.pub_mask = self.create_publisher(Image, "/object/mask", c.reliable_qos(10))
@@ -142,12 +126,8 @@ class MaskProjectorNode(Node):
         c.create_wall_timer(self, 0.05, self.on_timer)
 
     def _new_episode_state(self) -> None:
-        self.grasp_ns = None
-        self.release_ns = None
-        self.min_width = np.inf
-        self.pose_tracker: ObjectPoseTracker | None = None
-        self.crop = None
-        self.episode_fit = None
+        self.observer: EpisodeVisualObserver | None = None
+        self.episode_actions: list[tuple[int, int, float]] = []   # fed to the observer once it exists
 
     # ----------------------------------------------------------------- inputs
     def on_info(self, msg: CameraInfo) -> None:
@@ -181,7 +161,9 @@ class MaskProjectorNode(Node):
             self.diag.inc("rejected")
             self.warn.warn("gripframe", f"/gripper/pose frame_id '{msg.header.frame_id}' != '{self.p.world_frame}'")
             return
-        self.gripper.add(c.stamp_to_ns(msg.header.stamp), c.pose_stamped_to_matrix(msg))
+        stamp = c.stamp_to_ns(msg.header.stamp)
+        self.gripper.add(stamp, c.pose_stamped_to_matrix(msg))
+        self._arrived("gripper", stamp)
 
     def _check_frame(self, kind: str, msg) -> bool:
         if self.cam_frame and msg.header.frame_id and msg.header.frame_id != self.cam_frame:
@@ -199,12 +181,14 @@ class MaskProjectorNode(Node):
             return
         if self._check_frame("color", msg):
             self.color.add(c.stamp_to_ns(msg.header.stamp), ("raw", msg))
+            self._arrived("color", c.stamp_to_ns(msg.header.stamp))
             self._process()
 
     def on_compressed(self, msg: CompressedImage) -> None:
         self.diag.inc("received")
         if self._check_frame("compressed color", msg):
             self.color.add(c.stamp_to_ns(msg.header.stamp), ("compressed", msg))
+            self._arrived("color", c.stamp_to_ns(msg.header.stamp))
             self._process()
 
     def on_depth(self, msg: Image) -> None:
@@ -215,11 +199,13 @@ class MaskProjectorNode(Node):
             return
         if self._check_frame("depth", msg):
             self.depth.add(c.stamp_to_ns(msg.header.stamp), msg)
+            self._arrived("depth", c.stamp_to_ns(msg.header.stamp))
             self._process()
 
     def on_action(self, msg: InteractionAction) -> None:
         stamp = c.stamp_to_ns(msg.header.stamp)
         phase = int(msg.phase)
+        self._arrived("action", stamp)
         if phase == InteractionAction.IDLE and self.tracker.active:
             self._enqueue(self.tracker.due_steps(stamp))
         ev = self.tracker.update(stamp, phase)
@@ -231,14 +217,14 @@ class MaskProjectorNode(Node):
             self.episode_wall = time.monotonic()
             self.get_logger().info(f"episode {self.tracker.episode}: t0 = {stamp} ns")
         if self.tracker.active:
-            if phase >= InteractionAction.GRASP and self.grasp_ns is None:
-                self.grasp_ns = stamp
-            if self.grasp_ns is not None and self.release_ns is None:
-                self.min_width = min(self.min_width, float(msg.gripper_width))
-                if phase == InteractionAction.PLACE and msg.gripper_width > self.min_width + \
-                        self.p.release_open_margin_m:
-                    self.release_ns = stamp
+            self.episode_actions.append((stamp, phase, float(msg.gripper_width)))
+            if self.observer is not None:
+                self.observer.on_action(stamp, phase, float(msg.gripper_width))
         self._process()
+
+    def _arrived(self, stream: str, stamp: int) -> None:
+        self.newest[stream] = max(stamp, self.newest.get(stream, stamp))
+        self.arrival[stream] = time.monotonic()
 
     def on_timer(self) -> None:
         self._process(timer=True)
@@ -249,22 +235,30 @@ class MaskProjectorNode(Node):
         for k, t_k in steps:
             self.pending.append((k, t_k, now))
 
+    # every stream a step needs must have passed t_k (depth, actions and gripper pose too:
+    # at max-rate replay topics arrive out of step with each other)
+    STEP_STREAMS = ("color", "depth", "action", "gripper")
+
     def _process(self, timer: bool = False) -> None:
-        nc, nd = self.color.newest_stamp(), self.depth.newest_stamp()
-        newest = max((s for s in (nc, nd) if s is not None), default=None)
-        if newest is not None and self.tracker.active:
-            self._enqueue(self.tracker.due_steps(newest))
-        if self.pending and self.pose_tracker is None and not self._superquadric_ready():
+        nc = self.newest.get("color")
+        if nc is not None and self.tracker.active:
+            self._enqueue(self.tracker.due_steps(nc))
+        if self.pending and self.observer is None and not self._superquadric_ready():
             return
+        now = time.monotonic()
+        to = float(self.p.step_timeout_s)
         while self.pending:
             k, t_k, since = self.pending[0]
-            ready = nc is not None and nc >= t_k and (nd is None or nd >= t_k)
-            if nd is None and nc is not None and not timer:
-                ready = False  # wait a little for depth to show up (timeout below)
-            if not ready and not (timer and time.monotonic() - since >= self.p.step_timeout_s):
+            behind = [s for s in self.STEP_STREAMS if self.newest.get(s, -1) < t_k]
+            # give a lagging stream up only once it has been quiet for the timeout
+            if any(now - max(since, self.arrival.get(s, since)) < to for s in behind):
                 return
             self.pending.popleft()
             self._emit(k, t_k)
+            # frames older than the next step's age window can never be used again
+            horizon = t_k + NS_PER_S // 3 - int(float(self.p.max_frame_age_s) * NS_PER_S)
+            self.color.drop_before(horizon)
+            self.depth.drop_before(horizon)
 
     def _superquadric_ready(self) -> bool:
         """The episode's superquadric has arrived (stamped after the previous episode), or the
@@ -301,77 +295,63 @@ class MaskProjectorNode(Node):
 
     def _observe(self, k: int, t_k: int):
         frame_id = self.cam_frame or "camera_color_optical_frame"
+        crop = self.observer.crop if self.observer is not None else None
         if self.K is None:
             self.warn.warn("noinfo", f"step {k}: no camera_info received yet: invalid observation")
-            return invalid_observation(self.crop), None, frame_id
+            return invalid_observation(crop), None, frame_id
         if self.T_world_cam is None:
             self.warn.warn("nopose", f"step {k}: no /camera/pose received yet: invalid observation")
-            return invalid_observation(self.crop), None, frame_id
+            return invalid_observation(crop), None, frame_id
         if self.fit is None:
             self.warn.warn("nosq", f"step {k}: no /object/superquadric received yet: invalid observation")
-            return invalid_observation(self.crop), None, frame_id
+            return invalid_observation(crop), None, frame_id
         W, H = self.cam_size
-        if self.pose_tracker is None:
-            self.episode_fit = self.fit
-            self.pose_tracker = ObjectPoseTracker(self.fit.T_world_obj)
-            self.crop = crop_for_episode(self.fit.T_world_obj, self.K, self.T_world_cam, W, H,
-                                         size_px=int(self.p.crop_size_px), lift_margin_m=float(self.p.lift_margin_m))
-        max_age = int(self.p.max_frame_age_s * NS_PER_S)
-        cs, citem = self.color.latest(t_k)
-        if cs is None or cs <= t_k - max_age:
-            self.diag.inc("dropped")
-            self.warn.warn("noframe", f"step {k}: no color frame in ({t_k - max_age}, {t_k}] ns: invalid observation")
-            return invalid_observation(self.crop), None, frame_id
-        try:
-            kind, msg = citem
-            rgb = c.image_to_rgb(msg) if kind == "raw" else c.compressed_to_numpy(msg)
-        except (c.ImageFormatError, ValueError) as e:
-            self.diag.inc("rejected")
-            self.warn.warn("colordec", f"step {k}: color frame unusable: {e}")
-            return invalid_observation(self.crop), None, frame_id
-        if rgb.shape[:2] != (H, W):
-            self.diag.inc("rejected")
-            self.warn.warn("colorsize", f"step {k}: color frame {rgb.shape[1]}x{rgb.shape[0]} != camera_info {W}x{H}")
-            return invalid_observation(self.crop), None, frame_id
-        ds, dmsg = self.depth.latest(t_k)
-        depth = None
-        if ds is not None and ds > t_k - max_age:
+        if self.observer is None:
+            self.observer = EpisodeVisualObserver(self.fit, self.K, self.T_world_cam, W, H, self.cfg)
+            for a in self.episode_actions:
+                self.observer.on_action(*a)
+        got = self.color.at_or_before(t_k)
+        color = None
+        if got is not None:
+            cs, citem = got
             try:
-                depth = c.depth_image_to_metres(dmsg)
-                if depth.shape != (H, W):
+                kind, msg = citem
+                rgb = c.image_to_rgb(msg) if kind == "raw" else c.compressed_to_numpy(msg)
+                if rgb.shape[:2] != (H, W):
                     self.diag.inc("rejected")
-                    self.warn.warn("depthsize", f"depth {depth.shape[1]}x{depth.shape[0]} != camera_info {W}x{H}")
-                    depth = None
+                    self.warn.warn("colorsize", f"step {k}: color frame {rgb.shape[1]}x{rgb.shape[0]} "
+                                                f"!= camera_info {W}x{H}")
+                else:
+                    color = (cs, rgb)
+            except (c.ImageFormatError, ValueError) as e:
+                self.diag.inc("rejected")
+                self.warn.warn("colordec", f"step {k}: color frame unusable: {e}")
+        got = self.depth.at_or_before(t_k)
+        depth = None
+        if got is not None:
+            ds, dmsg = got
+            try:
+                d = c.depth_image_to_metres(dmsg)
+                if d.shape != (H, W):
+                    self.diag.inc("rejected")
+                    self.warn.warn("depthsize", f"depth {d.shape[1]}x{d.shape[0]} != camera_info {W}x{H}")
+                else:
+                    depth = (ds, d)
             except c.ImageFormatError as e:
                 self.diag.inc("rejected")
                 self.warn.warn("depthdec", f"depth frame unusable: {e}")
-                depth = None
-        if depth is None:
+        obs, mask, status = self.observer.observe(t_k, color, depth, self._tool_pose)
+        if status == "no_frame":
+            self.diag.inc("dropped")
+            self.warn.warn("noframe", f"step {k}: no usable color frame at or before t_k = {t_k} ns within "
+                                      f"{self.p.max_frame_age_s:.3f} s: invalid observation")
+        elif status == "no_depth":
             self.diag.inc("repaired")
             self.warn.warn("nodepth", f"step {k}: no usable depth frame; depth channel zero, mask unrefined")
-            depth_for_obs = np.full((H, W), np.nan, np.float32)
-        else:
-            depth_for_obs = depth
-        # object pose at t_k
-        tr = self.pose_tracker
-        if self.grasp_ns is not None and t_k >= self.grasp_ns and not tr.grasped:
-            _, Tg = self.gripper.latest(self.grasp_ns)
-            if Tg is not None:
-                tr.grasp(Tg)
-            else:
-                self.warn.warn("nogrip", "no /gripper/pose at grasp onset: object kept at its initial pose")
-        if self.release_ns is not None and t_k >= self.release_ns and tr.grasped and not tr.released:
-            _, Tr = self.gripper.latest(self.release_ns)
-            if Tr is not None:
-                tr.release(Tr)
-        _, Tn = self.gripper.latest(t_k)
-        T_wo = tr.pose(Tn)
-        fit = self.episode_fit
-        mask = object_mask(fit, T_wo, self.K, self.T_world_cam, W, H, depth,
-                           dilate_px=int(self.p.dilate_px), refine=bool(self.p.refine_with_depth),
-                           margin_front=float(self.p.margin_front_m), margin_back=float(self.p.margin_back_m))
-        obs = make_visual_observation(rgb, depth_for_obs, mask, self.crop, min_coverage=float(self.p.min_coverage))
         return obs, mask, frame_id
+
+    def _tool_pose(self, t_ns: int):
+        return self.gripper.at_or_before(t_ns)
 
 
 def main(args=None):

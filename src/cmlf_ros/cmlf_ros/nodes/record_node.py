@@ -12,8 +12,8 @@
   from ``share/<pkg>/msg/<Name>.msg`` of an installed package), so the bag reads
   back in rosbags, in the ``mcap`` tools and in ``ros2 bag``.
 * The log time of a message is the node clock at reception: sim time when the node
-  runs with ``use_sim_time:=true`` and ``/clock`` is published (wall time until the
-  first ``/clock``), wall time otherwise.
+  runs with ``use_sim_time:=true`` (messages that arrive before the first ``/clock`` are
+  held back and stamped with it), wall time otherwise.
 * Stops on SIGINT/SIGTERM, closes the bag (metadata written) and exits 0.
 
 Exit codes: 0 closed cleanly, 1 error (e.g. cannot write the output), 2 usage.
@@ -134,18 +134,41 @@ def main(argv: list[str] | None = None) -> int:
     given_up: set[str] = set()
     wanted = [node.resolve_topic_name(t) if hasattr(node, "resolve_topic_name") else t for t in args.topics]
 
+    sim_time = bool(node.get_parameter("use_sim_time").value)
+    pending: list = []  # sim time, no /clock yet: held back, stamped with the first clock value
+
+    def flush_pending(t: int) -> None:
+        for conn, topic, raw in pending:
+            writer.write(conn, t, raw)
+            counts[topic] += 1
+        pending.clear()
+
     def make_cb(conn, topic):
         write = writer.write
 
         def cb(raw):
             t = clock.now().nanoseconds
             if t <= 0:
+                if sim_time and len(pending) < 100_000:
+                    pending.append((conn, topic, raw))
+                    return
                 t = time.time_ns()
+            if pending:
+                flush_pending(t)
             write(conn, t, raw)
             counts[topic] += 1
         return cb
 
+    sim_started = [False]
+
     def discover():
+        if sim_time and not sim_started[0]:
+            t = clock.now().nanoseconds
+            if t > 0:
+                sim_started[0] = True
+                log.info(f"sim time from /clock: {t / 1e9:.3f} s")
+                if pending:
+                    flush_pending(t)
         for topic in wanted:
             if topic in subs or topic in given_up:
                 continue
@@ -182,7 +205,9 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    node.create_timer(0.2, discover)
+    # steady clock: a node-clock timer would stop with the replayed /clock (use_sim_time)
+    from rclpy.clock import Clock, ClockType
+    node.create_timer(0.2, discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     discover()
@@ -199,6 +224,12 @@ def main(argv: list[str] | None = None) -> int:
         log.error(f"recording failed: {exc}")
         rc = 1
     finally:
+        if pending:
+            t = clock.now().nanoseconds
+            if t <= 0:
+                log.warning(f"use_sim_time but no /clock received: {len(pending)} messages stamped with wall time")
+                t = time.time_ns()
+            flush_pending(t)
         try:
             writer.close()
         except Exception as exc:  # noqa: BLE001

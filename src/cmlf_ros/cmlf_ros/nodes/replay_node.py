@@ -118,7 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "reliable subscribers get flow control (no drops at high rate); compatible with "
                         "best-effort subscribers")
     p.add_argument("--wait-for-subscribers", nargs="+", default=None, metavar="T",
-                   help="before playing, wait until each of these topics has a subscriber; TOPIC:N waits "
+                   help="before playing, wait until each of these topics (played ones, or /clock) has a "
+                        "subscriber; TOPIC:N waits "
                         "for at least N subscribers (e.g. /gripper/action:4 when four nodes listen)")
     p.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
                    help="give up waiting for subscribers after S s and play anyway (default 30)")
@@ -271,6 +272,28 @@ class Progress:
             sys.stderr.write(line + "\n")
         sys.stderr.flush()
 
+
+
+BACKPRESSURE_LIMIT_S = 30.0
+
+
+def _publish_with_backpressure(publish, raw: bytes, should_stop) -> bool:
+    """Publish; on a keep-all reliable topic whose history is full (a subscriber is behind),
+    rmw refuses the sample after its blocking time: wait and retry, so max-rate replay is
+    lossless flow control instead of loss. False if it still fails after BACKPRESSURE_LIMIT_S."""
+    deadline = None
+    while True:
+        try:
+            publish(raw)
+            return True
+        except Exception as exc:  # noqa: BLE001 - rclpy raises RCLError ("cannot publish data")
+            if "cannot publish" not in str(exc):
+                raise
+            now = time.monotonic()
+            deadline = deadline or now + BACKPRESSURE_LIMIT_S
+            if now >= deadline or should_stop():
+                return False
+            time.sleep(0.002)
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
@@ -483,17 +506,20 @@ def _play(args, argv, bag: BagReader) -> int:
             time.sleep(max(0.0, min(0.05, (wake - time.monotonic_ns()) / 1e9)))
 
     if args.wait_for_subscribers:
+        waitable = dict(publishers)  # the played topics, and the generated /clock
+        if clock_pub is not None:
+            waitable["/clock"] = clock_pub
         wanted: dict[str, int] = {}
         for spec in args.wait_for_subscribers:
             topic, _, count = spec.rpartition(":") if spec.rpartition(":")[2].isdigit() else (spec, "", "1")
-            if topic in publishers:
+            if topic in waitable:
                 wanted[topic] = max(wanted.get(topic, 1), int(count))
             else:
                 log.warning(f"--wait-for-subscribers {spec}: not a played topic, ignored")
         deadline = time.monotonic_ns() + int(args.wait_timeout * 1e9)
-        idle(deadline, lambda: all(publishers[t].get_subscription_count() >= n for t, n in wanted.items()))
-        missing = [f"{t} ({publishers[t].get_subscription_count()} of {n})" for t, n in wanted.items()
-                   if publishers[t].get_subscription_count() < n]
+        idle(deadline, lambda: all(waitable[t].get_subscription_count() >= n for t, n in wanted.items()))
+        missing = [f"{t} ({waitable[t].get_subscription_count()} of {n})" for t, n in wanted.items()
+                   if waitable[t].get_subscription_count() < n]
         if missing:
             log.warning(f"too few subscribers after {args.wait_timeout:g} s on {missing}; playing anyway")
     if args.delay > 0:
@@ -545,7 +571,10 @@ def _play(args, argv, bag: BagReader) -> int:
                         lateness.append(now - due)
                         if now - due > 1_000_000 and len(late_msgs) < 1000:
                             late_msgs.append((now - due, count, stamp, topic))
-                raw_publish[topic](raw)
+                if not _publish_with_backpressure(raw_publish[topic], raw, should_stop):
+                    state["dropped"] = state.get("dropped", 0) + 1
+                    log.warning(f"{topic}: a subscriber did not take messages for {BACKPRESSURE_LIMIT_S:g} s; "
+                                "message dropped")
                 count += 1
                 if now >= next_house:
                     publish_clock(clock.now())

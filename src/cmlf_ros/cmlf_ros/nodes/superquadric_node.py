@@ -27,7 +27,8 @@ from visualization_msgs.msg import Marker
 
 from cmlf_msgs.msg import InteractionAction, Superquadric
 
-from ..core.superquadric import fit_superquadric, superquadric_mesh
+from ..core.superquadric import superquadric_mesh
+from ..core.visual_observer import fit_exploration_clouds
 from . import common as c
 
 CLASS_COLORS = {
@@ -86,6 +87,7 @@ class SuperquadricNode(Node):
             "world_frame": P("world", "expected frame_id of the clouds and of the outputs"),
             "table_z": P(0.0, "height of the support plane in the world frame (m)", min=-5.0, max=5.0),
             "quiet_time_s": P(1.0, "fit when no new view arrived for this long (s)", min=0.05, max=60.0),
+            "onset_settle_s": P(0.2, "fit this long (wall) after palpation onset and the last view, so views still in flight are included (s)", min=0.0, max=10.0),
             "min_points": P(200, "minimum accumulated points for a fit", min=30, max=10_000_000),
             "max_views": P(16, "views kept per exploration (oldest dropped)", min=1, max=1000),
             "max_points": P(3000, "points subsampled for the fit", min=100, max=1_000_000),
@@ -100,6 +102,7 @@ class SuperquadricNode(Node):
         self.last_stamp_ns = 0
         self.fitted = False          # the current exploration has been fitted
         self.episode_active = False
+        self.onset_wall: float | None = None
         self.fit = None
         self.pub_sq = self.create_publisher(Superquadric, "/object/superquadric", c.latched_qos(1))
         self.pub_marker = self.create_publisher(Marker, "/object/superquadric/marker", c.latched_qos(1))
@@ -146,17 +149,22 @@ class SuperquadricNode(Node):
         if msg.phase != InteractionAction.IDLE:
             if not self.episode_active:
                 self.episode_active = True
-                if self.views and not self.fitted:
-                    self.do_fit("palpation onset")
+                # Topics arrive out of step with each other (max-rate replay): views published
+                # just before the onset may still be in flight, so fit a moment later.
+                self.onset_wall = time.monotonic()
         else:
             self.episode_active = False
+            self.onset_wall = None
 
     def on_timer(self) -> None:
         if self.fitted or not self.views or self.last_view_ns is None:
             return
-        quiet_ns = int(self.p.quiet_time_s * 1e9)
-        if c.now_ns(self) - self.last_view_ns >= quiet_ns or time.monotonic() - self.last_view_wall >= max(
-                self.p.quiet_time_s, 0.05) * 3:
+        if self.onset_wall is not None and time.monotonic() - max(self.onset_wall, self.last_view_wall) >= \
+                float(self.p.onset_settle_s):
+            self.do_fit("palpation onset")
+            return
+        # wall time: with a replayed /clock at max rate, sim time races ahead of delivery
+        if time.monotonic() - self.last_view_wall >= float(self.p.quiet_time_s):
             self.do_fit("quiet time")
 
     # ----------------------------------------------------------------- fit
@@ -170,7 +178,9 @@ class SuperquadricNode(Node):
             return
         t = time.perf_counter()
         try:
-            fit = fit_superquadric(pts, table_z=self.p.table_z, rng=int(self.p.seed), max_points=int(self.p.max_points))
+            # the same call the dataset builder makes (core.visual_observer)
+            fit = fit_exploration_clouds(self.views, table_z=float(self.p.table_z), seed=int(self.p.seed),
+                                         max_points=int(self.p.max_points))
         except Exception as e:  # noqa: BLE001 - keep running, report
             self.diag.inc("fit_failures")
             self.diag.set_error(f"fit failed: {e}")

@@ -123,7 +123,8 @@ class TactileRestructurerNode(Node):
             "step_timeout_s": P(0.5, "publish a window with what arrived this long after t_k + lookahead (s)",
                                 min=0.0, max=30.0),
             "num_steps": P(NUM_STEPS, "steps per episode", min=1, max=100000),
-            "buffer_s": P(2.0, "per-sensor ring buffer length (s)", min=0.5, max=60.0, read_only=True),
+            "buffer_s": P(10.0, "per-sensor ring buffer length (s of samples; covers one sensor running ahead "
+                                "of the other at max-rate replay)", min=0.5, max=600.0, read_only=True),
             "frame_id": P("tool0", "frame_id of the published observations (gripper tool frame)"),
         })
         self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows"))
@@ -133,6 +134,7 @@ class TactileRestructurerNode(Node):
         self.pending: deque[tuple[int, int]] = deque()
         self.decoder = TactileCdrDecoder()
         self.last_stamp = [None, None]
+        self.sensor_arrival_wall: list[float | None] = [None, None]   # wall time of each sensor's last sample
         self.latency_ms: deque[float] = deque(maxlen=2000)  # publish - arrival of the sample that completed it
         self.arrival_wall: float | None = None
         self.names = list(CHANNEL_NAMES)
@@ -175,6 +177,7 @@ class TactileRestructurerNode(Node):
             if gap > 0:
                 self.diag.inc("dropped", gap)
         self.last_stamp[sid] = stamp if last is None else max(last, stamp)
+        self.sensor_arrival_wall[sid] = time.monotonic()
         self.rs.push(sid, stamp, sample)
         self.arrival_wall = time.monotonic()
         self._emit_ready()
@@ -207,9 +210,13 @@ class TactileRestructurerNode(Node):
             w = self.rs.window(t_k)
             if w is None:
                 to_s = float(self.p.step_timeout_s)
-                # one sensor silent while the other went on, or nothing arrived for a while (wall time)
-                late = (newest is not None and newest >= t_k + LOOKAHEAD_NS + int(to_s * 1e9)) or (
-                    timer and time.monotonic() - since >= to_s)
+                now = time.monotonic()
+                # A sensor that has not reached t_k yet is given up only once it has been quiet
+                # for the timeout: one still delivering is working through a backlog (max-rate
+                # replay), not dead.
+                behind = [sid for sid in (0, 1)
+                          if self.last_stamp[sid] is None or self.last_stamp[sid] < t_k + LOOKAHEAD_NS]
+                late = all(now - max(since, self.sensor_arrival_wall[sid] or since) >= to_s for sid in behind)
                 if not late:
                     return
                 w = self.rs.window(t_k, force=True)
