@@ -14,6 +14,12 @@ superquadric fit (11 parameters: a1..a3, eps1, eps2, position, Euler angles; sci
 least_squares trf + soft-L1 on the radial distance, PCA start, no support plane).
 
     python bench/bench_superquadric.py [--seeds N] [--no-reference]
+    python bench/bench_superquadric.py --mask-iou   # mask projector IoU per phase (full episodes)
+
+--mask-iou: the mask the mask projector publishes (core.mask_projection.object_mask with
+the node's pose logic, as test_frontend_mask.episode_masks replays it) against the
+simulator's true visible-object mask, per phase, on full-length 3 Hz episodes (5 primitives
+× 2 height/texture/configuration combinations); writes bench/results/mask_iou.json.
 
 Prints tables and writes bench/results/superquadric.json (with the machine description).
 """
@@ -172,13 +178,46 @@ def clouds(seeds: int):
     return out
 
 
+def mask_iou_bench(out: str) -> int:
+    from cmlf_ros.sim.catalog import get_object
+    from cmlf_ros.sim.episode import simulate_episode
+    from cmlf_ros.sim.protocol import get_config
+    from test_frontend_mask import PHASES, episode_masks
+
+    info = machine()
+    res, per_ep = {}, []
+    for shape in SHAPE_CLASSES:
+        for h, tex, cfg in ((120, 0, 3), (175, 4, 12)):
+            ep = simulate_episode(get_object(f"{shape}_h{h}_t{tex}"), get_config(cfg), seed=7, frame_rate_hz=3.0,
+                                  duration_scale=1.0)
+            _, _, rows = episode_masks(ep)
+            per_ep.append({"object": ep.obj.object_id, "config": cfg, "median_iou": float(np.median([i for _, i in rows]))})
+            for p, i in rows:
+                for key in (PHASES[p], "ALL", shape, "before_grasp" if p <= 1 else "after_grasp"):
+                    res.setdefault(key, []).append(i)
+    summ = {k: {"n": len(v), "median": float(np.median(v)), "p10": float(np.percentile(v, 10)), "min": float(np.min(v))}
+            for k, v in res.items()}
+    info["loadavg_end"] = os.getloadavg()
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    Path(out).write_text(json.dumps({"benchmark": "mask_iou", "machine": info, "summary": summ, "episodes": per_ep},
+                                    indent=1))
+    print(f"{'set':16s} {'n':>5s} {'median':>7s} {'p10':>7s} {'min':>7s}")
+    for k, v in summ.items():
+        print(f"{k:16s} {v['n']:5d} {v['median']:7.3f} {v['p10']:7.3f} {v['min']:7.3f}")
+    print(f"wrote {out}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--mask-iou", action="store_true", help="mask projector IoU per phase instead (see the doc)")
     ap.add_argument("--seeds", type=int, default=3, help="clouds per (primitive, height, outlier level, source)")
     ap.add_argument("--no-reference", action="store_true", help="skip the unconstrained reference fit")
     ap.add_argument("--ref-seeds", type=int, default=1, help="run the (slow) reference on the first N seeds only")
     ap.add_argument("--out", default=str(REPO / "bench" / "results" / "superquadric.json"))
     a = ap.parse_args(argv)
+    if a.mask_iou:
+        return mask_iou_bench(str(REPO / "bench" / "results" / "mask_iou.json"))
     info = machine()
     data = clouds(a.seeds)
     fit_superquadric(data[0][4], rng=0)  # warm-up (imports, caches)
