@@ -4,9 +4,10 @@ run, and publish timing error (publish wall time - scheduled wall time) p50/p99 
 
     python bench/bench_replay.py [--bag BAG] [--seconds S] [--timing-seconds S]
 
-Without --bag it uses the first bag in bags/ if there is one, else writes a synthetic
-episode (2 x 600 Hz tactile, 100 Hz gripper pose, 120 Hz mocap, 30 Hz action and 30 Hz
-640x240 rgb8 + 32FC1 depth images). The replay runs as its own process (the real
+Without --bag it uses the first bag in bags/ if there is one, else simulates one full
+episode with cmlf_ros.sim (about 35 s of bag, 30 Hz camera), or with --synthetic writes a
+synthetic one (2 x 600 Hz tactile, 100 Hz gripper pose, 120 Hz mocap, 30 Hz action and
+30 Hz 640x240 rgb8 + 32FC1 depth images). The replay runs as its own process (the real
 executable) with and without a raw subscriber process on every topic (EventsExecutor).
 Prints a table and writes bench/results/replay.json with the machine description.
 """
@@ -117,6 +118,18 @@ def synthetic_bag(path: Path, seconds: float) -> None:
             w.write(conns[name], t, ts.serialize_cdr(m, types[name]))
 
 
+def simulated_bag(path: Path) -> Path:
+    """One full simulated episode written by the simulator's own bag writer."""
+    from cmlf_ros.sim.bag_writer import write_episode_bag
+    from cmlf_ros.sim.catalog import get_object
+    from cmlf_ros.sim.episode import simulate_episode
+    from cmlf_ros.sim.protocol import get_config
+
+    print("simulating one episode (about 30 s) ...", flush=True)
+    ep = simulate_episode(get_object("cube_h150_t2"), get_config(0), seed=1, frame_rate_hz=30.0)
+    return write_episode_bag(ep, path)
+
+
 def raw_read(bag: Path) -> dict:
     from rosbags.rosbag2 import Reader
 
@@ -171,7 +184,8 @@ def machine() -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--bag", type=Path, default=None)
-    ap.add_argument("--seconds", type=float, default=20.0, help="length of the synthetic episode (s)")
+    ap.add_argument("--synthetic", action="store_true", help="use the synthetic bag instead of a simulated episode")
+    ap.add_argument("--seconds", type=float, default=5.0, help="length of the synthetic episode (s)")
     ap.add_argument("--timing-seconds", type=float, default=10.0, help="bag seconds played at 1x for timing")
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "replay.json")
     a = ap.parse_args()
@@ -179,13 +193,22 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bench_replay_") as td:
         tmp = Path(td)
         bag = a.bag
-        if bag is None:
+        source = str(bag) if bag is not None else None
+        if bag is None and not a.synthetic:
             found = sorted(p for p in (REPO / "bags").glob("*") if (p / "metadata.yaml").exists() or p.suffix == ".mcap")
-            bag = found[0] if found else None
+            if found:
+                bag, source = found[0], str(found[0].relative_to(REPO))
+        if bag is None and not a.synthetic:
+            try:
+                bag = simulated_bag(tmp / "sim_episode")
+                source = "simulated episode cube_h150_t2 / config 0 / seed 1, 30 Hz camera (cmlf_ros.sim)"
+            except ImportError as exc:
+                print(f"simulator unavailable ({exc}); using a synthetic bag", flush=True)
         if bag is None:
             bag = tmp / "synthetic"
             print(f"writing a synthetic {a.seconds:g} s episode ...", flush=True)
             synthetic_bag(bag, a.seconds)
+            source = f"synthetic {a.seconds:g} s episode (bench_replay.synthetic_bag)"
         from cmlf_ros.bagio.reader import BagReader, replay_qos
 
         with BagReader(bag) as r:
@@ -209,7 +232,7 @@ def main() -> int:
         load_end = os.getloadavg()[0]
     ref_rate = (ref["msgs_per_s"] + ref2["msgs_per_s"]) / 2
     result = {
-        "benchmark": "replay", "machine": mach, "bag": str(a.bag or bag.name), "messages": count,
+        "benchmark": "replay", "machine": mach, "bag": source, "messages": count,
         "bag_seconds": ref["bag_seconds"], "raw_read": {"first": ref, "second": ref2, "msgs_per_s_mean": ref_rate},
         "max_rate_no_subscriber": max_nosub, "max_rate_with_subscriber": max_sub, "timing_1x": timing,
         "timing_1x_realtime": timing_rt, "load_avg_1m_at_end": load_end,

@@ -47,6 +47,13 @@ def test_build_processes(tmp_path, monkeypatch):
     assert by["record"].stop_order > by["n1"].stop_order  # the recorder stops last
     assert by["replay"].command == ["/x/cmlf_ros/replay", "b", "--rate", "0.0", "--wait-for-subscribers", "/a",
                                     "--delay", "1", "--ros-args", "--params-file", "/tmp/params.yaml"]
+    # with use_sim_time the replay also waits for the /clock subscriptions of those processes
+    doc["parameters"] = {"/**": {"ros__parameters": {"use_sim_time": True}},
+                         "n1": {"ros__parameters": {"use_sim_time": False}}}
+    doc["pipeline"]["nodes"][3]["node_name"] = "n4"
+    procs, _ = pl.build_processes(doc, "/tmp/params.yaml", opts(record="out", disable=["n2"]))
+    replay = [p for p in procs if p.name == "replay"][0]
+    assert replay.command[replay.command.index("--wait-for-subscribers") + 1:][:2] == ["/a", "/clock:2"]  # n4, record
     assert settings["grace_period"] == 1.0
 
 

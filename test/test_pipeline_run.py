@@ -54,15 +54,16 @@ def setup(tmp_path_factory):
     return d, written
 
 
-def make_config(d: Path, *, die_after=-1, record=True, rate=2.0, grace=1.5, bag=None) -> Path:
+def make_config(d: Path, *, die_after=-1, record=True, rate=2.0, grace=1.5, bag=None, flush=None) -> Path:
     cfg = {
         "pipeline": {
-            "grace_period": grace, "shutdown_timeout": 3.0, "startup_delay": 0.5,
+            "grace_period": grace, "shutdown_timeout": 3.0, "startup_delay": 0.5, "flush": flush,
             "replay": {"bag": str(bag or d / "bag"), "rate": rate,
                        "wait_for_subscribers": ["/gripper/action"], "args": ["--wait-timeout", "20"]},
             "record": {"enabled": record, "output": str(d / "out"), "topics": ["/object_properties"],
                        "overwrite": True},
-            "nodes": [{"name": "fake_filter", "command": [sys.executable, str(d / "fake_filter.py")]}],
+            "nodes": [{"name": "fake_filter", "node_name": "fake_filter",
+                       "command": [sys.executable, str(d / "fake_filter.py")]}],
         },
         "parameters": {
             "/**": {"ros__parameters": {"use_sim_time": True}},
@@ -83,9 +84,14 @@ def run_pipeline(cfg: Path, *extra, timeout=90):
 
 def test_replay_node_record_roundtrip(setup):
     d, written = setup
-    res = run_pipeline(make_config(d))
+    t0 = time.monotonic()
+    res = run_pipeline(make_config(d, grace=60.0, flush={"topics": ["/object_properties"], "idle": 1.0}))
     out = res.stdout
     assert res.returncode == 0, out + res.stderr
+    # it stopped once /object_properties was quiet for 1 s, not after the 60 s grace period
+    assert "flushed: /object_properties quiet for 1 s" in out
+    assert time.monotonic() - t0 < 50, out
+    assert "all nodes up after" in out  # the replay waited for the node and the recorder
     # every process's output is prefixed with its name
     assert "[fake_filter]" in out and "[replay]" in out and "[record]" in out and "[pipeline]" in out
     assert "use_sim_time=True" in out
@@ -104,7 +110,7 @@ def test_replay_node_record_roundtrip(setup):
     stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in msgs]
     assert stamps == [t for t, _ in written["/gripper/action"]]
     # log time is the node clock = sim time from the replay's /clock (bag time), not wall time
-    assert all(abs(t - T0) < 5 * 10**9 for t, _ in msgs)
+    assert all(abs(t - T0) < 5 * 10**9 for t, _ in msgs), out
     # ... and in the independent mcap reader, with the type definition embedded
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory

@@ -21,6 +21,7 @@ source tree) has two top-level sections::
         bag: bags/episode_000    # relative paths are relative to the current directory
         rate: 1.0                # 0 = max rate
         wait_for_subscribers: [/tactile/left/state]   # optional, see replay --help (TOPIC:N = N subscribers)
+        wait_for_clock: true     # default: also wait for /clock:N, N = processes on use_sim_time
         qos_overrides: replay_qos_lossless.yaml   # optional; relative to this YAML file
         args: [--delay, "1.0"]   # any further replay options
       record:
@@ -183,6 +184,16 @@ def load_config(path: Path) -> dict:
     return doc
 
 
+def _uses_sim_time(params: dict, node: str) -> bool:
+    """Effective use_sim_time of `node` in a params-file mapping (node entry over /**)."""
+    value = False
+    for key in ("/**", "**", node, "/" + node):
+        body = (params.get(key) or {}).get("ros__parameters") or {}
+        if "use_sim_time" in body:
+            value = bool(body["use_sim_time"])
+    return value
+
+
 def build_processes(doc: dict, params_file: str | None, opts) -> tuple[list[ProcSpec], dict]:
     p = doc["pipeline"]
     settings = {
@@ -254,8 +265,14 @@ def build_processes(doc: dict, params_file: str | None, opts) -> tuple[list[Proc
         cmd = resolve_executable(PACKAGE, "replay") + [str(rp["bag"])]
         if "rate" in rp:
             cmd += ["--rate", str(float(rp["rate"]))]
-        if rp.get("wait_for_subscribers"):
-            cmd += ["--wait-for-subscribers", *_as_list(rp["wait_for_subscribers"], "replay.wait_for_subscribers")]
+        wait_for = _as_list(rp.get("wait_for_subscribers"), "replay.wait_for_subscribers")
+        # Nodes on sim time must have /clock before the first message (a node that starts
+        # late would stamp with 0 or miss the start): wait for all their /clock subscriptions.
+        n_sim = sum(1 for q in procs if q.ros_node and _uses_sim_time(doc.get("parameters") or {}, q.ros_node))
+        if n_sim and rp.get("wait_for_clock", True) and not any(w.split(":")[0] == "/clock" for w in wait_for):
+            wait_for.append(f"/clock:{n_sim}")
+        if wait_for:
+            cmd += ["--wait-for-subscribers", *wait_for]
         if rp.get("qos_overrides"):
             cmd += ["--qos-profile-overrides-path", str(rp["qos_overrides"])]
         cmd += _as_list(rp.get("args"), "replay.args") + ["--ros-args", *ros_params]
@@ -457,7 +474,9 @@ def run(procs: list[ProcSpec], settings: dict) -> int:
                     break  # reported by the main loop
                 time.sleep(0.1)
                 waiting = watcher.missing(others)
-            if waiting and stop["signal"] is None:
+            if not waiting:
+                say(f"all nodes up after {settings['startup_timeout'] - (deadline - time.monotonic()):.1f} s")
+            elif stop["signal"] is None:
                 say(f"warning: not ready after {settings['startup_timeout']:g} s: {', '.join(waiting)}; "
                     "starting the replay anyway")
         end = time.monotonic() + (settings["startup_delay"] if replay_spec and others else 0)
