@@ -197,6 +197,18 @@ class _SensorBuffer:
         i = self.n % self.cap
         return np.concatenate([self.st[i:], self.st[:i]]), np.concatenate([self.sm[i:], self.sm[:i]])
 
+    def in_range(self, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray]:
+        """Samples with lo <= stamp <= hi, in arrival order (what restructure_window would
+        select from arrays(), without copying the whole ring)."""
+        if self.n <= self.cap:
+            st = self.st[: self.n]
+            idx = np.flatnonzero((st >= lo) & (st <= hi))
+        else:
+            i = self.n % self.cap
+            m = (self.st >= lo) & (self.st <= hi)
+            idx = np.concatenate([np.flatnonzero(m[i:]) + i, np.flatnonzero(m[:i])])
+        return self.st[idx], self.sm[idx]
+
     def clear(self) -> None:
         self.n = 0
         self.latest = None
@@ -241,8 +253,9 @@ class TactileRestructurer:
         """The window for t_k, or None if not ready (unless force)."""
         if not force and not self.ready(t_k_ns):
             return None
-        sl, xl = self.left.arrays()
-        sr, xr = self.right.arrays()
+        lo, hi = window_start_ns(int(t_k_ns)) - LOOKAHEAD_NS, int(t_k_ns) + LOOKAHEAD_NS
+        sl, xl = self.left.in_range(lo, hi)
+        sr, xr = self.right.in_range(lo, hi)
         return restructure_window(sl, xl, sr, xr, t_k_ns)
 
     def reset(self) -> None:
