@@ -73,7 +73,9 @@ def save_model(path: str | Path, model: CMLF, alignment: PropertyAlignment | Non
         },
         "normalisation": normalisation_dict(model),
         "features": {"dim": cfg.latent_dim,
-                     "layout": "[y^V, y^T]" if cfg.separate else ("y (shared)" if cfg.hierarchical else "z (shared)")},
+                     "layout": ("[z^V, y^V, z^T, y^T]" if cfg.align_on == "zy" else "[y^V, y^T]") if cfg.separate
+                     else (("[z, y] (shared)" if cfg.align_on == "zy" else "y (shared)") if cfg.hierarchical
+                           else "z (shared)")},
         "meta": meta or {},
     }
     if alignment is not None:

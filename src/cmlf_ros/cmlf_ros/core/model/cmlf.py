@@ -202,7 +202,11 @@ class CMLF(nn.Module):
         return new, out
 
     def _features(self, out: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
-        """Latent the property alignment reads: [y^V, y^T] (separate), y (joint), z (baseline)."""
+        """Latent the property alignment reads: [y^V, y^T] (separate), y (joint), z (baseline);
+        with align_on = "zy": [z^V, y^V, z^T, y^T] (separate), [z, y] (joint)."""
+        if self.cfg.hierarchical and self.cfg.align_on == "zy":
+            keys = [k for s in self.streams for k in (f"z{s}", f"y{s}")]
+            return (torch.cat([out[f"{k}_mu"] for k in keys], -1), torch.cat([out[f"{k}_var"] for k in keys], -1))
         if self.cfg.hierarchical:
             return (torch.cat([out[f"y{s}_mu"] for s in self.streams], -1),
                     torch.cat([out[f"y{s}_var"] for s in self.streams], -1))

@@ -49,6 +49,7 @@ class ModelConfig:
     cm_weight: float = 1.0        # weight of the cross-modal prior in the Bayesian integration
     min_var: float = 1e-4
     max_var: float = 10.0
+    align_on: str = "y"           # latent the property alignment reads: "y" (paper) or "zy" ([z, y] per modality)
 
     def __post_init__(self) -> None:
         self.visual_shape = tuple(int(v) for v in self.visual_shape)  # type: ignore[assignment]
@@ -74,8 +75,10 @@ class ModelConfig:
 
     @property
     def latent_dim(self) -> int:
-        """Size of the feature vector the property alignment reads (see ``CMLF.features``)."""
-        return 2 * self.n_y if self.hierarchical else 2 * self.n_z
+        """Size of the feature vector the property alignment reads (see ``CMLF._features``)."""
+        if not self.hierarchical:
+            return 2 * self.n_z
+        return 2 * self.n_y + (2 * self.n_z if self.align_on == "zy" else 0)
 
     def validate(self) -> None:
         if self.variant not in VARIANTS:
@@ -93,6 +96,8 @@ class ModelConfig:
         th, tw = self.tactile_shape
         if th % self.tactile_pool or tw % self.tactile_pool:
             raise ModelConfigError("config field 'tactile_pool' must divide the tactile window size")
+        if self.align_on not in ("y", "zy"):
+            raise ModelConfigError(f"config field 'align_on': {self.align_on!r} is not 'y' or 'zy'")
         if not self.visual_channels or not self.tactile_channels:
             raise ModelConfigError("config fields 'visual_channels' / 'tactile_channels' must be non-empty")
 
