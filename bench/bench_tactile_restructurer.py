@@ -227,6 +227,8 @@ def main(argv=None) -> int:
         "node_received": int(diag.get("received", -1)),
         "node_dropped_samples": int(2 * len(stamps) - int(diag.get("received", 0))),
         "node_gap_counter": int(diag.get("dropped", -1)),
+        # the node's own view: publish time - arrival of the sample that completed the window
+        "node_internal_latency_p99_ms": float(diag["window_latency_p99_ms"]) if "window_latency_p99_ms" in diag else None,
         "windows": len(windows), "windows_with_full_input": len(complete),
         "gap_filled_samples_total": int(np.sum(complete)) if complete else 0,
         "windows_with_gaps": int(np.count_nonzero(np.array(complete) > 0)) if complete else 0,
@@ -253,6 +255,9 @@ def main(argv=None) -> int:
     if res["latency_ms"]:
         print(f"window latency after its last needed sample: p50 {res['latency_ms']['p50']:.2f} ms, "
               f"p99 {res['latency_ms']['p99']:.2f} ms, max {res['latency_ms']['max']:.2f} ms")
+    if res["node_internal_latency_p99_ms"] is not None:
+        print(f"inside the node (publish - arrival of the completing sample): p99 "
+              f"{res['node_internal_latency_p99_ms']:.2f} ms (last 2000 windows)")
     print(f"wrote {a.out}")
     stop.set()
     th.join(timeout=5)
