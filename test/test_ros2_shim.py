@@ -64,11 +64,12 @@ def test_installed_cmlf_ros_executables_are_found():
     out = subprocess.run([ROS2, "pkg", "executables", "cmlf_ros"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     exes = {line.split()[1] for line in out.stdout.splitlines()}
-    assert "simulate" in exes or not exes, out.stdout  # the simulator CLI is the first executable
-    if "simulate" in exes:
-        run_out = subprocess.run([ROS2, "run", "cmlf_ros", "simulate", "--help"], capture_output=True,
-                                 text=True, timeout=120)
-        assert run_out.returncode == 0 and "usage" in run_out.stdout.lower()
+    assert {"filter_node", "superquadric_node", "mask_projector_node", "tactile_restructurer_node",
+            "replay", "record", "pipeline", "simulate"} <= exes, out.stdout
+    run_out = subprocess.run([ROS2, "run", "cmlf_ros", "simulate", "--list-objects"], capture_output=True,
+                             text=True, timeout=120)
+    assert run_out.returncode == 0, run_out.stderr
+    assert "cylinder_h120_t0" in run_out.stdout and "surprise_5" in run_out.stdout
 
 
 def test_help_says_it_is_a_shim_when_no_ros2cli():

@@ -57,7 +57,7 @@ parameters:
   superquadric_node:
     ros__parameters:
       quiet_time_s: 5.0
-      onset_settle_s: 2.0
+      onset_settle_s: 5.0
   mask_projector_node:
     ros__parameters:
       step_timeout_s: 30.0

@@ -100,6 +100,7 @@ class FilterNode(Node):
             self.grasp_stamp_ns = None
             self.sync.start_episode(stamp)
             self.diag.inc("episodes")
+            self.get_logger().info(f"episode {self.tracker.episode}: t0 = {stamp} ns")
         # An IDLE "end" does not flush: at max-rate replay the last observations can still
         # be in flight behind it; they complete normally (or time out).
         if msg.phase == InteractionAction.GRASP and self.grasp_stamp_ns is None and self.tracker.active:
@@ -118,9 +119,7 @@ class FilterNode(Node):
                 self.diag.inc("rejected")
                 self.warn.warn("visual_format", f"/cmlf/visual_obs rejected: {e}; stepping predict-only for vision")
         # an invalid or unreadable observation still marks the step as answered (predict-only)
-        if not self.sync.add_visual(c.stamp_to_ns(msg.header.stamp), obs if obs is not None else _MISSING,
-                                    time.monotonic()):
-            self.diag.inc("dropped")
+        self._add("visual", c.stamp_to_ns(msg.header.stamp), obs)
 
     def on_tactile(self, msg: TactileObservation) -> None:
         self.diag.inc("received")
@@ -136,9 +135,17 @@ class FilterNode(Node):
             self.diag.inc("repaired", int(msg.missing_samples))
         if msg.missing_samples >= 2 * WINDOW_INPUT_SAMPLES:
             obs = None  # no sample of either sensor in the window: nothing was observed
-        if not self.sync.add_tactile(c.stamp_to_ns(msg.header.stamp), obs if obs is not None else _MISSING,
-                                     time.monotonic()):
+        self._add("tactile", c.stamp_to_ns(msg.header.stamp), obs)
+
+    def _add(self, modality: str, stamp_ns: int, obs) -> None:
+        add = self.sync.add_visual if modality == "visual" else self.sync.add_tactile
+        if not add(stamp_ns, obs if obs is not None else _MISSING, time.monotonic()):
             self.diag.inc("dropped")
+            k = self.sync.step_of(stamp_ns)
+            why = ("no episode running (no non-IDLE /gripper/action yet)" if self.sync.t0_ns is None else
+                   f"not on the step grid of t0 = {self.sync.t0_ns} ns" if k is None else
+                   f"step {k} was already released or this step has one already")
+            self.warn.warn(f"drop_{modality}", f"{modality} observation stamped {stamp_ns} ns dropped: {why}")
 
     def on_superquadric(self, msg: Superquadric) -> None:
         self.sq = msg
@@ -193,7 +200,8 @@ class FilterNode(Node):
             self.diag.inc("tactile_missing")
         self.diag.set_value("step_latency_p50_ms", f"{np.percentile(self.latency_ms, 50):.2f}")
         self.diag.set_value("step_latency_max_ms", f"{max(self.latency_ms):.2f}")
-        self.pub.publish(self.to_msg(inputs.k, inputs.t_k_ns, out))
+        if rclpy.ok(context=self.context):  # not while shutting down (Ctrl-C mid-step)
+            self.pub.publish(self.to_msg(inputs.k, inputs.t_k_ns, out))
 
     def to_msg(self, k: int, t_k_ns: int, out) -> ObjectProperties:
         msg = ObjectProperties()

@@ -261,10 +261,13 @@ class MaskProjectorNode(Node):
             self.depth.drop_before(horizon)
 
     def _superquadric_ready(self) -> bool:
-        """The episode's superquadric has arrived (stamped after the previous episode), or the
-        wait timed out."""
-        if self.fit is not None and (self.prev_episode_end_ns is None or self.fit_stamp > self.prev_episode_end_ns):
+        """The episode's superquadric (stamped after the previous episode), camera_info and camera
+        pose have arrived, or the wait timed out."""
+        have_camera = self.K is not None and self.T_world_cam is not None
+        if have_camera and self.fit is not None and (
+                self.prev_episode_end_ns is None or self.fit_stamp > self.prev_episode_end_ns):
             return True
+        # camera_info / camera pose (latched) can arrive after the first frames at max-rate replay
         return self.episode_wall is not None and time.monotonic() - self.episode_wall >= self.p.superquadric_timeout_s
 
     def _flush_pending(self, force: bool) -> None:

@@ -121,6 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="before playing, wait until each of these topics (played ones, or /clock) has a "
                         "subscriber; TOPIC:N waits "
                         "for at least N subscribers (e.g. /gripper/action:4 when four nodes listen)")
+    p.add_argument("--drain-timeout", type=float, default=60.0, metavar="S",
+                   help="at the end, wait up to S s until reliable subscribers acknowledged every message "
+                        "(default 60; returns as soon as they have)")
     p.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
                    help="give up waiting for subscribers after S s and play anyway (default 30)")
     p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
@@ -591,8 +594,9 @@ def _play(args, argv, bag: BagReader) -> int:
             publish_clock(end_ns)
         progress.show(monotonic_ns(), total_s if not state["stop"] else (clock.now() - window.start_ns) / 1e9,
                       total_s, clock.rate, clock.paused, count, final=True)
-        # Let reliable subscribers fetch what is still queued before we disappear.
-        deadline = time.monotonic() + 2.0
+        # Let reliable subscribers fetch what is still queued before we disappear: at max rate
+        # a slow keep-all subscriber can be seconds behind, and what we hold is lost on exit.
+        deadline = time.monotonic() + float(args.drain_timeout)
         for pub in publishers.values():
             left = deadline - time.monotonic()
             if left <= 0 or state["stop"]:
