@@ -61,7 +61,7 @@ class ConvEncoder(nn.Module):
 
 
 class ConvDecoder(nn.Module):
-    """Latent -> image in [0, 1] at the encoder's input resolution (mirror of ConvEncoder)."""
+    """Latent -> image (mean of a Gaussian) at the encoder's input resolution (mirror of ConvEncoder)."""
 
     def __init__(self, in_dim: int, out_ch: int, hw: tuple[int, int], channels: tuple[int, ...]):
         super().__init__()
@@ -82,5 +82,6 @@ class ConvDecoder(nn.Module):
     def forward(self, z: Tensor) -> Tensor:
         x = F.elu(self.fc(z)).view(-1, self.c0, self.h0, self.w0)
         x = self.deconv(x)
-        x = x[..., : self.hw[0], : self.hw[1]]
-        return torch.sigmoid(x)
+        # linear output (Gaussian mean): a sigmoid saturates on the mostly-zero masked images and the
+        # vision decoder then collapses to "all background"
+        return x[..., : self.hw[0], : self.hw[1]]
