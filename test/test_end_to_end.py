@@ -14,14 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cmlf_ros.core.model import default_model_dir
 from cmlf_ros.core.step_grid import NUM_STEPS
 from cmlf_ros.tools.belief_report import read_belief, read_properties
 from cmlf_ros.tools.infer_bag import infer_bag
 
 REPO = Path(__file__).resolve().parents[1]
 BAGS = sorted(p for p in (REPO / "bags").iterdir() if (p / "metadata.yaml").is_file())
-MODEL = default_model_dir()
+MODEL = REPO / "models" / "cmlf_w-cm"   # the shipped default model (filter_node's default)
 pytestmark = pytest.mark.skipif(not (MODEL / "config.json").is_file(), reason=f"no shipped model in {MODEL}")
 
 
