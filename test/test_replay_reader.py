@@ -107,3 +107,22 @@ def test_directory_with_broken_metadata_falls_back(tmp_path):
     r, got = _read(tmp_path / "b")
     assert got == full
     assert "metadata.yaml" in r.skipped[0].what
+
+
+def test_process_prefetch_same_messages(bags, tmp_path):
+    from cmlf_ros.bagio.reader import ProcessPrefetch
+    d, m, _ = bags
+    p = ProcessPrefetch(d / "m", topics=["/chatter", "/tactile/*"], exclude=["/tactile/right/state"],
+                        start_ns=T0 + 200_000_000)
+    p.prime()
+    got = list(p)
+    p.close()
+    assert p.error is None
+    exp = sorted([(tp, t, raw) for tp in ("/chatter", "/tactile/left/state") for t, raw in m[tp]
+                  if t >= T0 + 200_000_000], key=lambda x: x[1])
+    assert [(tp, t) for tp, t, _ in got] == [(tp, t) for tp, t, _ in exp]
+    assert [raw for *_, raw in got] == [raw for *_, raw in exp]
+    p = ProcessPrefetch(tmp_path / "nope")
+    p.prime()
+    assert list(p) == [] and "bag not found" in str(p.error)
+    p.close()

@@ -41,6 +41,7 @@ __all__ = [
     "BagFormatError",
     "BagNotFoundError",
     "BagReader",
+    "ProcessPrefetch",
     "QosProfile",
     "Skipped",
     "apply_qos_override",
@@ -501,3 +502,221 @@ class BagReader:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+# --------------------------------------------------------------------------- reader process
+def _serve_messages(out, path: str, topics, exclude, start_ns, stop_ns,
+                    max_batch: int = 256, max_bytes: int = 8 << 20) -> None:
+    """Body of the :class:`ProcessPrefetch` child: read the bag, write frames to `out`.
+
+    A frame is ``kind (1 byte) + u32 length + body``. Kind ``B`` (data): ``u32 n +
+    u16[n] topic index + i64[n] stamp + u32[n] size + payloads``; kind ``C`` (control,
+    JSON): ``["topics", names]`` first, ``["end", [skipped...]]`` last, ``["error", text]``."""
+    import json
+    import struct
+    from array import array
+
+    def frame(kind: bytes, body: bytes) -> None:
+        out.write(kind + struct.pack("<I", len(body)))
+        out.write(body)
+
+    def control(obj) -> None:
+        frame(b"C", json.dumps(obj).encode())
+        out.flush()
+
+    try:
+        with BagReader(path) as bag:
+            names = sorted(bag.topics)
+            index = {n: i for i, n in enumerate(names)}
+            control(["topics", names])
+            ti, ts, ln, parts = array("H"), array("q"), array("I"), []
+            nbytes, limit = 0, 16  # a small first batch: playback starts sooner
+
+            def flush() -> None:
+                frame(b"B", b"".join([struct.pack("<I", len(ti)), ti.tobytes(), ts.tobytes(), ln.tobytes(), *parts]))
+                out.flush()
+                del ti[:], ts[:], ln[:], parts[:]
+
+            for topic, t, raw in bag.messages(topics, exclude, start_ns, stop_ns):
+                ti.append(index[topic])
+                ts.append(t)
+                ln.append(len(raw))
+                parts.append(raw)
+                nbytes += len(raw)
+                if len(ti) >= limit or nbytes >= max_bytes:
+                    flush()
+                    nbytes, limit = 0, max_batch
+            if len(ti):
+                flush()
+            control(["end", [str(x) for x in bag.skipped]])
+    except BagError as exc:
+        control(["error", str(exc)])
+    except (BrokenPipeError, OSError):
+        pass  # the parent went away
+    except BaseException as exc:  # noqa: BLE001 - reported to the parent
+        try:
+            control(["error", f"{type(exc).__name__}: {exc}"])
+        except Exception:  # noqa: BLE001
+            pass
+
+
+def _serve_main() -> None:
+    """Entry of the reader child process (``python -c``): arguments as JSON in argv[1]."""
+    import json
+    import signal as _signal
+    import sys as _sys
+
+    _signal.signal(_signal.SIGINT, _signal.SIG_IGN)  # the parent decides when to stop
+    a = json.loads(_sys.argv[1])
+    _serve_messages(_sys.stdout.buffer, a["path"], a["topics"], a["exclude"], a["start_ns"], a["stop_ns"])
+
+
+class ProcessPrefetch:
+    """Iterate ``(topic, stamp_ns, raw)`` of a bag read by a separate process.
+
+    Decompressing an MCAP chunk is one long C call that holds the GIL (tens of ms for the
+    8 MB chunks of the episode bags); in a thread of the playing process it would delay
+    every message due meanwhile. A reader process does not share the GIL: the playing
+    process only receives ready batches over a pipe (reads release the GIL); a thread
+    here splits them into a bounded queue (``depth`` batches; the pipe blocks the reader
+    when it is full, so memory stays bounded).
+
+    ``prime()`` waits for the first batch; after the iteration ``error`` holds a fatal
+    read error (a BagError) and ``skipped`` the reader's skip descriptions (strings)."""
+
+    def __init__(self, path, topics=None, exclude=None, start_ns=None, stop_ns=None, should_stop=None,
+                 depth: int = 4):
+        import json
+        import os
+        import queue
+        import subprocess
+        import sys
+        import threading
+
+        self._stop = should_stop or (lambda: False)
+        self._closed = False
+        self.error: BaseException | None = None
+        self.skipped: list[str] = []
+        self._first: list = []
+        self._q: queue.Queue = queue.Queue(maxsize=depth)
+        pkg_root = str(Path(__file__).resolve().parents[2])  # the directory holding cmlf_ros/
+        env = dict(os.environ)
+        env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        spec = json.dumps({"path": str(path), "topics": list(topics) if topics else None,
+                           "exclude": list(exclude) if exclude else None, "start_ns": start_ns, "stop_ns": stop_ns})
+        self._proc = subprocess.Popen(
+            [sys.executable, "-c", "from cmlf_ros.bagio.reader import _serve_main; _serve_main()", spec],
+            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, env=env, bufsize=1 << 20)
+        self._thread = threading.Thread(target=self._run, name="bag-receive", daemon=True)
+        self._thread.start()
+
+    def _put(self, item) -> bool:
+        import queue
+
+        while not (self._closed or self._stop()):
+            try:
+                self._q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _read(self, n: int) -> bytes:
+        buf = self._proc.stdout.read(n)
+        if buf is None or len(buf) < n:
+            raise EOFError(f"reader process output ended (exit code {self._proc.poll()})")
+        return buf
+
+    def _run(self) -> None:
+        import json
+        import struct
+        from array import array
+
+        names: list[str] = []
+        try:
+            while not (self._closed or self._stop()):
+                head = self._read(5)
+                kind, size = head[:1], struct.unpack("<I", head[1:])[0]
+                data = self._read(size)
+                if kind == b"C":
+                    what, value = json.loads(data)
+                    if what == "topics":
+                        names = value
+                    elif what == "end":
+                        self.skipped = list(value)
+                        return
+                    elif what == "error":
+                        self.error = BagError(f"bag reader: {value}")
+                        return
+                    continue
+                (n,) = struct.unpack_from("<I", data, 0)
+                o = 4
+                ti, ts, ln = array("H"), array("q"), array("I")
+                ti.frombytes(data[o:o + 2 * n])
+                o += 2 * n
+                ts.frombytes(data[o:o + 8 * n])
+                o += 8 * n
+                ln.frombytes(data[o:o + 4 * n])
+                o += 4 * n
+                batch = []
+                for i in range(n):
+                    size = ln[i]
+                    batch.append((names[ti[i]], ts[i], data[o:o + size]))
+                    o += size
+                if not self._put(batch):
+                    return
+        except (EOFError, OSError, ValueError) as exc:
+            if not self._closed:
+                self.error = BagError(f"bag reader process: {exc}")
+        finally:
+            self._put(None)
+
+    def _next_batch(self):
+        import queue
+
+        while True:
+            try:
+                return self._q.get(timeout=0.1)
+            except queue.Empty:
+                if self._stop() or self._closed:
+                    return None
+                if not self._thread.is_alive() and self._q.empty():
+                    return None
+
+    def prime(self) -> None:
+        """Wait for the first batch (so the first messages are not late)."""
+        b = self._next_batch()
+        self._first = b if b is not None else []
+        if b is None:
+            self._closed = True
+
+    def __iter__(self):
+        if self._first:
+            yield from self._first
+            self._first = []
+        while not self._closed:
+            b = self._next_batch()
+            if b is None:
+                return
+            yield from b
+
+    def close(self) -> None:
+        import queue
+
+        self._closed = True
+        if self._proc.poll() is None:
+            self._proc.terminate()
+        try:
+            while True:
+                self._q.get_nowait()
+        except queue.Empty:
+            pass
+        self._thread.join(timeout=2.0)
+        try:
+            self._proc.wait(timeout=2.0)
+        except Exception:  # noqa: BLE001
+            self._proc.kill()
+        try:
+            self._proc.stdout.close()
+        except Exception:  # noqa: BLE001
+            pass

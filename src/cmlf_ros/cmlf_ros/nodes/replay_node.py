@@ -45,6 +45,7 @@ from pathlib import Path
 from cmlf_ros.bagio.player import PlaybackClock, percentile, playback_window
 from cmlf_ros.bagio.reader import (
     BagCorruptError,
+    ProcessPrefetch,
     BagError,
     BagFormatError,
     BagNotFoundError,
@@ -129,8 +130,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
                    help="run the paced playback thread with SCHED_RR priority PRIO (default 10) for sub-ms "
                         "timing on a loaded machine (needs CAP_SYS_NICE / root; ignored at max rate)")
-    p.add_argument("--no-prefetch", action="store_true",
-                   help="read the bag in the playback thread instead of a background reader thread")
+    p.add_argument("--reader", choices=["auto", "process", "thread", "inline"], default="auto",
+                   help="where the bag is read: a separate process (no GIL stalls from chunk decompression: "
+                        "precise timing), a thread of this process (fastest at max rate), or inline in the "
+                        "playback loop; auto (default) = process when paced, thread at max rate")
+    p.add_argument("--no-prefetch", action="store_true", help="same as --reader inline")
     p.add_argument("--keep-alive", action="store_true",
                    help="after the end, stay up (latched topics stay available) until interrupted")
     p.add_argument("--progress-period", type=float, default=None, metavar="S",
@@ -543,14 +547,27 @@ def _play(args, argv, bag: BagReader) -> int:
     late_msgs: list = []  # (lateness, index, stamp, topic) of messages more than 1 ms late
     count = 0
     loops = 0
-    t_play0 = time.monotonic_ns()
+    t_play0 = None
     monotonic_ns = time.monotonic_ns
     try:
         while not state["stop"]:
-            messages = bag.messages(list(publishers), None, window.start_ns, window.stop_ns)
-            source = Prefetcher(messages, should_stop) if not args.no_prefetch else _Direct(messages)
+            reader = args.reader if not args.no_prefetch else "inline"
+            if reader == "auto":  # paced: no GIL-holding decompression in this process
+                reader = "thread" if clock.max_rate else "process"
+            if reader == "process":
+                try:
+                    source = ProcessPrefetch(bag.path, list(publishers), None, window.start_ns, window.stop_ns,
+                                             should_stop)
+                except OSError as exc:
+                    log.warning(f"cannot start the bag reader process ({exc}); reading in a thread")
+                    reader = "thread"
+            if reader != "process":
+                messages = bag.messages(list(publishers), None, window.start_ns, window.stop_ns)
+                source = Prefetcher(messages, should_stop) if reader == "thread" else _Direct(messages)
             source.prime()  # the first chunk is read before bag time starts running
             clock.jump(window.start_ns)
+            if t_play0 is None:
+                t_play0 = monotonic_ns()  # playback time excludes opening the bag / the reader
             next_house = monotonic_ns()
             for topic, stamp, raw in source:
                 if clock.max_rate and not clock.paused:
@@ -586,10 +603,13 @@ def _play(args, argv, bag: BagReader) -> int:
             source.close()
             if source.error is not None:
                 raise source.error
+            for text in getattr(source, "skipped", []):  # reported by the reader process
+                if text not in (str(x) for x in bag.skipped):
+                    bag.skipped.append(Skipped("reader", text))
             loops += 1
             if not args.loop:
                 break
-        elapsed = (monotonic_ns() - t_play0) / 1e9
+        elapsed = (monotonic_ns() - (t_play0 or monotonic_ns())) / 1e9
         if not state["stop"]:
             publish_clock(end_ns)
         progress.show(monotonic_ns(), total_s if not state["stop"] else (clock.now() - window.start_ns) / 1e9,
