@@ -32,8 +32,10 @@ def test_mask_projector_camera_info_errors(tmp_path):
     env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
     env["PYTHONUNBUFFERED"] = "1"
     log = open(tmp_path / "node.log", "w")
+    # without camera_info the node waits superquadric_timeout_s for it, then steps without it
     proc = subprocess.Popen([sys.executable, "-m", "cmlf_ros.nodes.mask_projector_node", "--ros-args", "-p",
-                             "step_timeout_s:=0.3"], env=env, stdout=log, stderr=subprocess.STDOUT)
+                             "step_timeout_s:=0.3", "-p", "superquadric_timeout_s:=1.0"], env=env, stdout=log,
+                            stderr=subprocess.STDOUT)
     rclpy.init()
     node = Node("frontend_error_test")
     got = []
@@ -51,7 +53,8 @@ def test_mask_projector_camera_info_errors(tmp_path):
         pub_c = node.create_publisher(Image, "/camera/color/image_raw", c.reliable_qos(10))
         pub_d = node.create_publisher(Image, "/camera/depth/image_raw", c.reliable_qos(10))
         t = time.time()
-        while node.count_subscribers("/camera/depth/image_raw") < 1 and time.time() - t < 30:
+        pubs = (pub_sq, pub_cp, pub_ci, pub_a, pub_g, pub_c, pub_d)
+        while min(p.get_subscription_count() for p in pubs) < 1 and time.time() - t < 30:
             time.sleep(0.1)
         while node.count_publishers("/cmlf/visual_obs") < 1 and time.time() - t < 30:
             time.sleep(0.1)
@@ -73,20 +76,20 @@ def test_mask_projector_camera_info_errors(tmp_path):
             a.gripper_width = 0.08
             pub_a.publish(a)
             pub_g.publish(c.matrix_to_pose_stamped(np.eye(4), stamp, "world"))
-            pub_c.publish(c.numpy_to_image(np.full((240, 640, 3), 128, np.uint8), "rgb8", stamp_ns=stamp,
+            pub_c.publish(c.numpy_to_image(np.full((24, 64, 3), 128, np.uint8), "rgb8", stamp_ns=stamp,
                                            frame_id="camera_color_optical_frame"))
-            pub_d.publish(c.numpy_to_image(np.full((240, 640), 0.55, np.float32), "32FC1", stamp_ns=stamp,
+            pub_d.publish(c.numpy_to_image(np.full((24, 64), 0.55, np.float32), "32FC1", stamp_ns=stamp,
                                            frame_id="camera_color_optical_frame"))
 
         step_inputs(T)  # step 0: no camera_info yet
         t = time.time()
-        while len(got) < 1 and time.time() - t < 10:
+        while len(got) < 1 and time.time() - t < 12:
             time.sleep(0.05)
         assert len(got) == 1 and not got[0].valid and c.stamp_to_ns(got[0].header.stamp) == T
         ci = CameraInfo()
         ci.header.frame_id = "camera_color_optical_frame"
-        ci.width, ci.height = 320, 120  # does not match the 640x240 images
-        ci.k = [160.0, 0.0, 159.5, 0.0, 160.0, 59.5, 0.0, 0.0, 1.0]
+        ci.width, ci.height = 32, 12  # does not match the 64x24 images (small: no DDS fragmentation)
+        ci.k = [16.0, 0.0, 15.5, 0.0, 16.0, 5.5, 0.0, 0.0, 1.0]
         pub_ci.publish(ci)
         time.sleep(0.5)
         step_inputs(T + 400_000_000)  # step 1 (t_1 = T + 1/3 s): size mismatch
@@ -108,5 +111,5 @@ def test_mask_projector_camera_info_errors(tmp_path):
         rclpy.try_shutdown()
     text = (tmp_path / "node.log").read_text()
     assert "no camera_info received yet" in text
-    assert "!= camera_info 320x120" in text
+    assert "!= camera_info 32x12" in text
     assert proc.returncode == 0
