@@ -119,12 +119,15 @@ def pipeline(simbag, tmp_path_factory):
     procs = {}
     for name in NODES:
         f = open(logs / f"{name}.log", "w")
+        # lossless replay (what the pipeline runs): reliable inputs + the replay's QoS overrides
         procs[name] = (subprocess.Popen([sys.executable, "-m", f"cmlf_ros.nodes.{name}", "--ros-args", "-p",
-                                         "use_sim_time:=true"], env=env, stdout=f, stderr=subprocess.STDOUT), f)
+                                         "use_sim_time:=true", "-p", "reliable_inputs:=true"], env=env, stdout=f,
+                                        stderr=subprocess.STDOUT), f)
     col = Collector()
     try:
         assert col.wait_publishers(["/cmlf/tactile_obs", "/cmlf/visual_obs", "/object/superquadric", "/object/mask"])
         r = subprocess.run([sys.executable, "-m", "cmlf_ros.nodes.replay_node", str(bag), "-q", "-r", "2",
+                            "--qos-profile-overrides-path", str(SRC / "config" / "replay_qos_lossless.yaml"),
                             "--wait-for-subscribers", "/camera/points", "/tactile/left/state", "/tactile/right/state",
                             "/camera/depth/image_raw", "/camera/color/image_raw/compressed", "/gripper/pose",
                             "--wait-timeout", "20"], env=env, capture_output=True, text=True, timeout=90)
@@ -186,9 +189,7 @@ def test_tactile_node_equals_batch(pipeline):
         assert np.array_equal(data, w.data)
     total = 2 * len(L.stamps_ns)
     d = col.wait_diag("tactile_restructurer_node", lambda d: int(d["received"]) >= total)
-    # the first lead-in samples may be published before DDS matched the best-effort readers;
-    # every window above is complete (missing_samples == 0) and no gap was seen mid-stream
-    assert int(d["windows"]) == len(steps) and int(d["received"]) >= 0.9 * total and int(d["dropped"]) == 0
+    assert int(d["windows"]) == len(steps) and int(d["received"]) == total and int(d["dropped"]) == 0
 
 
 def test_mask_projector_node_output(pipeline):
