@@ -571,7 +571,81 @@ def _serve_main() -> None:
     _serve_messages(_sys.stdout.buffer, a["path"], a["topics"], a["exclude"], a["start_ns"], a["stop_ns"])
 
 
-class ProcessPrefetch:
+class BatchQueue:
+    """A bounded queue of message batches filled by a producer thread (``_run``, which
+    subclasses implement with ``_put``) and iterated by the playing thread.
+
+    ``prime()`` waits for the first batch; iteration yields ``(topic, stamp_ns, raw)``
+    until the producer puts ``None``, stops, or ``should_stop()`` turns true."""
+
+    def __init__(self, should_stop=None, depth: int = 4):
+        import queue
+        import threading
+
+        self._stop = should_stop or (lambda: False)
+        self._closed = False
+        self.error: BaseException | None = None
+        self._first: list = []
+        self._q: queue.Queue = queue.Queue(maxsize=depth)
+        self._thread = threading.Thread(target=self._run, name=type(self).__name__, daemon=True)
+
+    def _run(self) -> None:  # pragma: no cover - subclasses
+        raise NotImplementedError
+
+    def _put(self, item) -> bool:
+        import queue
+
+        while not (self._closed or self._stop()):
+            try:
+                self._q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _next_batch(self):
+        import queue
+
+        while True:
+            try:
+                return self._q.get(timeout=0.1)
+            except queue.Empty:
+                if self._stop() or self._closed:
+                    return None
+                if not self._thread.is_alive() and self._q.empty():
+                    return None
+
+    def prime(self) -> None:
+        """Wait for the first batch (so the first messages are not late)."""
+        b = self._next_batch()
+        self._first = b if b is not None else []
+        if b is None:
+            self._closed = True
+
+    def __iter__(self):
+        if self._first:
+            yield from self._first
+            self._first = []
+        while not self._closed:
+            b = self._next_batch()
+            if b is None:
+                return
+            yield from b
+
+    def _drain(self) -> None:
+        """Mark closed, empty the queue (unblocks the producer) and join its thread."""
+        import queue
+
+        self._closed = True
+        try:
+            while True:
+                self._q.get_nowait()
+        except queue.Empty:
+            pass
+        self._thread.join(timeout=2.0)
+
+
+class ProcessPrefetch(BatchQueue):
     """Iterate ``(topic, stamp_ns, raw)`` of a bag read by a separate process.
 
     Decompressing an MCAP chunk is one long C call that holds the GIL (tens of ms for the
@@ -588,17 +662,11 @@ class ProcessPrefetch:
                  depth: int = 4):
         import json
         import os
-        import queue
         import subprocess
         import sys
-        import threading
 
-        self._stop = should_stop or (lambda: False)
-        self._closed = False
-        self.error: BaseException | None = None
+        super().__init__(should_stop, depth)
         self.skipped: list[str] = []
-        self._first: list = []
-        self._q: queue.Queue = queue.Queue(maxsize=depth)
         pkg_root = str(Path(__file__).resolve().parents[2])  # the directory holding cmlf_ros/
         env = dict(os.environ)
         env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -607,19 +675,7 @@ class ProcessPrefetch:
         self._proc = subprocess.Popen(
             [sys.executable, "-c", "from cmlf_ros.bagio.reader import _serve_main; _serve_main()", spec],
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, env=env, bufsize=1 << 20)
-        self._thread = threading.Thread(target=self._run, name="bag-receive", daemon=True)
         self._thread.start()
-
-    def _put(self, item) -> bool:
-        import queue
-
-        while not (self._closed or self._stop()):
-            try:
-                self._q.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
 
     def _read(self, n: int) -> bytes:
         buf = self._proc.stdout.read(n)
@@ -671,47 +727,11 @@ class ProcessPrefetch:
         finally:
             self._put(None)
 
-    def _next_batch(self):
-        import queue
-
-        while True:
-            try:
-                return self._q.get(timeout=0.1)
-            except queue.Empty:
-                if self._stop() or self._closed:
-                    return None
-                if not self._thread.is_alive() and self._q.empty():
-                    return None
-
-    def prime(self) -> None:
-        """Wait for the first batch (so the first messages are not late)."""
-        b = self._next_batch()
-        self._first = b if b is not None else []
-        if b is None:
-            self._closed = True
-
-    def __iter__(self):
-        if self._first:
-            yield from self._first
-            self._first = []
-        while not self._closed:
-            b = self._next_batch()
-            if b is None:
-                return
-            yield from b
-
     def close(self) -> None:
-        import queue
-
         self._closed = True
         if self._proc.poll() is None:
             self._proc.terminate()
-        try:
-            while True:
-                self._q.get_nowait()
-        except queue.Empty:
-            pass
-        self._thread.join(timeout=2.0)
+        self._drain()
         try:
             self._proc.wait(timeout=2.0)
         except Exception:  # noqa: BLE001

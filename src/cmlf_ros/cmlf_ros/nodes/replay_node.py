@@ -34,7 +34,6 @@ import importlib
 import json
 import math
 import os
-import queue
 import signal
 import sys
 import threading
@@ -45,6 +44,7 @@ from pathlib import Path
 from cmlf_ros.bagio.player import PlaybackClock, percentile, playback_window
 from cmlf_ros.bagio.reader import (
     BagCorruptError,
+    BatchQueue,
     ProcessPrefetch,
     BagError,
     BagFormatError,
@@ -159,31 +159,17 @@ def describe(bag: BagReader) -> str:
     return "\n".join(lines)
 
 
-class Prefetcher:
+class Prefetcher(BatchQueue):
     """Reads the bag in a background thread, in batches, into a bounded queue, so that
     reading (chunk decompression, a few ms at chunk boundaries) overlaps the waits of paced
     playback instead of delaying the messages behind it. Batches are cut at
     ``max_batch`` messages or ``max_bytes``, at most ``depth`` batches are buffered."""
 
     def __init__(self, messages, should_stop, max_batch: int = 256, max_bytes: int = 8 << 20, depth: int = 4):
+        super().__init__(should_stop, depth)
         self._gen = messages
-        self._stop = should_stop
-        self._closed = False
-        self.error: BaseException | None = None
-        self._q: queue.Queue = queue.Queue(maxsize=depth)
-        self._first: list = []
         self._max_batch, self._max_bytes = max_batch, max_bytes
-        self._thread = threading.Thread(target=self._run, name="bag-prefetch", daemon=True)
         self._thread.start()
-
-    def _put(self, item) -> bool:
-        while not (self._closed or self._stop()):
-            try:
-                self._q.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
 
     def _run(self) -> None:
         batch, nbytes, limit = [], 0, 16  # a small first batch: playback starts sooner
@@ -202,41 +188,8 @@ class Prefetcher:
         finally:
             self._put(None)
 
-    def _next_batch(self):
-        while True:
-            try:
-                return self._q.get(timeout=0.1)
-            except queue.Empty:
-                if self._stop() or self._closed:
-                    return None
-                if not self._thread.is_alive() and self._q.empty():
-                    return None
-
-    def prime(self) -> None:
-        """Wait for the first batch (so the first messages are not late)."""
-        b = self._next_batch()
-        self._first = b if b is not None else []
-        if b is None:
-            self._closed = True
-
-    def __iter__(self):
-        if self._first:
-            yield from self._first
-            self._first = []
-        while not self._closed:
-            b = self._next_batch()
-            if b is None:
-                return
-            yield from b
-
     def close(self) -> None:
-        self._closed = True
-        try:
-            while True:
-                self._q.get_nowait()
-        except queue.Empty:
-            pass
-        self._thread.join(timeout=2.0)
+        self._drain()
 
 
 class _Direct:
