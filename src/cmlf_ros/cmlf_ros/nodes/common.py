@@ -580,56 +580,8 @@ def xyz_to_pointcloud2(points: np.ndarray, *, stamp_ns: int = 0, frame_id: str =
 # --------------------------------------------------------------------------- step grid / episodes
 
 
-class EpisodeTracker:
-    """Step-grid bookkeeping from /gripper/action (DESIGN.md §2), ROS-free.
-
-    `update(stamp_ns, phase)` returns "start" when a non-IDLE action begins an episode
-    (t0 = its stamp), "end" when IDLE follows a running episode, else None.
-    `due_steps(now_ns)` yields the step indices k (with t_k) that became due since the
-    last call (t_k <= now_ns), capped at `num_steps` per episode.
-    """
-
-    IDLE = 0
-
-    def __init__(self, num_steps: int = 99):
-        from ..core.step_grid import step_time_ns
-
-        self._step_time_ns = step_time_ns
-        self.num_steps = int(num_steps)
-        self.t0_ns: int | None = None
-        self.active = False
-        self.episode = 0
-        self.next_k = 0
-        self.phase = self.IDLE
-
-    def update(self, stamp_ns: int, phase: int) -> str | None:
-        self.phase = int(phase)
-        if int(phase) != self.IDLE and not self.active:
-            self.active = True
-            self.t0_ns = int(stamp_ns)
-            self.next_k = 0
-            self.episode += 1
-            return "start"
-        if int(phase) == self.IDLE and self.active:
-            self.active = False
-            return "end"
-        return None
-
-    def step_time(self, k: int) -> int:
-        assert self.t0_ns is not None
-        return self._step_time_ns(self.t0_ns, k)
-
-    def due_steps(self, now_ns: int) -> list[tuple[int, int]]:
-        out: list[tuple[int, int]] = []
-        if self.t0_ns is None or not self.active:
-            return out
-        while self.next_k < self.num_steps:
-            t_k = self._step_time_ns(self.t0_ns, self.next_k)
-            if t_k > now_ns:
-                break
-            out.append((self.next_k, t_k))
-            self.next_k += 1
-        return out
+# EpisodeTracker is ROS-free step-grid logic; it lives in core.step_grid.
+from ..core.step_grid import EpisodeTracker  # noqa: E402,F401
 
 
 # --------------------------------------------------------------------------- executors / main
