@@ -53,7 +53,9 @@ SH
   fi
 fi
 
-src_hash=$( (cat colcon.meta; find src -type f -not -name '*.pyc' -not -path '*/__pycache__/*' -print0 | sort -z | xargs -0 sha256sum) | sha256sum | cut -d' ' -f1)
+# models/ is installed into share/cmlf_ros/models, so it is part of the build input
+src_hash=$( (cat colcon.meta; find src models -type f -not -name '*.pyc' -not -path '*/__pycache__/*' -print0 2>/dev/null \
+  | sort -z | xargs -0 sha256sum) | sha256sum | cut -d' ' -f1)
 if [ "$(cat "$STAMPS/build" 2>/dev/null)" != "$src_hash" ] || [ ! -f install/setup.bash ]; then
   log "colcon build"
   (
