@@ -262,3 +262,13 @@ def test_unscented_std_shrinks_with_latent_variance():
     np.testing.assert_allclose(mean0, al.to_si(al.predict_norm(mu[None])[0]), rtol=1e-6)
     lo, hi = al.ranges[:, 0], al.ranges[:, 1]
     assert mean0.shape == (6,) and np.all(mean0 > lo - (hi - lo)) and np.all(mean0 < hi + (hi - lo))
+
+
+def test_diagonal_sigma_points_equal_filterpy():
+    from filterpy.kalman import MerweScaledSigmaPoints
+    from cmlf_ros.core.model.alignment import diagonal_sigma_points
+    rng = np.random.default_rng(3)
+    for n in (3, 16):
+        sp = MerweScaledSigmaPoints(n, alpha=1.0, beta=0.0, kappa=0.0)
+        mu, var = rng.normal(size=n), rng.random(n) + 0.01
+        np.testing.assert_allclose(diagonal_sigma_points(sp, mu, var), sp.sigma_points(mu, np.diag(var)), atol=1e-12)
