@@ -51,7 +51,7 @@ def card(variant: str, mdir: Path, run: Path, data_meta: dict, ev: dict, eval_di
              f"python -m cmlf_ros.training.trainer {cmd_args}", "```", "",
              f"Epochs completed: {meta.get('epochs')} (of {a.get('epochs')} planned; time box {a.get('max_minutes')} min). "
              f"Measured training time: {meta.get('train_seconds')} s "
-             f"({meta.get('train_seconds', 0) / 60:.1f} min) with 1 thread, while 5 trainings ran in parallel on the "
+             f"({meta.get('train_seconds', 0) / 60:.1f} min) with 1 thread, while 4 trainings ran in parallel on the "
              f"2 shared cores (plus other users); "
              + (f"mean {sum(h['seconds'] for h in hist) / len(hist):.0f} s/epoch over {len(hist)} epochs of "
                 f"{meta.get('train_episodes')} training episodes." if hist else ""), "",
