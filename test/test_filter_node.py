@@ -80,7 +80,7 @@ def ros():
 
 def start_filter(model_dir, *extra):
     cmd = ["ros2", "run", "cmlf_ros", "filter_node", "--ros-args", "-p", f"model:={model_dir}",
-           "-p", "step_timeout:=0.4", *extra]
+           "-p", "step_timeout:=4.0", *extra]  # > Fast DDS reliable repair (heartbeat) delays
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -197,3 +197,26 @@ def test_missing_model_directory_fails_with_its_path(tmp_path):
                          capture_output=True, text=True, timeout=60)
     assert out.returncode != 0
     assert str(missing) in out.stdout + out.stderr
+
+
+def test_observations_arriving_before_the_first_action_are_kept(model_dir, ros):
+    """At max-rate replay an observation can overtake its episode's first action."""
+    node, ex = ros
+    got: list[ObjectProperties] = []
+    node.create_subscription(ObjectProperties, "/object_properties", got.append, c.reliable_qos(100))
+    pv = node.create_publisher(VisualObservation, "/cmlf/visual_obs", c.reliable_qos(100))
+    pt = node.create_publisher(TactileObservation, "/cmlf/tactile_obs", c.reliable_qos(100))
+    pa = node.create_publisher(InteractionAction, "/gripper/action", c.reliable_qos(100))
+    proc = start_filter(model_dir)
+    try:
+        assert wait_for_subscribers(ex, [pv, pt, pa])
+        vis, tac, act = observations(4)
+        pt.publish(tactile_msg(0, tac[0]))
+        pv.publish(visual_msg(0, vis[0]))
+        spin_until(ex, lambda: False, 0.5)
+        pa.publish(action_msg(T0, act[0], InteractionAction.PALPATION))
+        assert spin_until(ex, lambda: len(got) >= 1, 20)
+        assert got[0].step == 0 and got[0].visual_observed and got[0].tactile_observed
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=20)

@@ -116,9 +116,16 @@ def input_qos(reliable: bool, depth: int) -> QoSProfile:
                       durability=DurabilityPolicy.VOLATILE)
 
 
-def action_qos() -> QoSProfile:
-    """QoS for /gripper/action subscriptions (reliable, deep: see ACTION_QOS_DEPTH)."""
-    return reliable_qos(ACTION_QOS_DEPTH)
+def action_qos(replayed: bool = False) -> QoSProfile:
+    """QoS for /gripper/action subscriptions (reliable, deep: see ACTION_QOS_DEPTH).
+
+    `replayed` (the nodes' reliable_inputs): also transient local, matching the lossless
+    replay's offer, so a subscriber that matches late still receives the episode's first
+    actions (t0) instead of starting its step grid a few actions late."""
+    if not replayed:
+        return reliable_qos(ACTION_QOS_DEPTH)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=ACTION_QOS_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def subscribe_latched(node: Node, msg_type, topic: str, callback, *, depth: int = 1) -> list:

@@ -34,6 +34,7 @@ from ..core.mask_projection import RigidAttachment
 from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
 from ..core.stamped_buffer import StampedBuffer
+from ..core.step_grid import step_time_ns
 from ..core.step_sync import StepSynchronizer
 from ..core.tactile_restructure import WINDOW_INPUT_SAMPLES
 from . import common as c
@@ -41,6 +42,8 @@ from . import common as c
 # Position/orientation std of the pose estimate before grasp comes from the fit
 # residual; after grasp the no-slip attachment adds this much per second of holding.
 ATTACHED_POSE_DRIFT_M_PER_S = 0.001
+# Observations held while their episode has not started yet (2 modalities x 99 steps).
+EARLY_OBSERVATIONS_KEPT = 400
 
 
 class FilterNode(Node):
@@ -68,6 +71,7 @@ class FilterNode(Node):
         self.warn = c.ThrottledWarner(self)
         self.latency_ms: list[float] = []
         self._busy_until = float("-inf")
+        self._early: list = []   # observations that arrived before their episode's first action
 
         self.sq: Superquadric | None = None
         self.T_world_obj0: np.ndarray | None = None
@@ -79,7 +83,8 @@ class FilterNode(Node):
         obs_qos = c.reliable_qos(100)
         self.create_subscription(VisualObservation, "/cmlf/visual_obs", self.on_visual, obs_qos)
         self.create_subscription(TactileObservation, "/cmlf/tactile_obs", self.on_tactile, obs_qos)
-        self.create_subscription(InteractionAction, "/gripper/action", self.on_action, c.action_qos())
+        self.create_subscription(InteractionAction, "/gripper/action", self.on_action,
+                                 c.action_qos(bool(self.p.reliable_inputs)))
         self.create_subscription(Superquadric, "/object/superquadric", self.on_superquadric, c.latched_qos())
         self.create_subscription(PoseStamped, "/gripper/pose", self.on_gripper_pose,
                                  c.input_qos(bool(self.p.reliable_inputs), 2000))
@@ -100,6 +105,12 @@ class FilterNode(Node):
             self.grasp_stamp_ns = None
             self.sync.start_episode(stamp)
             self.diag.inc("episodes")
+            early, self._early = self._early, []
+            for modality, obs_stamp, obs in early:
+                if obs_stamp >= stamp:
+                    self._add(modality, obs_stamp, obs)
+                else:
+                    self.diag.inc("dropped")
             self.get_logger().info(f"episode {self.tracker.episode}: t0 = {stamp} ns")
         # An IDLE "end" does not flush: at max-rate replay the last observations can still
         # be in flight behind it; they complete normally (or time out).
@@ -138,6 +149,13 @@ class FilterNode(Node):
         self._add("tactile", c.stamp_to_ns(msg.header.stamp), obs)
 
     def _add(self, modality: str, stamp_ns: int, obs) -> None:
+        t0 = self.sync.t0_ns
+        if t0 is None or stamp_ns >= step_time_ns(t0, self.sync.num_steps):
+            # Its episode's first action has not been processed yet (topics arrive out of
+            # order at max-rate replay): hold it until that episode starts.
+            self._early.append((modality, stamp_ns, obs))
+            del self._early[:-EARLY_OBSERVATIONS_KEPT]
+            return
         add = self.sync.add_visual if modality == "visual" else self.sync.add_tactile
         if not add(stamp_ns, obs if obs is not None else _MISSING, time.monotonic()):
             self.diag.inc("dropped")

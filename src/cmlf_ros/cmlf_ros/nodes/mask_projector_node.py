@@ -122,7 +122,8 @@ class MaskProjectorNode(Node):
         c.subscribe_latched(self, Superquadric, self.p.superquadric_topic, self.on_superquadric)
         self.create_subscription(PoseStamped, self.p.gripper_pose_topic, self.on_gripper,
                                  c.input_qos(bool(self.p.reliable_inputs), 2000))
-        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.action_qos())
+        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action,
+                                 c.action_qos(bool(self.p.reliable_inputs)))
         c.create_wall_timer(self, 0.05, self.on_timer)
 
     def _new_episode_state(self) -> None:

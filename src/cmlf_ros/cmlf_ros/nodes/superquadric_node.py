@@ -109,7 +109,8 @@ class SuperquadricNode(Node):
         self.pub_pose = self.create_publisher(PoseStamped, "/object/initial_pose", c.latched_qos(1))
         self.create_subscription(PointCloud2, self.p.points_topic, self.on_points,
                                  c.input_qos(bool(self.p.reliable_inputs), 20))
-        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.action_qos())
+        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action,
+                                 c.action_qos(bool(self.p.reliable_inputs)))
         c.create_wall_timer(self, 0.05, self.on_timer)
 
     # ----------------------------------------------------------------- callbacks

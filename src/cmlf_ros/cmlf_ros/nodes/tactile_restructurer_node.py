@@ -144,7 +144,8 @@ class TactileRestructurerNode(Node):
         for sid, topic in ((0, self.p.left_topic), (1, self.p.right_topic)):
             cb = (lambda m, s=sid: self.on_raw(s, m)) if raw else (lambda m, s=sid: self.on_typed(s, m))
             self.create_subscription(TactileSensorState, topic, cb, qos, raw=raw)
-        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action, c.action_qos())
+        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action,
+                                 c.action_qos(bool(self.p.reliable_inputs)))
         c.create_wall_timer(self, 0.05, self.on_timer)
 
     # ----------------------------------------------------------------- inputs
