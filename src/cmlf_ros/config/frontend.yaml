@@ -54,5 +54,5 @@ tactile_restructurer_node:
     qos_depth: 10000
     step_timeout_s: 0.5
     num_steps: 99
-    buffer_s: 10.0
+    buffer_s: 60.0
     frame_id: tool0

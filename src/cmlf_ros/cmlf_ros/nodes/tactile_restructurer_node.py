@@ -123,7 +123,7 @@ class TactileRestructurerNode(Node):
             "step_timeout_s": P(0.5, "publish a window with what arrived this long after t_k + lookahead (s)",
                                 min=0.0, max=30.0),
             "num_steps": P(NUM_STEPS, "steps per episode", min=1, max=100000),
-            "buffer_s": P(10.0, "per-sensor ring buffer length (s of samples; covers one sensor running ahead "
+            "buffer_s": P(60.0, "per-sensor ring buffer length (s of samples; covers one sensor running ahead "
                                 "of the other at max-rate replay)", min=0.5, max=600.0, read_only=True),
             "frame_id": P("tool0", "frame_id of the published observations (gripper tool frame)"),
         })
