@@ -17,7 +17,7 @@ echo "== cmlf_ros executables (ros2 pkg executables cmlf_ros)"
 ros2 pkg executables cmlf_ros | tr '\n' ' '; echo
 echo "== pipeline: replay $BAG (rate ${RATE}, 0 = max) through all nodes, recording /object_properties"
 SECONDS=0
-ros2 run cmlf_ros pipeline --bag "$BAG" --rate "$RATE" --record "$OUT/beliefs" --grace-period 10 \
+ros2 run cmlf_ros pipeline --bag "$BAG" --rate "$RATE" --record "$OUT/beliefs"  \
   > "$OUT/pipeline.log" 2>&1 || { tail -40 "$OUT/pipeline.log"; echo "demo: pipeline failed (log: $OUT/pipeline.log)"; exit 1; }
 echo "   pipeline finished in ${SECONDS} s (log: $OUT/pipeline.log)"
 echo "== belief per step (every 5th step; obs: V vision fused, T touch fused)"
