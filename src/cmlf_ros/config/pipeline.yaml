@@ -8,6 +8,7 @@ pipeline:
   flush:                   # ... but stop as soon as these topics were quiet for `idle` s
     topics: [/object_properties]
     idle: 10.0             # s of silence that ends the run (the replay has finished)
+    min_messages: 1        # ... counted only once the filter has published something
   shutdown_timeout: 5.0    # s per escalation step: SIGINT -> SIGTERM -> SIGKILL
   startup_timeout: 30.0    # s to wait for every node to be in the ROS graph (and the recorder
                            # to have subscribed) before the replay starts anyway

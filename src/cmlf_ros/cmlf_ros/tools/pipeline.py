@@ -11,6 +11,7 @@ source tree) has two top-level sections::
     pipeline:
       grace_period: 3.0          # s the nodes get to flush after the replay ends (at most)
       flush:                     # optional: stop earlier, once these topics are quiet
+                                 #   {topics: [...], idle: S, min_messages: N (default 1)}
         topics: [/object_properties]
         idle: 2.0                # s without a message (counted from the replay's end)
       shutdown_timeout: 5.0      # s per step of SIGINT -> SIGTERM -> SIGKILL
@@ -207,6 +208,9 @@ def build_processes(doc: dict, params_file: str | None, opts) -> tuple[list[Proc
         raise ConfigError("pipeline.flush: expected {topics: [...], idle: S}")
     settings["flush_topics"] = _as_list(flush.get("topics"), "pipeline.flush.topics")
     settings["flush_idle"] = float(flush.get("idle", 2.0))
+    # quiet only counts once this many messages were seen (a fast replay can end before
+    # the nodes have published anything: that silence is not "flushed")
+    settings["flush_min_messages"] = int(flush.get("min_messages", 1))
     ros_params = ["--params-file", params_file] if params_file else []
     procs: list[ProcSpec] = []
     names = set()
@@ -531,7 +535,8 @@ def run(procs: list[ProcSpec], settings: dict) -> int:
                     if watcher is not None and watcher.topics:
                         say(f"grace period over ({watcher.count} messages seen on the flush topics)")
                     break
-                if watcher is not None and watcher.topics and now - max(watcher.last, replay_end) >= settings["flush_idle"]:
+                if watcher is not None and watcher.topics and watcher.count >= settings["flush_min_messages"] \
+                        and now - max(watcher.last, replay_end) >= settings["flush_idle"]:
                     say(f"flushed: {', '.join(watcher.topics)} quiet for {settings['flush_idle']:g} s "
                         f"({watcher.count} messages seen)")
                     break
