@@ -78,6 +78,16 @@ def ros():
     rclpy.shutdown(context=ctx)
 
 
+def wire(node):
+    """The test's side of the filter's topics: (received beliefs, visual, tactile, action publishers)."""
+    got: list[ObjectProperties] = []
+    node.create_subscription(ObjectProperties, "/object_properties", got.append, c.reliable_qos(100))
+    pv = node.create_publisher(VisualObservation, "/cmlf/visual_obs", c.reliable_qos(100))
+    pt = node.create_publisher(TactileObservation, "/cmlf/tactile_obs", c.reliable_qos(100))
+    pa = node.create_publisher(InteractionAction, "/gripper/action", c.reliable_qos(100))
+    return got, pv, pt, pa
+
+
 def start_filter(model_dir, *extra):
     cmd = ["ros2", "run", "cmlf_ros", "filter_node", "--ros-args", "-p", f"model:={model_dir}",
            "-p", "step_timeout:=4.0", *extra]  # > Fast DDS reliable repair (heartbeat) delays
@@ -97,11 +107,7 @@ def wait_for_subscribers(ex, pubs, timeout=30.0):
 
 def test_filter_node_steps_pairs_and_matches_offline_filter(model_dir, ros):
     node, ex = ros
-    got: list[ObjectProperties] = []
-    node.create_subscription(ObjectProperties, "/object_properties", got.append, c.reliable_qos(100))
-    pv = node.create_publisher(VisualObservation, "/cmlf/visual_obs", c.reliable_qos(100))
-    pt = node.create_publisher(TactileObservation, "/cmlf/tactile_obs", c.reliable_qos(100))
-    pa = node.create_publisher(InteractionAction, "/gripper/action", c.reliable_qos(100))
+    got, pv, pt, pa = wire(node)
     proc = start_filter(model_dir)
     try:
         assert wait_for_subscribers(ex, [pv, pt, pa]), "filter_node did not subscribe"
@@ -158,11 +164,7 @@ def test_filter_node_steps_pairs_and_matches_offline_filter(model_dir, ros):
 
 def test_filter_node_keeps_running_on_bad_observations(model_dir, ros):
     node, ex = ros
-    got: list[ObjectProperties] = []
-    node.create_subscription(ObjectProperties, "/object_properties", got.append, c.reliable_qos(100))
-    pv = node.create_publisher(VisualObservation, "/cmlf/visual_obs", c.reliable_qos(100))
-    pt = node.create_publisher(TactileObservation, "/cmlf/tactile_obs", c.reliable_qos(100))
-    pa = node.create_publisher(InteractionAction, "/gripper/action", c.reliable_qos(100))
+    got, pv, pt, pa = wire(node)
     proc = start_filter(model_dir)
     try:
         assert wait_for_subscribers(ex, [pv, pt, pa])
@@ -202,11 +204,7 @@ def test_missing_model_directory_fails_with_its_path(tmp_path):
 def test_observations_arriving_before_the_first_action_are_kept(model_dir, ros):
     """At max-rate replay an observation can overtake its episode's first action."""
     node, ex = ros
-    got: list[ObjectProperties] = []
-    node.create_subscription(ObjectProperties, "/object_properties", got.append, c.reliable_qos(100))
-    pv = node.create_publisher(VisualObservation, "/cmlf/visual_obs", c.reliable_qos(100))
-    pt = node.create_publisher(TactileObservation, "/cmlf/tactile_obs", c.reliable_qos(100))
-    pa = node.create_publisher(InteractionAction, "/gripper/action", c.reliable_qos(100))
+    got, pv, pt, pa = wire(node)
     proc = start_filter(model_dir)
     try:
         assert wait_for_subscribers(ex, [pv, pt, pa])
