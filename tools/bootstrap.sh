@@ -25,7 +25,7 @@ if [ ! -x "$VENV/bin/python" ]; then
   log "creating $VENV"
   "$PY" -m venv "$VENV"
 fi
-mkdir -p "$STAMPS"
+mkdir -p "$STAMPS" log
 
 req_hash=$(sha256sum requirements.txt | cut -d' ' -f1)
 if [ "$(cat "$STAMPS/requirements" 2>/dev/null)" != "$req_hash" ]; then
