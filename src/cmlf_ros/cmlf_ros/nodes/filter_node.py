@@ -76,7 +76,7 @@ class FilterNode(Node):
         self.sq: Superquadric | None = None
         self.T_world_obj0: np.ndarray | None = None
         self.attachment: RigidAttachment | None = None
-        self.tool_poses = StampedBuffer(maxlen=4096)   # (stamp, T_world_tool), ~40 s at 100 Hz
+        self.tool_poses = StampedBuffer(maxlen=6000)   # (stamp, T_world_tool), 60 s at 100 Hz
         self.grasp_stamp_ns: int | None = None
 
         self.pub = self.create_publisher(ObjectProperties, "/object_properties", c.reliable_qos(100))

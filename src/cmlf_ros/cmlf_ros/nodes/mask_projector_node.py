@@ -87,7 +87,9 @@ class MaskProjectorNode(Node):
         nb = int(self.p.frame_buffer)
         self.color = StampedBuffer(nb)
         self.depth = StampedBuffer(nb)
-        self.gripper = StampedBuffer(2000)
+        # 60 s at 100 Hz: the tool pose at grasp onset is looked up when the first step after it
+        # is processed, which at max-rate replay can be many seconds of poses later
+        self.gripper = StampedBuffer(6000)
         self.K = None
         self.cam_size = None
         self.cam_frame = ""
