@@ -31,7 +31,6 @@ import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # one fit = one thread (as in the node)
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-import platform
 import sys
 import time
 from pathlib import Path
@@ -48,22 +47,15 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 
 from cmlf_ros.core.geometry import pose_to_matrix, transform_points  # noqa: E402
 from cmlf_ros.core.superquadric import (SHAPE_CLASSES, SuperquadricFit, fit_superquadric,  # noqa: E402
+
                                         sq_radial_residual, superquadric_surface_points)
+import machine_info  # noqa: E402  (bench/ is on sys.path when a bench script runs)
 
 HEIGHTS = (0.12, 0.15, 0.175)
 
 
 def machine() -> dict:
-    cpu = "unknown"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"platform": platform.platform(), "python": platform.python_version(), "cpu": cpu,
-            "cores": os.cpu_count(), "loadavg_start": os.getloadavg(), "numpy": np.__version__}
+    return machine_info.machine(numpy=np.__version__)
 
 
 def true_surface(shape: str, h: float, n: int = 6000, seed: int = 0) -> np.ndarray:

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import signal
 import subprocess
 import sys
@@ -31,6 +30,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+import machine_info  # noqa: E402  (bench/ is on sys.path when a bench script runs)
 
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / "src" / "cmlf_ros"
@@ -117,16 +118,7 @@ def cpu_seconds(pid: int) -> float:
 
 
 def machine() -> dict:
-    cpu = "unknown"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"platform": platform.platform(), "python": platform.python_version(), "cpu": cpu,
-            "cores": os.cpu_count(), "loadavg_start": os.getloadavg()}
+    return machine_info.machine()
 
 
 def main(argv=None) -> int:
