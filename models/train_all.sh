@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 export PYTHONPATH=src/cmlf_ros${PYTHONPATH:+:$PYTHONPATH}
 DATA=${DATA:-data/cmlf_ds}
 EPOCHS=${EPOCHS:-40}
-MAXMIN=${MAXMIN:-32}
+MAXMIN=${MAXMIN:-40}
 # Time-boxed: the 2 cores are shared (5 runs here + other work), so annealing / switch-on follow
 # max(step progress, wall-time progress over MAXMIN minutes) and each run stops after the epoch that
 # passes MAXMIN minutes; the epochs reached are in each model card.
@@ -24,6 +24,6 @@ run() {  # name variant nice extra...
 run w-cm w-cm 0 --export models/cmlf_w-cm --model-id cmlf_w-cm
 run wo-cm wo-cm 0 --export models/cmlf_wo-cm --model-id cmlf_wo-cm
 run joint joint 0 --export models/cmlf_joint --model-id cmlf_joint
-# baseline not run for the shipped set (CPU time): run baseline baseline 10 --export runs/baseline/model --model-id cmlf_baseline
+run baseline baseline 10 --export runs/baseline/model --model-id cmlf_baseline
 run w-cm-early w-cm 0 --cm-switch-frac 0.10 --export runs/w-cm-early/model --model-id cmlf_w-cm_early10
 wait

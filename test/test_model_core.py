@@ -272,3 +272,70 @@ def test_diagonal_sigma_points_equal_filterpy():
         sp = MerweScaledSigmaPoints(n, alpha=1.0, beta=0.0, kappa=0.0)
         mu, var = rng.normal(size=n), rng.random(n) + 0.01
         np.testing.assert_allclose(diagonal_sigma_points(sp, mu, var), sp.sigma_points(mu, np.diag(var)), atol=1e-12)
+
+
+def test_step_training_set_uses_every_step_or_the_last_n():
+    from cmlf_ros.core.model.alignment import AlignmentError, step_training_set
+    feats = np.arange(2 * 5 * 3, dtype=float).reshape(2, 5, 3)
+    props = np.array([[0.1] * 6, [0.9] * 6])
+    X, Y = step_training_set(feats, props)
+    assert X.shape == (10, 3) and Y.shape == (10, 6)
+    np.testing.assert_array_equal(Y[:5, 0], 0.1) and np.testing.assert_array_equal(Y[5:, 0], 0.9)
+    X2, Y2 = step_training_set(feats, props, last_steps=2)
+    np.testing.assert_array_equal(X2, feats[:, -2:].reshape(-1, 3))
+    with pytest.raises(AlignmentError, match=r"expected \(N, T, D\)"):
+        step_training_set(feats[0], props)
+
+
+def test_ut_collapses_when_latent_variance_dwarfs_the_fit_support():
+    """The failure the calibrated mode exists for: sigma points far outside the regressor's
+    support give the training mean with ~0 std, whatever the latent mean says."""
+    al = _fake_alignment(8, False)
+    x = np.full(8, 1.5)                                       # an informative latent mean
+    m_at, _ = al.predict_properties_norm(x, np.zeros(8))
+    m_ut, s_ut = al.predict_properties_norm(x, np.full(8, 400.0))   # posterior std 20x the data's
+    assert np.abs(m_at - al.models[0].y_mean).max() > 0.1
+    np.testing.assert_allclose(m_ut, al.models[0].y_mean, atol=1e-3)
+    assert s_ut.max() < 1e-3
+
+
+def test_calibrated_uncertainty_uses_the_step_and_survives_save_load(tmp_path):
+    from cmlf_ros.core.model.alignment import AlignmentError, residual_std_per_step
+    al = _fake_alignment(8, False)
+    rng = np.random.default_rng(3)
+    truth = rng.uniform(size=(40, 6))
+    err = np.linspace(0.3, 0.05, 20)[None, :, None]           # held-out error shrinking over 20 steps
+    pred = truth[:, None, :] + err * rng.choice([-1.0, 1.0], size=(40, 20, 6))
+    r = residual_std_per_step(pred, truth, smooth=1)
+    np.testing.assert_allclose(r[:, 0], np.linspace(0.3, 0.05, 20), rtol=1e-9)
+    al.set_calibration(r)
+    assert al.uncertainty == "calibrated"
+    x, v = np.full(8, 0.4), np.full(8, 400.0)
+    m3, s3 = al.predict_properties_norm(x, v, step=3)
+    np.testing.assert_allclose(m3, al.predict_norm(x[None])[0])     # the regressor at the mean, not the UT's
+    np.testing.assert_allclose(s3, r[3])
+    np.testing.assert_allclose(al.predict_properties_norm(x, v, step=500)[1], r[-1])  # past the horizon
+    np.testing.assert_allclose(al.predict_properties_norm(x, v)[1], r[0])             # unknown step: widest
+    _, s_si = al.predict_properties(x, v, step=3)
+    np.testing.assert_allclose(s_si, r[3] * (al.ranges[:, 1] - al.ranges[:, 0]))
+    al.save(tmp_path / "a.npz")
+    back = PropertyAlignment.load(tmp_path / "a.npz")
+    assert back.uncertainty == "calibrated"
+    np.testing.assert_allclose(back.predict_properties_norm(x, v, step=7)[1], r[7])
+    with pytest.raises(AlignmentError, match="finite positive"):
+        al.set_calibration(np.zeros((5, 6)))
+
+
+def test_choose_uncertainty_prefers_calibration_over_a_collapsed_ut():
+    from cmlf_ros.training.alignment_fit import AlignmentFit, choose_uncertainty
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(400, 8))
+    W = rng.normal(size=(8, 6)) * 0.15
+    ranges = np.tile([0.0, 1.0], (6, 1))
+    al = PropertyAlignment.fit(X, 0.5 + X @ W, ranges, separate=False)
+    lat = rng.normal(size=(10, 1, 8)).repeat(12, 1)           # 10 validation episodes, 12 steps
+    truth = 0.5 + lat[:, 0] @ W
+    fit = AlignmentFit(al, "y", "all", 1e-2, 0.0)
+    choose_uncertainty(fit, lat, np.full(lat.shape, 400.0), truth)
+    assert fit.uncertainty == "calibrated" and fit.nll["calibrated"] < fit.nll["ut"]
+    assert al.residual_std is not None and al.residual_std.shape == (12, 6)

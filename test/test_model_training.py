@@ -63,6 +63,11 @@ def test_train_resume_export_and_filter(ds, tmp_path):
     assert hist[0]["cm_gate"] == 0.0 and hist[-1]["cm_gate"] == 1.0  # switched on after 25 %
     lm = load_model(mdl)
     assert lm.alignment is not None and lm.meta["epochs"] == 8
+    # the exported alignment records what the validation split chose, and is fit on every step
+    choice = lm.meta["alignment_choice"]
+    assert choice["last_steps"] == 0 and choice["uncertainty"] == lm.alignment.uncertainty
+    assert f"{choice['align_on']}/{choice['grouping']}/{choice['ridge']:g}" in lm.meta["alignment_validation_nmse"]
+    assert lm.config.align_on == choice["align_on"]
     st = EpisodeStore.open(ds)
     np.testing.assert_allclose(lm.model.tac_min.numpy(), st.normalisation["tactile_min"], rtol=1e-6)
     # online filter on SI inputs == batched pass on the dataset's prepared inputs

@@ -40,9 +40,10 @@ INTRINSIC = (3, 4, 5)
 @torch.no_grad()
 def run_episodes(model: CMLF, store: EpisodeStore, idx, kind: str = "none", level: float = 0.0, seed: int = 0,
                  chunk: int = 6, cm_gate=None) -> dict[str, np.ndarray]:
-    """Batched filter over episodes with a test-time perturbation -> feature means (N,T,D)."""
+    """Batched filter over episodes with a test-time perturbation -> feature means "feat" and
+    variances "feat_var" (N,T,D), and the masks used (N,T)."""
     model.eval()
-    feats, masks_v, masks_t = [], [], []
+    feats, fvars, masks_v, masks_t = [], [], [], []
     rng = np.random.default_rng(seed)
     for s in range(0, len(idx), chunk):
         ids = idx[s:s + chunk]
@@ -66,9 +67,10 @@ def run_episodes(model: CMLF, store: EpisodeStore, idx, kind: str = "none", leve
         res = model.forward_sequence(vp.view(B, T, *vp.shape[1:]), tp.view(B, T, *tp.shape[1:]), act, mv, mt,
                                      cm_gate=cm_gate)
         feats.append(res["feat_mu"].numpy())
+        fvars.append(res["feat_var"].numpy())
         masks_v.append(mv.numpy())
         masks_t.append(mt.numpy())
-    return {"feat": np.concatenate(feats), "mask_v": np.concatenate(masks_v), "mask_t": np.concatenate(masks_t)}
+    return {"feat": np.concatenate(feats), "feat_var": np.concatenate(fvars), "mask_v": np.concatenate(masks_v), "mask_t": np.concatenate(masks_t)}
 
 
 def sq_errors(alignment, feat: np.ndarray, truth: np.ndarray) -> np.ndarray:

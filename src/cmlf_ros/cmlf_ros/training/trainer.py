@@ -29,7 +29,8 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader
 from torch.utils.data.distributed import DistributedSampler
 
-from ..core.model import CMLF, PropertyAlignment, preset, save_model
+from ..core.model import CMLF, preset, save_model
+from .alignment_fit import fit_alignment
 from .dataset import EpisodeStore, PreparedEpisodes, collate
 
 TERMS = ("recon_v", "recon_t", "kl_z", "kl_y")
@@ -77,17 +78,6 @@ def episode_features(model: CMLF, data: PreparedEpisodes, batch: int = 16, cm_ga
     return np.concatenate(out)
 
 
-def fit_alignment(model: CMLF, store: EpisodeStore, idx, props_norm: np.ndarray, ranges, names, units,
-                  last_steps: int = 6) -> PropertyAlignment:
-    """KRR on the final `last_steps` steps (2 s at 3 Hz) of each training episode; the latents
-    come from the float32 SI-input path the online filter uses (no train/serve skew)."""
-    from .evaluate import run_episodes
-    feats = run_episodes(model, store, idx)["feat"]
-    X = feats[:, -last_steps:].reshape(-1, feats.shape[-1])
-    Y = np.repeat(props_norm, last_steps, axis=0)
-    return PropertyAlignment.fit(X, Y, ranges, separate=model.cfg.separate, names=names, units=units)
-
-
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description="Train a CMLF model (ELBO, KL annealing, cross-modal switch-on).")
     p.add_argument("--data", required=True, help="dataset directory (build_dataset output)")
@@ -112,6 +102,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--export", default="", help="model directory to write (weights, config, alignment)")
     p.add_argument("--model-id", default="")
+    p.add_argument("--align-on", default="auto", choices=["auto", "y", "zy"],
+                   help="latent the exported alignment reads (auto: chosen on the validation split)")
+    p.add_argument("--align-grouping", default="auto", choices=["auto", "modality", "all"],
+                   help="modality: visual half -> extrinsic, tactile half -> intrinsic (the paper); all: whole "
+                        "latent -> all six; auto: chosen on the validation split")
+    p.add_argument("--align-last-steps", type=int, default=0,
+                   help="fit the alignment on the final N steps of each episode (0 = every step)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--schedule-minutes", type=float, default=0.0,
                    help="if > 0, training progress (for KL annealing and cross-modal switch-on) is "
@@ -224,15 +221,14 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         meta = store.meta
         props = meta["properties"]
         t_al = time.time()
-        al = fit_alignment(model, store, tr_idx, store.arr["props_norm"][tr_idx], np.asarray(props["ranges"]),
-                           props["names"], props["units"])
+        fit = fit_alignment(model, store, tr_idx, va_idx, args.align_on, args.align_grouping, args.align_last_steps)
         result["alignment_seconds"] = time.time() - t_al
-        save_model(args.export, model.eval(), al, model_id=args.model_id or Path(args.export).name, meta={
+        save_model(args.export, model.eval(), fit.alignment, model_id=args.model_id or Path(args.export).name, meta={
             "dataset": str(args.data), "dataset_build": meta.get("build", {}),
             "train_episodes": int(len(tr_idx)), "epochs": result["epochs_done"],
             "train_seconds": round(result["train_seconds"], 1), "threads": args.threads, "world_size": world,
             "args": {k: v for k, v in vars(args).items() if isinstance(v, (int, float, str, bool))},
-            "alignment": "RBF KRR fit on the final 6 steps (2 s) of each training episode"})
+            **fit.meta(args.align_last_steps)})
         print(f"exported {args.export}", file=sys.stderr)
     if world > 1:
         dist.barrier()

@@ -3,11 +3,29 @@ unscented transform of a latent Gaussian through it (paper Methods, "Classificat
 regression techniques"; DESIGN.md section 7).
 
 Targets are the properties normalised to [0, 1] with the catalog ranges; outputs are
-converted back to SI units with the same ranges. Like the paper, the regressors are
-grouped: for the separate-latent variants the visual y^V (first half of the feature
-vector) predicts the extrinsic properties (shape, size, visual texture) and the tactile
-y^T (second half) the intrinsic ones (stiffness, mass, friction); the shared-latent
-variants use the whole vector for all six.
+converted back to SI units with the same ranges. Two groupings of the regressors:
+
+* ``"modality"`` (the paper): for the separate-latent variants the visual half of the
+  feature vector predicts the extrinsic properties (shape, size, visual texture) and the
+  tactile half the intrinsic ones (stiffness, mass, friction);
+* ``"all"``: the whole feature vector predicts all six (always the case for the
+  shared-latent variants).
+
+Training pairs are the latent of every step of a training episode with that episode's
+properties (:func:`step_training_set`), not only the final step: the belief is read at
+every step, and a regressor fit on final-step latents only is queried outside its
+support at all earlier steps, where an RBF regressor returns its training mean with zero
+spread.
+
+Two ways to turn a latent Gaussian into a property mean and std (``uncertainty``):
+
+* ``"ut"`` (the paper): the unscented transform of the latent Gaussian through the regressor;
+* ``"calibrated"``: mean = the regressor at the latent mean, std = the regressor's RMS error at
+  that step index on held-out episodes (``residual_std``, (T, 6), normalised units). Chosen when
+  the latent variances are far wider than the spread of latent means the regressor was fit on:
+  then every sigma point lies outside the regressor's support, the UT returns the training mean
+  with ~0 std, and the belief is confidently wrong. The calibrated std shrinks with the step
+  index exactly as much as the held-out error does.
 
 Arrays are stored in a plain .npz (no pickles).
 """
@@ -41,6 +59,34 @@ def diagonal_sigma_points(sp, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
     n = mean.shape[0]
     U = np.diag(np.sqrt(sp.alpha ** 2 * (n + sp.kappa) * np.maximum(var, 0.0)))   # n + lambda = alpha^2 (n + kappa)
     return np.vstack([mean[None], mean[None] + U, mean[None] - U])
+
+
+def step_training_set(feats: np.ndarray, props_norm: np.ndarray, last_steps: int = 0
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-step regression pairs: feats (N, T, D) latent means, props_norm (N, 6) ->
+    X (N*T', D), Y (N*T', 6), with T' = T (last_steps = 0) or the final `last_steps` steps."""
+    feats = np.asarray(feats)
+    if feats.ndim != 3 or len(props_norm) != len(feats):
+        raise AlignmentError(f"alignment training set: features {feats.shape} / properties "
+                             f"{np.shape(props_norm)}: expected (N, T, D) / (N, 6)")
+    f = feats[:, -last_steps:] if last_steps > 0 else feats
+    return f.reshape(-1, f.shape[-1]), np.repeat(np.asarray(props_norm), f.shape[1], axis=0)
+
+
+GROUPINGS = ("modality", "all")
+UNCERTAINTY_MODES = ("ut", "calibrated")
+
+
+def residual_std_per_step(pred_norm: np.ndarray, truth_norm: np.ndarray, smooth: int = 5,
+                          floor: float = 1e-3) -> np.ndarray:
+    """Held-out RMS error per step: pred (N, T, 6), truth (N, 6) -> (T, 6), normalised units,
+    smoothed over `smooth` steps (centred moving average) and floored at `floor`."""
+    e2 = ((np.asarray(pred_norm) - np.asarray(truth_norm)[:, None, :]) ** 2).mean(0)   # (T, 6)
+    if smooth > 1 and e2.shape[0] >= smooth:
+        k = np.ones(smooth) / smooth
+        pad = np.pad(e2, ((smooth // 2, smooth - 1 - smooth // 2), (0, 0)), mode="edge")
+        e2 = np.stack([np.convolve(pad[:, j], k, mode="valid") for j in range(e2.shape[1])], 1)
+    return np.maximum(np.sqrt(e2), floor)
 
 
 class _KRR:
@@ -86,17 +132,43 @@ class _KRR:
 
 class PropertyAlignment:
     def __init__(self, groups: list[tuple[np.ndarray, np.ndarray]], models: list[_KRR],
-                 ranges: np.ndarray, names=PROPERTY_NAMES_DEFAULT, units=("",) * 6):
+                 ranges: np.ndarray, names=PROPERTY_NAMES_DEFAULT, units=("",) * 6,
+                 residual_std: np.ndarray | None = None):
         self.groups = [(np.asarray(f, np.int64), np.asarray(p, np.int64)) for f, p in groups]
         self.models = models
         self.ranges = np.asarray(ranges, np.float64)        # (6, 2) lo, hi in SI
         self.names, self.units = tuple(names), tuple(units)
         self.feature_dim = int(max(int(f.max()) for f, _ in self.groups) + 1)
+        self.residual_std: np.ndarray | None = None
+        if residual_std is not None:
+            self.set_calibration(residual_std)
+
+    @property
+    def uncertainty(self) -> str:
+        return "ut" if self.residual_std is None else "calibrated"
+
+    def set_calibration(self, residual_std: np.ndarray | None) -> None:
+        """Switch to calibrated uncertainty with a (T, 6) held-out RMS error per step (normalised
+        units; see :func:`residual_std_per_step`), or back to the UT with None."""
+        if residual_std is None:
+            self.residual_std = None
+            return
+        r = np.asarray(residual_std, np.float64)
+        if r.ndim != 2 or r.shape[1] != 6 or len(r) == 0 or not np.isfinite(r).all() or (r <= 0).any():
+            raise AlignmentError(f"alignment residual_std must be a finite positive (T, 6) array, got shape {r.shape}")
+        self.residual_std = r
+
+    @property
+    def grouping(self) -> str:
+        return "all" if len(self.groups) == 1 else "modality"
 
     # ------------------------------------------------------------- fit / predict
     @staticmethod
-    def default_groups(feature_dim: int, separate: bool) -> list[tuple[np.ndarray, np.ndarray]]:
-        if separate:
+    def default_groups(feature_dim: int, separate: bool, grouping: str = "modality"
+                       ) -> list[tuple[np.ndarray, np.ndarray]]:
+        if grouping not in GROUPINGS:
+            raise AlignmentError(f"alignment grouping {grouping!r} is not one of {GROUPINGS}")
+        if separate and grouping == "modality":
             h = feature_dim // 2
             return [(np.arange(h), np.array([0, 1, 2])), (np.arange(h, feature_dim), np.array([3, 4, 5]))]
         return [(np.arange(feature_dim), np.arange(6))]
@@ -104,7 +176,7 @@ class PropertyAlignment:
     @classmethod
     def fit(cls, features: np.ndarray, props_norm: np.ndarray, ranges, separate: bool,
             names=PROPERTY_NAMES_DEFAULT, units=("",) * 6, reg: float | None = None,
-            max_points: int = 1200, seed: int = 0) -> "PropertyAlignment":
+            max_points: int = 3000, seed: int = 0, grouping: str = "modality") -> "PropertyAlignment":
         """features (n, D) latent means; props_norm (n, 6) in [0, 1]. At most `max_points`
         (random, seeded) support points are kept, which bounds the per-step UT cost."""
         features = np.asarray(features, np.float64)
@@ -116,7 +188,7 @@ class PropertyAlignment:
             raise AlignmentError(f"alignment fit: features {features.shape} / properties {props_norm.shape} mismatch")
         if not (np.isfinite(features).all() and np.isfinite(props_norm).all()):
             raise AlignmentError("alignment fit: non-finite features or properties")
-        groups = cls.default_groups(features.shape[1], separate)
+        groups = cls.default_groups(features.shape[1], separate, grouping)
         models = [_KRR.fit(features[:, f], props_norm[:, p], reg) for f, p in groups]
         return cls(groups, models, ranges, names, units)
 
@@ -134,9 +206,14 @@ class PropertyAlignment:
         lo, hi = self.ranges[:, 0], self.ranges[:, 1]
         return lo + np.asarray(norm) * (hi - lo)
 
-    def predict_properties_norm(self, latent_mean, latent_var) -> tuple[np.ndarray, np.ndarray]:
-        """Unscented transform (filterpy Merwe sigma points, alpha=1, beta=0, kappa=0: 2n
-        points at mean +- sqrt(n var), equal positive weights) -> normalised mean, std (6,)."""
+    def predict_properties_norm(self, latent_mean, latent_var, step: int | None = None
+                                ) -> tuple[np.ndarray, np.ndarray]:
+        """Latent Gaussian (D,), (D,) at step index `step` (0-based) -> normalised mean, std (6,).
+
+        ``ut``: unscented transform (filterpy Merwe sigma points, alpha=1, beta=0, kappa=0: 2n
+        points at mean +- sqrt(n var), equal positive weights); `step` is unused.
+        ``calibrated``: the regressor at the mean, and the held-out RMS error of `step` (steps past
+        the calibrated horizon use its last row; None uses step 0, the widest)."""
         from filterpy.kalman import MerweScaledSigmaPoints
         mu = np.asarray(latent_mean, np.float64).reshape(-1)
         var = np.asarray(latent_var, np.float64).reshape(-1)
@@ -145,6 +222,9 @@ class PropertyAlignment:
                                  f"got {mu.shape} / {var.shape}")
         if not (np.isfinite(mu).all() and np.isfinite(var).all()) or (var < 0).any():
             raise AlignmentError("predict_properties: latent mean/var must be finite and var >= 0")
+        if self.residual_std is not None:
+            k = 0 if step is None else int(min(max(step, 0), len(self.residual_std) - 1))
+            return self.predict_norm(mu[None])[0], self.residual_std[k].copy()
         mean = np.zeros(6)
         std = np.zeros(6)
         if not hasattr(self, "_sp"):
@@ -162,9 +242,10 @@ class PropertyAlignment:
             mean[p], std[p] = ym, np.sqrt(yv)
         return mean, std
 
-    def predict_properties(self, latent_mean, latent_var) -> tuple[np.ndarray, np.ndarray]:
-        """Latent Gaussian (D,), (D,) -> property mean (6,), std (6,) in SI units."""
-        mean_n, std_n = self.predict_properties_norm(latent_mean, latent_var)
+    def predict_properties(self, latent_mean, latent_var, step: int | None = None
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """Latent Gaussian (D,), (D,) at step index `step` -> property mean (6,), std (6,) in SI units."""
+        mean_n, std_n = self.predict_properties_norm(latent_mean, latent_var, step)
         span = self.ranges[:, 1] - self.ranges[:, 0]
         return self.to_si(mean_n), std_n * span
 
@@ -174,6 +255,8 @@ class PropertyAlignment:
             "ranges": self.ranges, "names": np.array(self.names), "units": np.array(self.units),
             "num_groups": np.array(len(self.groups)),
         }
+        if self.residual_std is not None:
+            arrs["residual_std"] = self.residual_std
         for i, ((f, p), m) in enumerate(zip(self.groups, self.models)):
             arrs.update({f"g{i}_features": f, f"g{i}_props": p, f"g{i}_x_train": m.x_train,
                          f"g{i}_alpha": m.alpha, f"g{i}_gamma": np.array(m.gamma), f"g{i}_x_mean": m.x_mean,
@@ -193,7 +276,8 @@ class PropertyAlignment:
                 groups.append((d[f"g{i}_features"], d[f"g{i}_props"]))
                 models.append(_KRR(d[f"g{i}_x_train"], d[f"g{i}_alpha"], float(d[f"g{i}_gamma"]),
                                    d[f"g{i}_x_mean"], d[f"g{i}_x_std"], d[f"g{i}_y_mean"]))
-            al = cls(groups, models, d["ranges"], [str(s) for s in d["names"]], [str(s) for s in d["units"]])
+            al = cls(groups, models, d["ranges"], [str(s) for s in d["names"]], [str(s) for s in d["units"]],
+                     d.get("residual_std"))
         except AlignmentError:
             raise
         except Exception as e:  # zip/npz/key errors: corrupt or incomplete file

@@ -112,6 +112,6 @@ class CMLFFilter:
         out = StepOutput(self.k, v_obs, t_obs, lat, vm, vv, tm, tv, g("feat_mu"), g("feat_var"),
                          float(o["v2t_weight"][0]), float(o["t2v_weight"][0]))
         if self.compute_properties:
-            out.property_mean, out.property_std = self.alignment.predict_properties(out.feature_mean, out.feature_var)
+            out.property_mean, out.property_std = self.alignment.predict_properties(out.feature_mean, out.feature_var, self.k)
             out.property_names, out.property_units = self.alignment.names, self.alignment.units
         return out

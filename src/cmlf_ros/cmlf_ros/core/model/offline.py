@@ -49,6 +49,6 @@ def infer_episode(loaded: LoadedModel, vision: np.ndarray, tactile: np.ndarray, 
     std = np.zeros((len(fm), 6))
     if loaded.alignment is not None:
         for t in range(len(fm)):
-            mean[t], std[t] = loaded.alignment.predict_properties(fm[t], fv[t])
+            mean[t], std[t] = loaded.alignment.predict_properties(fm[t], fv[t], t)
     return EpisodeBelief(mean, std, fm, fv, res["v2t_weight"][0].numpy(), res["t2v_weight"][0].numpy(),
                          np.asarray(mask_v, bool), np.asarray(mask_t, bool))
