@@ -14,9 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cmlf_ros.bagio.episode_reader import read_episode
 from cmlf_ros.core.step_grid import NUM_STEPS
 from cmlf_ros.tools.belief_report import read_belief, read_properties
 from cmlf_ros.tools.infer_bag import infer_bag
+from cmlf_ros.training.episode_features import episode_features
 
 REPO = Path(__file__).resolve().parents[1]
 BAGS = sorted(p for p in (REPO / "bags").iterdir() if (p / "metadata.yaml").is_file())
@@ -26,7 +28,7 @@ pytestmark = pytest.mark.skipif(not (MODEL / "config.json").is_file(), reason=f"
 
 def run_pipeline(bag: Path, out: Path) -> subprocess.CompletedProcess:
     cmd = ["ros2", "run", "cmlf_ros", "pipeline", "--bag", str(bag), "--rate", "0",
-           "--record", str(out), "--record-topics", "/object_properties", "/cmlf/tactile_obs"]
+           "--record", str(out), "--record-topics", "/object_properties", "/cmlf/tactile_obs", "/cmlf/visual_obs"]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=REPO)
 
 
@@ -65,6 +67,27 @@ def offline_mismatch(trace, belief, ranges) -> str:
            f"worst step {k}), std {ds.max():.3g}"
 
 
+def stream_differences(out: Path, bag: Path) -> str:
+    """Which observation stream of a recorded run differs from the offline features, and from
+    which step: tells a front-end race (vision / touch) from a filter-node one."""
+    f = episode_features(read_episode(bag)[0])
+    lines = []
+    for topic, offline in (("/cmlf/visual_obs", f["vision"]), ("/cmlf/tactile_obs", f["tactile"])):
+        msgs = read_properties(out, topic)
+        diffs = []
+        for k, m in enumerate(msgs[:len(offline)]):
+            if topic == "/cmlf/visual_obs":
+                node = np.stack([np.frombuffer(bytes(im.data), np.float32).reshape(im.height, im.width)
+                                 for im in (m.gray, m.depth)])
+            else:
+                node = np.frombuffer(bytes(m.data), np.float32).reshape(m.rows, m.cols)
+            diffs.append(float(np.abs(node - offline[k]).max()))
+        bad = [k for k, d in enumerate(diffs) if d > 1e-4]
+        lines.append(f"{topic}: {len(msgs)} messages, " + (f"differs from offline at {len(bad)} steps, first {bad[0]} "
+                                                           f"(max abs {max(diffs):.3g})" if bad else "equal to offline"))
+    return "; ".join(lines)
+
+
 @pytest.mark.parametrize("bag", BAGS, ids=[b.name for b in BAGS])
 def test_bag_through_all_nodes_matches_offline_inference(bag, tmp_path):
     belief, truth, loaded = infer_bag(bag)
@@ -80,7 +103,7 @@ def test_bag_through_all_nodes_matches_offline_inference(bag, tmp_path):
             mismatch = offline_mismatch(trace, belief, ranges)
             if not mismatch:
                 break
-            why = f"{mismatch}\n{why}"
+            why = f"{mismatch}\n{stream_differences(tmp_path / f'run{attempt}', bag)}\n{why}"
         failures.append(why)
         if attempt == 0:
             warnings.warn(f"{bag.name}: first pipeline run not equal to offline inference: {why[:800]}")
