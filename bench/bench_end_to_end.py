@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -24,6 +23,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src" / "cmlf_ros"))
+import machine_info  # noqa: E402  (bench/ is on sys.path when a bench script runs)
 
 from cmlf_ros.bagio.reader import BagReader  # noqa: E402
 from cmlf_ros.core.step_grid import NUM_STEPS  # noqa: E402
@@ -31,8 +31,7 @@ from cmlf_ros.tools.belief_report import read_properties  # noqa: E402
 
 
 def machine() -> dict:
-    return {"platform": platform.platform(), "python": platform.python_version(), "cores": os.cpu_count(),
-            "loadavg": list(os.getloadavg())}
+    return machine_info.machine(rmw=os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"))
 
 
 def raw_read(bag: Path) -> dict:
@@ -112,7 +111,7 @@ def main(argv=None) -> int:
     res["pipeline"] = pipeline(bag, args.model)
     res["machine"]["loadavg_end"] = list(os.getloadavg())
     p, r, a = res["pipeline"], res["raw_read"], res["replay_alone"]
-    print(f"end-to-end benchmark on {bag.name} ({res['machine']['cores']} cores, load {res['machine']['loadavg'][0]:.1f})")
+    print(f"end-to-end benchmark on {bag.name} ({res['machine']['cores']} cores, load {res['machine']['loadavg_start'][0]:.1f})")
     print(f"{'':34s} {'wall s':>8s} {'RTF':>7s}")
     print(f"{'raw read (rosbags, no ROS)':34s} {r['wall_s']:8.2f} {r['rtf']:7.1f}")
     print(f"{'replay alone, max rate':34s} {a['play_s']:8.2f} {a['rtf']:7.1f}")

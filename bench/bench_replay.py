@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -27,6 +26,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / "src" / "cmlf_ros"
 sys.path.insert(0, str(SRC))
+import machine_info  # noqa: E402  (bench/ is on sys.path when a bench script runs)
 
 SUBSCRIBER = textwrap.dedent('''
     import json, sys, time
@@ -168,17 +168,7 @@ def run_replay(bag: Path, args: list[str], subscriber_topics: dict | None, tmp: 
 
 
 def machine() -> dict:
-    cpu = platform.processor()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"hostname": platform.node(), "cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "platform": platform.platform(), "load_avg_1m_at_start": os.getloadavg()[0],
-            "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)")}
+    return machine_info.machine(rmw=os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"))
 
 
 def main() -> int:
@@ -252,7 +242,7 @@ def main() -> int:
         ("replay --rate 1 (timing run)", timing["msgs_per_s"], timing["real_time_factor"], "",
          f"{timing['received']}/{timing['messages']}"),
     ]
-    print(f"\nmachine: {mach['cpu']} x{mach['cores']}, Python {mach['python']}, load {mach['load_avg_1m_at_start']:.2f}")
+    print(f"\nmachine: {mach['cpu']} x{mach['cores']}, Python {mach['python']}, load {mach['loadavg_start'][0]:.2f}")
     print(f"bag: {result['bag']}: {count} messages, {ref['bag_seconds']:.2f} s, {ref['bytes'] / 1e6:.1f} MB\n")
     print(f"{'run':40s} {'msgs/s':>10s} {'RTF':>8s} {'vs raw':>8s} {'received':>12s}")
     for name, mps, rtf, rel, rec in rows:
@@ -262,7 +252,7 @@ def main() -> int:
         te = t["timing_error_ms"]
         print(f"  {name:24s} {te['n']} msgs: p50 {te['p50']:.3f} ms, p99 {te['p99']:.3f} ms, max {te['max']:.3f} ms"
               f", received {t['received']}/{t['messages']}")
-    print(f"load average (1 min) at start {mach['load_avg_1m_at_start']:.2f}, at end {load_end:.2f}")
+    print(f"load average (1 min) at start {mach['loadavg_start'][0]:.2f}, at end {load_end:.2f}")
     print(f"pass: {result['pass']}")
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(result, indent=2))
