@@ -3,14 +3,16 @@
 network forward of the same step (prepare + encode + recurrent step, no checks, no alignment)
 measured in the same run (DESIGN.md section 9).
 
-    python bench/bench_filter_step.py [--model models/cmlf_w-cm] [--steps 300] [--json out/bench_filter_step.json]
+    python bench/bench_filter_step.py [--model models/cmlf_w-cm] [--steps 300] [--json bench/results/filter_step.json]
+
+Rows: the bare forward (the reference), CMLFFilter.step without properties, with the model's own
+property read-out (its alignment's ``uncertainty`` mode) and, for comparison, with the unscented
+transform forced.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -23,6 +25,9 @@ import torch  # noqa: E402
 
 from cmlf_ros.core.model import CMLFFilter, load_model  # noqa: E402
 
+sys.path.insert(0, str(REPO / "bench"))
+import machine_info  # noqa: E402
+
 
 def pct(x, q):
     return float(np.percentile(np.asarray(x) * 1e3, q))
@@ -32,7 +37,7 @@ def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--model", default=str(REPO / "models" / "cmlf_w-cm"))
     p.add_argument("--steps", type=int, default=300)
-    p.add_argument("--json", default=str(REPO / "out" / "bench_filter_step.json"))
+    p.add_argument("--json", default=str(REPO / "bench" / "results" / "filter_step.json"))
     a = p.parse_args()
     torch.set_num_threads(1)
     lm = load_model(a.model)
@@ -56,20 +61,29 @@ def main() -> int:
                 ts.append(time.perf_counter() - t)
         return ts
 
-    def filt(props: bool):
+    def filt(props: bool, force_ut: bool = False):
+        al = lm.alignment
+        saved = al.residual_std
+        if force_ut:
+            al.set_calibration(None)
         f = CMLFFilter(lm, compute_properties=props)
         ts = []
         for k in range(a.steps):
             t = time.perf_counter()
             f.step(vis[k], tac[k], act[k])
             ts.append(time.perf_counter() - t)
+        al.set_calibration(saved)
         return ts
 
     bare()  # warm-up
-    res = {"bare_forward": bare(), "filter_step": filt(False), "filter_step+properties(UT)": filt(True)}
+    mode = lm.alignment.uncertainty
+    res = {"bare_forward": bare(), "filter_step": filt(False), f"filter_step+properties({mode})": filt(True)}
+    if mode != "ut":
+        res["filter_step+properties(ut, forced)"] = filt(True, force_ut=True)
     ref = pct(res["bare_forward"], 99)
-    out = {"machine": f"{platform.node()} {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
-                      f"torch {torch.__version__}, 1 thread", "model": lm.model_id, "steps": a.steps, "results": {}}
+    out = {"benchmark": "filter_step", "machine": machine_info.machine(torch=torch.__version__, threads=1),
+           "model": lm.model_id, "uncertainty": mode, "steps": a.steps, "reference": "bare_forward p99",
+           "target": "filter step p99 <= 1.3 x bare forward p99", "results": {}}
     print(f"{'what':<30} {'p50 ms':>8} {'p99 ms':>8} {'p99 / bare p99':>15}")
     for k, v in res.items():
         r = {"p50_ms": pct(v, 50), "p99_ms": pct(v, 99), "p99_ratio_to_bare": pct(v, 99) / ref}

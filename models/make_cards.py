@@ -51,8 +51,8 @@ def card(variant: str, mdir: Path, run: Path, data_meta: dict, ev: dict, eval_di
              f"python -m cmlf_ros.training.trainer {cmd_args}", "```", "",
              f"Epochs completed: {meta.get('epochs')} (of {a.get('epochs')} planned; time box {a.get('max_minutes')} min). "
              f"Measured training time: {meta.get('train_seconds')} s "
-             f"({meta.get('train_seconds', 0) / 60:.1f} min) with 1 thread, while 4 trainings ran in parallel on the "
-             f"2 shared cores (plus other users); "
+             f"({meta.get('train_seconds', 0) / 60:.1f} min) with 1 thread, while the other runs of models/train_all.sh "
+             f"ran in parallel on the 2 shared cores; "
              + (f"mean {sum(h['seconds'] for h in hist) / len(hist):.0f} s/epoch over {len(hist)} epochs of "
                 f"{meta.get('train_episodes')} training episodes." if hist else ""), "",
              ]
@@ -64,6 +64,17 @@ def card(variant: str, mdir: Path, run: Path, data_meta: dict, ev: dict, eval_di
                          f"{h['recon_t']:.1f} | {h['kl_z']:.2f} | {h['kl_y']:.2f} | {h['beta']:.2f} | "
                          f"{h['cm_gate']:.0f} | {h.get('val', {}).get('loss', float('nan')):.1f} |")
         lines.append("")
+    lines += ["## Property alignment", "", meta.get("alignment", "(not recorded)") + ".", ""]
+    if meta.get("alignment_refit"):
+        lines += [f"Alignment written by `{meta['alignment_refit']}` (the same `training.alignment_fit` code the "
+                  "trainer's `--export` runs).", ""]
+    ch = meta.get("alignment_choice", {})
+    if ch.get("uncertainty") == "calibrated":
+        lines += ["The published std per property is the alignment's held-out RMS error at that step index "
+                  "(validation split), not the unscented transform: this model's latent variances are much wider "
+                  "than the spread of latent means the regressor was fit on, so the UT returned the training mean "
+                  "with ~0 std (held-out Gaussian NLL per property and step: "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in meta.get("alignment_uncertainty_nll", {}).items()) + ").", ""]
     if ev:
         t1 = ev["table1"]
         conds = list(t1)
@@ -110,6 +121,15 @@ def main() -> int:
         notes = a.notes or "Trained on simulator data only; a short, time-boxed CPU training (see epochs above)."
         (mdir / "MODEL_CARD.md").write_text(card(v, mdir, Path(a.runs) / v, data_meta, ev, Path(a.eval), notes))
         print(f"wrote {mdir / 'MODEL_CARD.md'}")
+        fe = ev.get("final_abs_error_si", {}).get(v)
+        if fe:
+            (mdir / "acceptance.json").write_text(json.dumps({
+                "source": "MODEL_CARD.md, 'Tolerance of the final estimate' table, column max "
+                          "(test split, step 98, aligned objects); written by models/make_cards.py",
+                "applies_to": "episodes of aligned catalog objects (surprise objects break the property "
+                              "correlations on purpose)",
+                "final_abs_error": {p: float(f"{d['max']:.4g}") for p, d in fe.items()}}, indent=2) + "\n")
+            print(f"wrote {mdir / 'acceptance.json'}")
     return 0
 
 

@@ -31,6 +31,8 @@ def main(argv=None) -> int:
     fit = fit_alignment(lm.model, st, st.indices("train"), st.indices("val"), a.align_on, a.grouping, a.last_steps)
     meta = dict(lm.meta)
     meta.update(fit.meta(a.last_steps))
+    meta["alignment_refit"] = "python -m cmlf_ros.training.refit_alignment " + " ".join(argv if argv is not None
+                                                                                         else sys.argv[1:])
     save_model(a.model, lm.model, fit.alignment, model_id=lm.model_id, meta=meta)
     print(f"[refit] {lm.model_id}: {fit.describe(a.last_steps)}", file=sys.stderr)
     return 0

@@ -124,10 +124,18 @@ class _KRR:
         return cls(xs, alpha, gamma, x_mean, x_std, y_mean)
 
     def predict(self, x: np.ndarray) -> np.ndarray:
+        """(n, d) latent means -> (n, k) predictions. The support set, its squared norms and the
+        weights are kept as tensors after the first call (the filter calls this every step)."""
         import torch
-        xs = (np.asarray(x, np.float64) - self.x_mean) / self.x_std
-        K = torch.from_numpy(rbf_kernel(xs, self.x_train, self.gamma))
-        return (K @ torch.from_numpy(np.ascontiguousarray(self.alpha, np.float64))).numpy() + self.y_mean
+        if getattr(self, "_cache", None) is None:
+            # float32: the kernel of standardised inputs needs no more, and it halves the per-step cost
+            xt = torch.from_numpy(np.ascontiguousarray(self.x_train, np.float32))
+            self._cache = (xt, (xt * xt).sum(1), torch.from_numpy(np.ascontiguousarray(self.alpha, np.float32)))
+        xt, xt2, alpha = self._cache
+        xs = torch.from_numpy(((np.asarray(x, np.float64) - self.x_mean) / self.x_std).astype(np.float32))
+        d2 = (xs * xs).sum(1)[:, None] + xt2[None, :] - 2.0 * xs @ xt.T
+        K = torch.exp(-self.gamma * torch.clamp(d2, min=0.0))
+        return (K @ alpha).double().numpy() + self.y_mean
 
 
 class PropertyAlignment:
