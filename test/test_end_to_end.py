@@ -119,8 +119,6 @@ def _final_errors(bag: Path) -> tuple[dict, dict]:
 ALIGNED_BAGS = [b for b in BAGS if not b.name.startswith("surprise")]
 
 
-@pytest.mark.xfail(strict=True, reason="known: the shipped w-cm model misses its card's tolerance on the bundled "
-                                        "bags (size, mass, friction near the training mean); see issue notes")
 @pytest.mark.parametrize("bag", ALIGNED_BAGS, ids=[b.name for b in ALIGNED_BAGS])
 def test_final_estimate_within_model_card_tolerance(bag):
     # The node publishes exactly the offline numbers (test above), so the offline final step is checked.
