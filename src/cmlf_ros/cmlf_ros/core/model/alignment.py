@@ -128,14 +128,15 @@ class _KRR:
         weights are kept as tensors after the first call (the filter calls this every step)."""
         import torch
         if getattr(self, "_cache", None) is None:
-            # float32: the kernel of standardised inputs needs no more, and it halves the per-step cost
-            xt = torch.from_numpy(np.ascontiguousarray(self.x_train, np.float32))
-            self._cache = (xt, (xt * xt).sum(1), torch.from_numpy(np.ascontiguousarray(self.alpha, np.float32)))
+            # float64 throughout: the dual weights are large and of both signs (small ridge), so a
+            # float32 sum loses ~2e-3 of the property range - more than node vs offline may differ
+            xt = torch.from_numpy(np.ascontiguousarray(self.x_train, np.float64))
+            self._cache = (xt, (xt * xt).sum(1), torch.from_numpy(np.ascontiguousarray(self.alpha, np.float64)))
         xt, xt2, alpha = self._cache
-        xs = torch.from_numpy(((np.asarray(x, np.float64) - self.x_mean) / self.x_std).astype(np.float32))
+        xs = torch.from_numpy((np.asarray(x, np.float64) - self.x_mean) / self.x_std)
         d2 = (xs * xs).sum(1)[:, None] + xt2[None, :] - 2.0 * xs @ xt.T
         K = torch.exp(-self.gamma * torch.clamp(d2, min=0.0))
-        return (K @ alpha).double().numpy() + self.y_mean
+        return (K @ alpha).numpy() + self.y_mean
 
 
 class PropertyAlignment:
