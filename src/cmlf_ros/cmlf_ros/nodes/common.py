@@ -26,6 +26,7 @@ Typical use in a node::
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping, Sequence
@@ -623,6 +624,12 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *, 
                 ex.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             pass
+        except Exception as e:  # noqa: BLE001
+            if rclpy.ok():
+                raise
+            # SIGTERM shuts the context down under a running wait or callback; that is a clean stop
+            print(f"[{getattr(node, 'get_name', lambda: '?')()}] stopped during shutdown: {type(e).__name__}: {e}",
+                  file=sys.stderr)
     finally:
         if node is not None:
             try:
