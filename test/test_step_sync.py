@@ -109,3 +109,28 @@ def test_backlogged_modality_is_waited_for_dead_one_given_up():
     assert s.ready(0.6) == []                              # so step 0 still waits for its vision
     out = s.ready(1.0)                                     # vision quiet for 0.55 s: give up
     assert out[0].k == 0 and out[0].visual is None
+
+
+def test_step_waits_for_the_action_stream_to_reach_t_k():
+    """Both observations of step 1 are in, but the newest action is older than t_1: releasing
+    now would use a stale action, so the step waits for the action (or the action timeout)."""
+    s = StepSynchronizer(timeout_s=0.5)
+    s.start_episode(T0)
+    s.add_action(T0, [0.1, 0.0, 0.0], now_s=0.0)
+    for k in (0, 1):
+        s.add_visual(step_time_ns(T0, k), f"v{k}", 0.0)
+        s.add_tactile(step_time_ns(T0, k), f"t{k}", 0.0)
+    out = s.ready(0.1)
+    assert [o.k for o in out] == [0]                      # step 0: an action at t_0 is known
+    assert s.ready(0.2) == [] and s.counters.action_waits == 1
+    s.add_action(step_time_ns(T0, 1), [0.2, 0.01, 0.0], now_s=0.25)
+    out = s.ready(0.25)
+    assert [o.k for o in out] == [1]
+    np.testing.assert_allclose(out[0].action, [0.2, 0.01, 0.0])
+    # an action stream that went quiet does not hold steps forever
+    s.add_visual(step_time_ns(T0, 2), "v2", 0.3)
+    s.add_tactile(step_time_ns(T0, 2), "t2", 0.3)
+    assert s.ready(0.6) == []
+    out = s.ready(0.8)                                    # actions quiet for 0.55 s > timeout
+    assert [o.k for o in out] == [2] and s.counters.action_waits == 2
+    np.testing.assert_allclose(out[0].action, [0.2, 0.01, 0.0])

@@ -9,7 +9,11 @@ of any later step arrived and the missing modality's stream has been quiet that 
 then is reported as missing and the filter runs predict-only for it. Steps are released strictly in order, so a
 slow modality delays the belief but never reorders it.
 
-The action for step k is the latest ``InteractionAction`` stamped at or before t_k.
+The action for step k is the latest ``InteractionAction`` stamped at or before t_k. When
+the caller reports action arrival times (``add_action(..., now_s=...)``), a step is also
+held until an action stamped at or after t_k arrived (or the action stream has been quiet
+for ``timeout_s``): observations can overtake the action stream in the caller's own queue,
+and a step released then would use a stale action.
 """
 from __future__ import annotations
 
@@ -53,6 +57,7 @@ class SyncCounters:
     duplicate: int = 0          # second observation of one modality for one step
     visual_missing: int = 0     # steps released without a visual observation
     tactile_missing: int = 0    # steps released without a tactile observation
+    action_waits: int = 0       # steps held until the action stream reached their t_k
     extra: dict[str, int] = field(default_factory=dict)
 
 
@@ -71,6 +76,9 @@ class StepSynchronizer:
         self._pending: dict[int, _Pending] = {}
         self._last_arrival: dict[str, float] = {}   # receive time of each modality's latest observation
         self._action_stamps: list[int] = []
+        self._newest_action_ns: int | None = None
+        self._action_arrival_s: float | None = None     # None: the caller does not report arrivals
+        self._action_hold_k = -1
         self._actions: list[np.ndarray] = []
 
     # ------------------------------------------------------------------ episode
@@ -101,7 +109,13 @@ class StepSynchronizer:
         return k
 
     # ------------------------------------------------------------------ inputs
-    def add_action(self, stamp_ns: int, action: np.ndarray) -> None:
+    def add_action(self, stamp_ns: int, action: np.ndarray, now_s: float | None = None) -> None:
+        """Record an action; `now_s` (its arrival, receive clock) also gates steps on the
+        action stream having reached t_k (see the module doc)."""
+        self._newest_action_ns = max(int(stamp_ns), self._newest_action_ns if self._newest_action_ns is not None
+                                     else int(stamp_ns))
+        if now_s is not None:
+            self._action_arrival_s = float(now_s)
         stamp_ns = int(stamp_ns)
         i = bisect.bisect_right(self._action_stamps, stamp_ns)
         self._action_stamps.insert(i, stamp_ns)
@@ -159,12 +173,19 @@ class StepSynchronizer:
                 missing = [m for m in ("visual", "tactile") if entry is None or getattr(entry, m) is None]
                 if any(now_s - max(first, self._last_arrival.get(m, first)) < self.timeout_s for m in missing):
                     break
+            t_k = step_time_ns(self.t0_ns, k)
+            if (self._action_arrival_s is not None and self._newest_action_ns is not None
+                    and self._newest_action_ns < t_k - STAMP_TOLERANCE_NS
+                    and now_s - max(self._action_arrival_s, busy_until_s) < self.timeout_s):
+                if self._action_hold_k != k:
+                    self.counters.action_waits += 1
+                    self._action_hold_k = k
+                break
             entry = self._pending.pop(k, None) or _Pending(first_arrival_s=float(now_s))
             if entry.visual is None:
                 self.counters.visual_missing += 1
             if entry.tactile is None:
                 self.counters.tactile_missing += 1
-            t_k = step_time_ns(self.t0_ns, k)
             out.append(StepInputs(k, t_k, entry.visual, entry.tactile, self.action_at(t_k)))
             self._next_k += 1
         return out

@@ -116,7 +116,9 @@ class FilterNode(Node):
         # be in flight behind it; they complete normally (or time out).
         if msg.phase == InteractionAction.GRASP and self.grasp_stamp_ns is None and self.tracker.active:
             self.grasp_stamp_ns = stamp
-        self.sync.add_action(stamp, [msg.gripper_width, msg.lift_velocity, msg.rotation_velocity])
+        # with its arrival time: a step waits until the actions have reached its t_k
+        self.sync.add_action(stamp, [msg.gripper_width, msg.lift_velocity, msg.rotation_velocity], time.monotonic())
+        self.tick()
 
     def on_visual(self, msg: VisualObservation) -> None:
         self.diag.inc("received")
