@@ -129,13 +129,15 @@ class _KRR:
         import torch
         if getattr(self, "_cache", None) is None:
             # float64 throughout: the dual weights are large and of both signs (small ridge), so a
-            # float32 sum loses ~2e-3 of the property range - more than node vs offline may differ
+            # float32 sum loses ~2e-3 of the property range - more than node vs offline may differ.
+            # -gamma |x - x_i|^2 = 2 gamma x.x_i - gamma |x_i|^2 - gamma |x|^2: one addmm per call
             xt = torch.from_numpy(np.ascontiguousarray(self.x_train, np.float64))
-            self._cache = (xt, (xt * xt).sum(1), torch.from_numpy(np.ascontiguousarray(self.alpha, np.float64)))
-        xt, xt2, alpha = self._cache
+            self._cache = (xt.T.contiguous(), -self.gamma * (xt * xt).sum(1),
+                           torch.from_numpy(np.ascontiguousarray(self.alpha, np.float64)))
+        xtT, bias, alpha = self._cache
         xs = torch.from_numpy((np.asarray(x, np.float64) - self.x_mean) / self.x_std)
-        d2 = (xs * xs).sum(1)[:, None] + xt2[None, :] - 2.0 * xs @ xt.T
-        K = torch.exp(-self.gamma * torch.clamp(d2, min=0.0))
+        arg = torch.addmm(bias, xs, xtT, alpha=2.0 * self.gamma) - self.gamma * (xs * xs).sum(1, keepdim=True)
+        K = torch.exp(arg.clamp_max_(0.0))       # clamp: rounding can make a squared distance negative
         return (K @ alpha).numpy() + self.y_mean
 
 
