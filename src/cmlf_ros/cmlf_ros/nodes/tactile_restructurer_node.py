@@ -18,6 +18,7 @@ sensor stays silent. Spins on the EventsExecutor (never the multi-threaded one).
 from __future__ import annotations
 
 import array
+import gc
 import struct
 import time
 from collections import deque
@@ -147,6 +148,11 @@ class TactileRestructurerNode(Node):
         self.create_subscription(InteractionAction, self.p.action_topic, self.on_action,
                                  c.action_qos(bool(self.p.reliable_inputs)))
         c.create_wall_timer(self, 0.05, self.on_timer)
+        # Objects made so far (modules, the 60 s rings, the filter) never die: moving them out of
+        # the collector's generations keeps its full passes, which run inside a sample callback
+        # at 1200 samples/s, from walking them.
+        gc.collect()
+        gc.freeze()
 
     # ----------------------------------------------------------------- inputs
     def on_raw(self, sid: int, raw: bytes) -> None:
