@@ -95,9 +95,12 @@ def test_evaluator_outputs(ds, tmp_path):
                    "--early-model", mdirs[-1]])
     ev = tmp_path / "eval"
     for f in ("table1.md", "table1.csv", "table1_heatmap.png", "temporal_nmse.png", "ttests.md", "logreg.md",
-              "switch_on.md", "summary.json", "report.md"):
+              "switch_on.md", "summary.json", "report.md", "calibration.md"):
         assert (ev / f).is_file(), f
     s = json.loads((ev / "summary.json").read_text())
+    for v in ("joint", "wo-cm", "w-cm"):   # coverage of the published std: fractions, 2 std covers more than 1
+        c1, c2 = (np.array(s["std_coverage"][v][k]) for k in ("within_1std", "within_2std"))
+        assert c1.shape == (6,) and np.all((0 <= c1) & (c1 <= c2) & (c2 <= 1)), (v, c1, c2)
     assert set(s["table1"]) == {"nominal", "noise 0.2", "noise 0.4", "corruption 0.15", "corruption 0.35"}
     v = s["table1"]["nominal"]["w-cm"]["overall"]
     assert 0.0 <= v < 100.0

@@ -80,6 +80,24 @@ def sq_errors(alignment, feat: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return (pred - truth[:, None, :]) ** 2
 
 
+def std_coverage(alignment, feat: np.ndarray, feat_var: np.ndarray | None, truth: np.ndarray) -> dict[str, list]:
+    """How often the truth lies within 1 and 2 published std: (N,T,D) latent means (and
+    variances, needed for the UT), (N,6) normalised truth -> per-property fractions over
+    episodes and steps (0.683 / 0.954 for a calibrated Gaussian)."""
+    N, T, D = feat.shape
+    if alignment.uncertainty == "calibrated":
+        pred = alignment.predict_norm(feat.reshape(-1, D)).reshape(N, T, 6)
+        R = alignment.residual_std
+        std = np.broadcast_to(R[np.minimum(np.arange(T), len(R) - 1)][None], pred.shape)
+    else:
+        pred, std = np.zeros((N, T, 6)), np.zeros((N, T, 6))
+        for i in range(N):
+            for t in range(T):
+                pred[i, t], std[i, t] = alignment.predict_properties_norm(feat[i, t], feat_var[i, t], t)
+    z = np.abs(pred - truth[:, None, :]) / np.maximum(std, 1e-12)
+    return {"within_1std": (z <= 1).mean((0, 1)).tolist(), "within_2std": (z <= 2).mean((0, 1)).tolist()}
+
+
 def holm(pvals: list[float]) -> list[float]:
     """Holm-Bonferroni adjusted p-values."""
     m = len(pvals)
@@ -161,6 +179,7 @@ def main(argv=None) -> int:
     per_ep: dict[tuple[str, str], np.ndarray] = {}      # (cond, variant) -> (N, 7) NMSE x100 per episode
     temporal: dict[str, np.ndarray] = {}
     final_err: dict[str, Any] = {}
+    calib: dict[str, dict[str, list]] = {}
     al_idx = np.concatenate([store.indices(s) for s in ("train", "val", "test")])
     nominal_all: dict[str, np.ndarray] = {}     # variant -> (N_aligned, T, D), reused for test nominal + logreg
     pos = {int(i): j for j, i in enumerate(al_idx)}
@@ -177,6 +196,9 @@ def main(argv=None) -> int:
             e = se.mean(1)
             per_ep[(cname, v)] = np.concatenate([e, e.mean(1, keepdims=True)], 1)
             if kind == "none":
+                fvar = None if lm.alignment.uncertainty == "calibrated" else \
+                    run_episodes(lm.model, store, test_idx, "none", 0.0, seed=args.seed)["feat_var"]
+                calib[v] = std_coverage(lm.alignment, r["feat"], fvar, truth[test_idx])
                 temporal[v] = se.mean(0)                                      # (T,6)
                 fin = lm.alignment.predict_norm(r["feat"][:, -1])
                 span = lm.alignment.ranges[:, 1] - lm.alignment.ranges[:, 0]
@@ -305,13 +327,22 @@ def main(argv=None) -> int:
             sw_md.append(f"| {pn} | {fmt(a[:, j].mean(), a[:, j].std())} | {fmt(b[:, j].mean(), b[:, j].std())} | "
                          f"{pa[j]:.3g} {stars(pa[j])} |")
         (out / "switch_on.md").write_text("\n".join(sw_md) + "\n")
+    # ---------------------------------------------------------------- uncertainty calibration
+    cmd = [f"Share of (test episode, step) where the truth lies within 1 / 2 published std (nominal; a calibrated "
+           f"Gaussian gives 0.683 / 0.954); uncertainty mode of each model's alignment in brackets", "",
+           "| method | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for v in order:
+        c1, c2 = calib[v]["within_1std"], calib[v]["within_2std"]
+        cmd.append(f"| {v} ({models[v].alignment.uncertainty}) | "
+                   + " | ".join(f"{a:.2f} / {b:.2f}" for a, b in zip(c1, c2)) + " |")
+    (out / "calibration.md").write_text("\n".join(cmd) + "\n")
     # ---------------------------------------------------------------- summary
     summary = {
         "test_episodes": int(len(test_idx)), "surprise_episodes": int(len(sur_idx)),
         "table1": {c: {v: {rows[j]: float(per_ep[(c, v)][:, j].mean()) for j in range(len(rows))}
                        for v in order} for c, _, _ in CONDITIONS},
         "w-cm_lowest_overall": wins, "convergence": conv, "logreg": lr,
-        "final_abs_error_si": final_err,
+        "final_abs_error_si": final_err, "std_coverage": calib,
         "surprise": {v: {rows[j]: float(sur[v][:, j].mean()) for j in range(len(rows))} for v in sur},
         "seconds": time.time() - t0,
     }
@@ -324,7 +355,7 @@ def main(argv=None) -> int:
         for pn in names:
             report.append(f"| {v} | {pn} | {d['first_third_nmse'][pn]:.2f} | {d['steps_to_converge'][pn]} | "
                           f"{d['final_nmse'][pn]:.2f} |")
-    for fn in ("surprise.md", "logreg.md", "ttests.md", "switch_on.md"):
+    for fn in ("calibration.md", "surprise.md", "logreg.md", "ttests.md", "switch_on.md"):
         if (out / fn).exists():
             report += ["", f"## {fn[:-3]}", "", (out / fn).read_text()]
     (out / "report.md").write_text("\n".join(report) + "\n")
