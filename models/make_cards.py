@@ -12,6 +12,12 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = {"w-cm": "cmlf_w-cm", "wo-cm": "cmlf_wo-cm", "joint": "cmlf_joint"}
+DEFAULT_NOTES = (
+    "Trained on simulator data only; a short, time-boxed CPU training (see epochs above), one seed. In the aligned "
+    "catalogue stiffness follows the shape class, and the models learned it that way (stiffness error tracks shape "
+    "error step by step; the surprise set shows what happens when the links break). Shape, and with it stiffness, "
+    "gets worse once the gripper occludes the object. The calibrated std is per step, the same for every episode; "
+    "how often the truth lies within 1 / 2 std on the test split is in models/eval/calibration.md.")
 UNITS = {"shape": "class", "size": "m", "visual_texture": "1", "stiffness": "Pa", "mass": "kg", "friction": "1"}
 
 
@@ -118,7 +124,7 @@ def main() -> int:
         if not (mdir / "config.json").exists():
             print(f"skip {name}: not trained")
             continue
-        notes = a.notes or "Trained on simulator data only; a short, time-boxed CPU training (see epochs above)."
+        notes = a.notes or DEFAULT_NOTES
         (mdir / "MODEL_CARD.md").write_text(card(v, mdir, Path(a.runs) / v, data_meta, ev, Path(a.eval), notes))
         print(f"wrote {mdir / 'MODEL_CARD.md'}")
         fe = ev.get("final_abs_error_si", {}).get(v)
