@@ -57,7 +57,10 @@ parameters:
   # missing data (a live rig would use config/frontend.yaml's shorter ones).
   superquadric_node:
     ros__parameters:
-      quiet_time_s: 5.0
+      # a fallback only: a lossless replay always delivers the episode's first action, and
+      # keep-all back-pressure can stall the replay for seconds between two exploration views
+      # (5 s once fitted 2 of 3 views)
+      quiet_time_s: 20.0
       onset_settle_s: 5.0
   mask_projector_node:
     ros__parameters:
