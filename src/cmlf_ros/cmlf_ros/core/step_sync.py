@@ -76,7 +76,6 @@ class StepSynchronizer:
         self._pending: dict[int, _Pending] = {}
         self._last_arrival: dict[str, float] = {}   # receive time of each modality's latest observation
         self._action_stamps: list[int] = []
-        self._newest_action_ns: int | None = None
         self._action_arrival_s: float | None = None     # None: the caller does not report arrivals
         self._action_hold_k = -1
         self._actions: list[np.ndarray] = []
@@ -112,8 +111,6 @@ class StepSynchronizer:
     def add_action(self, stamp_ns: int, action: np.ndarray, now_s: float | None = None) -> None:
         """Record an action; `now_s` (its arrival, receive clock) also gates steps on the
         action stream having reached t_k (see the module doc)."""
-        self._newest_action_ns = max(int(stamp_ns), self._newest_action_ns if self._newest_action_ns is not None
-                                     else int(stamp_ns))
         if now_s is not None:
             self._action_arrival_s = float(now_s)
         stamp_ns = int(stamp_ns)
@@ -174,8 +171,9 @@ class StepSynchronizer:
                 if any(now_s - max(first, self._last_arrival.get(m, first)) < self.timeout_s for m in missing):
                     break
             t_k = step_time_ns(self.t0_ns, k)
-            if (self._action_arrival_s is not None and self._newest_action_ns is not None
-                    and self._newest_action_ns < t_k - STAMP_TOLERANCE_NS
+            # _action_stamps is sorted: its last entry is the newest action
+            if (self._action_arrival_s is not None and self._action_stamps
+                    and self._action_stamps[-1] < t_k - STAMP_TOLERANCE_NS
                     and now_s - max(self._action_arrival_s, busy_until_s) < self.timeout_s):
                 if self._action_hold_k != k:
                     self.counters.action_waits += 1

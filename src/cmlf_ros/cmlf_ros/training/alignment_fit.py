@@ -84,7 +84,7 @@ def fit_alignment(model: CMLF, store: EpisodeStore, train_idx, val_idx, align_on
     groupings = ["all"] if not model.cfg.separate else (list(GROUPINGS) if grouping == "auto" else [grouping])
     regs = list(RIDGE_STRENGTHS)
     if len(val_idx) == 0:
-        ons, groupings, regs = ons[:1] if hier else ons, groupings[:1], [1e-2]
+        ons, groupings, regs = ons[:1], groupings[:1], [1e-2]
     saved = model.cfg.align_on
     if hier:
         model.cfg.align_on = "zy"            # a superset of y: one forward pass serves both

@@ -80,15 +80,14 @@ def sq_errors(alignment, feat: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return (pred - truth[:, None, :]) ** 2
 
 
-def std_coverage(alignment, feat: np.ndarray, feat_var: np.ndarray | None, truth: np.ndarray) -> dict[str, list]:
+def std_coverage(alignment, feat: np.ndarray, feat_var: np.ndarray, truth: np.ndarray) -> dict[str, list]:
     """How often the truth lies within 1 and 2 published std: (N,T,D) latent means (and
     variances, needed for the UT), (N,6) normalised truth -> per-property fractions over
     episodes and steps (0.683 / 0.954 for a calibrated Gaussian)."""
     N, T, D = feat.shape
     if alignment.uncertainty == "calibrated":
         pred = alignment.predict_norm(feat.reshape(-1, D)).reshape(N, T, 6)
-        R = alignment.residual_std
-        std = np.broadcast_to(R[np.minimum(np.arange(T), len(R) - 1)][None], pred.shape)
+        std = np.broadcast_to(alignment.calibrated_std(np.arange(T))[None], pred.shape)
     else:
         pred, std = np.zeros((N, T, 6)), np.zeros((N, T, 6))
         for i in range(N):
@@ -181,24 +180,23 @@ def main(argv=None) -> int:
     final_err: dict[str, Any] = {}
     calib: dict[str, dict[str, list]] = {}
     al_idx = np.concatenate([store.indices(s) for s in ("train", "val", "test")])
-    nominal_all: dict[str, np.ndarray] = {}     # variant -> (N_aligned, T, D), reused for test nominal + logreg
+    nominal_all: dict[str, dict[str, np.ndarray]] = {}  # variant -> run_episodes of the aligned episodes (test nominal + logreg)
     pos = {int(i): j for j, i in enumerate(al_idx)}
     for v in order:
         lm = models[v]
         if not args.skip_logreg:
-            nominal_all[v] = run_episodes(lm.model, store, al_idx, "none", 0.0, seed=args.seed)["feat"]
+            nominal_all[v] = run_episodes(lm.model, store, al_idx, "none", 0.0, seed=args.seed)
         for cname, kind, level in CONDITIONS:
             if kind == "none" and v in nominal_all:
-                r = {"feat": nominal_all[v][[pos[int(i)] for i in test_idx]]}
+                sel = [pos[int(i)] for i in test_idx]
+                r = {k: nominal_all[v][k][sel] for k in ("feat", "feat_var")}
             else:
                 r = run_episodes(lm.model, store, test_idx, kind, level, seed=args.seed)
             se = sq_errors(lm.alignment, r["feat"], truth[test_idx]) * 100.0   # (N,T,6)
             e = se.mean(1)
             per_ep[(cname, v)] = np.concatenate([e, e.mean(1, keepdims=True)], 1)
             if kind == "none":
-                fvar = None if lm.alignment.uncertainty == "calibrated" else \
-                    run_episodes(lm.model, store, test_idx, "none", 0.0, seed=args.seed)["feat_var"]
-                calib[v] = std_coverage(lm.alignment, r["feat"], fvar, truth[test_idx])
+                calib[v] = std_coverage(lm.alignment, r["feat"], r["feat_var"], truth[test_idx])
                 temporal[v] = se.mean(0)                                      # (T,6)
                 fin = lm.alignment.predict_norm(r["feat"][:, -1])
                 span = lm.alignment.ranges[:, 1] - lm.alignment.ranges[:, 0]
@@ -274,7 +272,7 @@ def main(argv=None) -> int:
     lr: dict[str, dict[str, Any]] = {}
     for v in nominal_all:
         lm = models[v]
-        fin = nominal_all[v][:, -1]
+        fin = nominal_all[v]["feat"][:, -1]
         D = fin.shape[1]
         sets = {"all": fin}
         if lm.config.separate:

@@ -74,7 +74,6 @@ def step_training_set(feats: np.ndarray, props_norm: np.ndarray, last_steps: int
 
 
 GROUPINGS = ("modality", "all")
-UNCERTAINTY_MODES = ("ut", "calibrated")
 
 
 def residual_std_per_step(pred_norm: np.ndarray, truth_norm: np.ndarray, smooth: int = 5,
@@ -169,6 +168,15 @@ class PropertyAlignment:
             raise AlignmentError(f"alignment residual_std must be a finite positive (T, 6) array, got shape {r.shape}")
         self.residual_std = r
 
+    def calibrated_std(self, steps) -> np.ndarray:
+        """Held-out RMS error (normalised units) at step index `steps` (an int -> (6,), or an
+        array of ints -> (..., 6)); steps past the calibrated horizon use its last row, None
+        uses step 0 (the widest). Only for ``calibrated`` alignments."""
+        if self.residual_std is None:
+            raise AlignmentError("calibrated_std: this alignment has no calibration (uncertainty 'ut')")
+        k = np.clip(0 if steps is None else np.asarray(steps, np.int64), 0, len(self.residual_std) - 1)
+        return self.residual_std[k].copy()
+
     @property
     def grouping(self) -> str:
         return "all" if len(self.groups) == 1 else "modality"
@@ -234,8 +242,7 @@ class PropertyAlignment:
         if not (np.isfinite(mu).all() and np.isfinite(var).all()) or (var < 0).any():
             raise AlignmentError("predict_properties: latent mean/var must be finite and var >= 0")
         if self.residual_std is not None:
-            k = 0 if step is None else int(min(max(step, 0), len(self.residual_std) - 1))
-            return self.predict_norm(mu[None])[0], self.residual_std[k].copy()
+            return self.predict_norm(mu[None])[0], self.calibrated_std(step)
         mean = np.zeros(6)
         std = np.zeros(6)
         if not hasattr(self, "_sp"):
