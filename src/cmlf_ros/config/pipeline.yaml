@@ -13,6 +13,9 @@ pipeline:
   startup_timeout: 30.0    # s to wait for every node to be in the ROS graph (and the recorder
                            # to have subscribed) before the replay starts anyway
   startup_delay: 0.5       # s more before the replay starts
+  # Fast DDS transport settings for max-rate replay (bigger shared-memory queues, 50 ms
+  # heartbeats: see that file); exported as FASTRTPS_DEFAULT_PROFILES_FILE unless set
+  dds_profile: fastdds_lossless_replay.xml
 
   replay:
     bag: bags/hexagonal_prism_h175_t4__c05__r0  # rosbag2 directory, .mcap or .db3 (override: --bag)
@@ -57,7 +60,11 @@ parameters:
   # missing data (a live rig would use config/frontend.yaml's shorter ones).
   superquadric_node:
     ros__parameters:
-      # a fallback only: a lossless replay always delivers the episode's first action, and
+      # the simulator's exploration plan has 3 views (sim/bag_writer.py): fit on the third,
+      # without waiting for wall-clock timeouts (a bag with more views per episode: set this,
+      # or 0 to fit at palpation onset)
+      exploration_views: 3
+      # fallbacks only: a lossless replay always delivers the episode's first action, and
       # keep-all back-pressure can stall the replay for seconds between two exploration views
       # (5 s once fitted 2 of 3 views)
       quiet_time_s: 20.0

@@ -27,13 +27,16 @@ class StampedBuffer:
         self._stamps.clear()
         self._values.clear()
 
-    def add(self, stamp_ns: int, value: Any) -> None:
+    def add(self, stamp_ns: int, value: Any) -> bool:
+        """Insert in stamp order; True if the buffer was full and its oldest entry was evicted."""
         i = bisect.bisect_right(self._stamps, int(stamp_ns))
         self._stamps.insert(i, int(stamp_ns))
         self._values.insert(i, value)
         if len(self._stamps) > self.maxlen:
             del self._stamps[0]
             del self._values[0]
+            return True
+        return False
 
     def drop_before(self, t_ns: int) -> int:
         """Forget entries stamped before t_ns; returns how many were dropped."""

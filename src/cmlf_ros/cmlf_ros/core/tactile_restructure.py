@@ -191,6 +191,27 @@ class _SensorBuffer:
         if self.latest is None or stamp > self.latest:
             self.latest = int(stamp)
 
+    def push_many(self, stamps: np.ndarray, samples: np.ndarray) -> None:
+        """push() of each row, in order: stamps (n,) int ns, samples (n, SENSOR_SAMPLE_SIZE)."""
+        n = len(stamps)
+        if n == 0:
+            return
+        if n > self.cap:  # only the newest `cap` survive, as with n single pushes
+            self.n += n - self.cap
+            stamps, samples = stamps[-self.cap:], samples[-self.cap:]
+            n = self.cap
+        i = self.n % self.cap
+        first = min(n, self.cap - i)
+        self.st[i:i + first] = stamps[:first]
+        self.sm[i:i + first] = samples[:first]
+        if first < n:
+            self.st[:n - first] = stamps[first:]
+            self.sm[:n - first] = samples[first:]
+        self.n += n
+        top = int(np.max(stamps))
+        if self.latest is None or top > self.latest:
+            self.latest = top
+
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         if self.n <= self.cap:
             return self.st[: self.n], self.sm[: self.n]
@@ -229,6 +250,10 @@ class TactileRestructurer:
 
     def push(self, sensor_id: int, stamp_ns: int, sample) -> None:
         (self.left if int(sensor_id) == 0 else self.right).push(int(stamp_ns), sample)
+
+    def push_many(self, sensor_id: int, stamps_ns: np.ndarray, samples: np.ndarray) -> None:
+        """push() of a run of one sensor's samples: (n,) int ns, (n, SENSOR_SAMPLE_SIZE)."""
+        (self.left if int(sensor_id) == 0 else self.right).push_many(np.asarray(stamps_ns, np.int64), samples)
 
     def push_left(self, stamp_ns: int, sample) -> None:
         self.left.push(int(stamp_ns), sample)

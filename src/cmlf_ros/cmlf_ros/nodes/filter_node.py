@@ -30,6 +30,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
+from ..core.geometry import pose_to_matrix
 from ..core.mask_projection import RigidAttachment
 from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
@@ -37,6 +38,7 @@ from ..core.stamped_buffer import StampedBuffer
 from ..core.step_grid import step_time_ns
 from ..core.step_sync import StepSynchronizer
 from ..core.tactile_restructure import WINDOW_INPUT_SAMPLES
+from . import cdr
 from . import common as c
 
 # Position/orientation std of the pose estimate before grasp comes from the fit
@@ -63,6 +65,7 @@ class FilterNode(Node):
         model_path = self.p.model or None
         loaded = load_model(model_path, threads=int(self.p.threads))
         self.filter = CMLFFilter(loaded, cross_modal=bool(self.p.cross_modal))
+        warm_s = self.filter.warm_up()
         self.model_id = loaded.model_id
         self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
         self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
@@ -76,7 +79,7 @@ class FilterNode(Node):
         self.sq: Superquadric | None = None
         self.T_world_obj0: np.ndarray | None = None
         self.attachment: RigidAttachment | None = None
-        self.tool_poses = StampedBuffer(maxlen=6000)   # (stamp, T_world_tool), 60 s at 100 Hz
+        self.tool_poses = StampedBuffer(maxlen=6000)   # (stamp, [x y z qx qy qz qw]), 60 s at 100 Hz
         self.grasp_stamp_ns: int | None = None
 
         self.pub = self.create_publisher(ObjectProperties, "/object_properties", c.reliable_qos(100))
@@ -86,13 +89,14 @@ class FilterNode(Node):
         self.create_subscription(InteractionAction, "/gripper/action", self.on_action,
                                  c.action_qos(bool(self.p.reliable_inputs)))
         self.create_subscription(Superquadric, "/object/superquadric", self.on_superquadric, c.latched_qos())
+        # raw: ~100 Hz of poses, of which one per step is used (nodes/cdr.py)
         self.create_subscription(PoseStamped, "/gripper/pose", self.on_gripper_pose,
-                                 c.input_qos(bool(self.p.reliable_inputs), 2000))
+                                 c.input_qos(bool(self.p.reliable_inputs), 2000), raw=True)
         self.create_service(Trigger, "~/reset", self.on_reset)
         c.create_wall_timer(self, 0.02, self.tick)  # wall clock: sim time stops with the replay
         self.get_logger().info(
             f"model '{self.model_id}' ({self.filter.config.variant}), cross_modal={bool(self.p.cross_modal)}, "
-            f"step_timeout={self.p.step_timeout} s")
+            f"step_timeout={self.p.step_timeout} s, warm-up {warm_s * 1e3:.0f} ms")
 
     # ------------------------------------------------------------------ inputs
     def on_action(self, msg: InteractionAction) -> None:
@@ -171,8 +175,14 @@ class FilterNode(Node):
         self.sq = msg
         self.T_world_obj0 = c.pose_msg_to_matrix(msg.pose)
 
-    def on_gripper_pose(self, msg: PoseStamped) -> None:
-        self.tool_poses.add(c.stamp_to_ns(msg.header.stamp), c.pose_stamped_to_matrix(msg))
+    def on_gripper_pose(self, raw: bytes) -> None:
+        try:
+            stamp, _frame, pose = cdr.pose_stamped(raw)
+        except cdr.CdrError as e:
+            self.diag.inc("rejected")
+            self.warn.warn("gripdec", f"/gripper/pose unreadable: {e}")
+            return
+        self.tool_poses.add(stamp, pose)   # (7,); a matrix only when a step looks it up
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.reset_belief()  # the step grid goes on: the next step keeps its index k
@@ -261,10 +271,10 @@ class FilterNode(Node):
             if self.attachment is None:
                 onset = self.tool_poses.at_or_before(self.grasp_stamp_ns)
                 if onset is not None:
-                    self.attachment = RigidAttachment.capture(onset[1], self.T_world_obj0)
+                    self.attachment = RigidAttachment.capture(pose_to_matrix(onset[1]), self.T_world_obj0)
             now = self.tool_poses.at_or_before(t_k_ns)
             if self.attachment is not None and now is not None:
-                T = self.attachment.object_pose(now[1])
+                T = self.attachment.object_pose(pose_to_matrix(now[1]))
                 sigma += ATTACHED_POSE_DRIFT_M_PER_S * (t_k_ns - self.grasp_stamp_ns) * 1e-9
         pwc.pose = c.matrix_to_pose_msg(T)
         ang = sigma / max(float(min(self.sq.a1, self.sq.a2, self.sq.a3)), 1e-3)
@@ -284,7 +294,7 @@ _MISSING = _Missing()
 
 
 def main(args=None) -> int:
-    return c.run_node(FilterNode, args, executor="single")
+    return c.run_node(FilterNode, args, executor="events")
 
 
 if __name__ == "__main__":

@@ -17,6 +17,10 @@ Publishes (stamp t_k, frame_id = the camera optical frame)
   /cmlf/visual_obs   cmlf_msgs/VisualObservation (reliable, depth 100)
   /diagnostics
 
+The camera streams and the gripper pose are subscribed raw (see nodes/cdr.py): on arrival
+only the header, geometry and encoding are read; a frame's pixels are deserialized only
+when a step uses it (one of ~10 frames at 30 Hz).
+
 Step k is processed once both the color and the depth stream delivered a frame stamped at
 or after t_k (or `step_timeout_s` of wall time after it became due): the frame used is the
 latest color frame at or before t_k and newer than t_k - `max_frame_age_s` (else an invalid
@@ -32,15 +36,18 @@ from collections import deque
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, RegionOfInterest
 
 from cmlf_msgs.msg import InteractionAction, Superquadric, VisualObservation
 
+from ..core.geometry import pose_to_matrix
 from ..core.stamped_buffer import StampedBuffer
 from ..core.step_grid import NS_PER_S, NUM_STEPS
 from ..core.visual_observer import EpisodeVisualObserver, VisualObserverConfig
 from ..core.visual_preproc import invalid_observation
+from . import cdr
 from . import common as c
 from .superquadric_node import msg_to_fit
 
@@ -116,14 +123,14 @@ class MaskProjectorNode(Node):
         self.pub_mask = self.create_publisher(Image, "/object/mask", c.reliable_qos(10))
         self.pub_obs = self.create_publisher(VisualObservation, "/cmlf/visual_obs", c.reliable_qos(100))
         sq = c.input_qos(bool(self.p.reliable_inputs), int(self.p.qos_depth))
-        self.create_subscription(Image, self.p.color_topic, self.on_color, sq)
-        self.create_subscription(CompressedImage, self.p.compressed_topic, self.on_compressed, sq)
-        self.create_subscription(Image, self.p.depth_topic, self.on_depth, sq)
+        self.create_subscription(Image, self.p.color_topic, self.on_color, sq, raw=True)
+        self.create_subscription(CompressedImage, self.p.compressed_topic, self.on_compressed, sq, raw=True)
+        self.create_subscription(Image, self.p.depth_topic, self.on_depth, sq, raw=True)
         c.subscribe_latched(self, CameraInfo, self.p.camera_info_topic, self.on_info)
         c.subscribe_latched(self, PoseStamped, self.p.camera_pose_topic, self.on_cam_pose)
         c.subscribe_latched(self, Superquadric, self.p.superquadric_topic, self.on_superquadric)
         self.create_subscription(PoseStamped, self.p.gripper_pose_topic, self.on_gripper,
-                                 c.input_qos(bool(self.p.reliable_inputs), 2000))
+                                 c.input_qos(bool(self.p.reliable_inputs), 2000), raw=True)
         self.create_subscription(InteractionAction, self.p.action_topic, self.on_action,
                                  c.action_qos(bool(self.p.reliable_inputs)))
         c.create_wall_timer(self, 0.05, self.on_timer)
@@ -159,50 +166,77 @@ class MaskProjectorNode(Node):
         self.fit = msg_to_fit(msg)
         self.fit_stamp = c.stamp_to_ns(msg.header.stamp)
 
-    def on_gripper(self, msg: PoseStamped) -> None:
-        if msg.header.frame_id and msg.header.frame_id != self.p.world_frame:
+    def on_gripper(self, raw: bytes) -> None:
+        try:
+            stamp, frame, pose = cdr.pose_stamped(raw)
+        except cdr.CdrError as e:
             self.diag.inc("rejected")
-            self.warn.warn("gripframe", f"/gripper/pose frame_id '{msg.header.frame_id}' != '{self.p.world_frame}'")
+            self.warn.warn("gripdec", f"/gripper/pose unreadable: {e}")
             return
-        stamp = c.stamp_to_ns(msg.header.stamp)
-        self.gripper.add(stamp, c.pose_stamped_to_matrix(msg))
+        if frame and frame != self.p.world_frame:
+            self.diag.inc("rejected")
+            self.warn.warn("gripframe", f"/gripper/pose frame_id '{frame}' != '{self.p.world_frame}'")
+            return
+        self.gripper.add(stamp, pose)   # (7,); made a matrix only when a step looks it up
         self._arrived("gripper", stamp)
 
-    def _check_frame(self, kind: str, msg) -> bool:
-        if self.cam_frame and msg.header.frame_id and msg.header.frame_id != self.cam_frame:
+    def _check_frame(self, kind: str, frame_id: str) -> bool:
+        if self.cam_frame and frame_id and frame_id != self.cam_frame:
             self.diag.inc("rejected")
-            self.warn.warn(f"frame_{kind}", f"{kind} frame_id '{msg.header.frame_id}' != camera_info frame "
+            self.warn.warn(f"frame_{kind}", f"{kind} frame_id '{frame_id}' != camera_info frame "
                                             f"'{self.cam_frame}': frame ignored")
             return False
         return True
 
-    def on_color(self, msg: Image) -> None:
+    def _evicted(self, evicted: bool, stream: str) -> None:
+        if evicted:
+            self.diag.inc("dropped")
+            self.warn.warn(f"full_{stream}", f"{stream} frame buffer full ({self.p.frame_buffer} frames, no step "
+                                             f"due yet: is /gripper/action arriving?): oldest frame dropped")
+
+    def _unreadable(self, kind: str, e: Exception) -> None:
+        self.diag.inc("rejected")
+        self.warn.warn(f"{kind}_cdr", f"{kind} image unreadable: {e}")
+
+    def on_color(self, raw: bytes) -> None:
         self.diag.inc("received")
-        if msg.encoding not in ("rgb8", "bgr8", "rgba8", "bgra8", "mono8"):
+        try:
+            h = cdr.image_header(raw)
+        except cdr.CdrError as e:
+            return self._unreadable("color", e)
+        if h.encoding not in ("rgb8", "bgr8", "rgba8", "bgra8", "mono8"):
             self.diag.inc("rejected")
-            self.warn.warn("color_enc", f"color image encoding '{msg.encoding}' not supported (rgb8/bgr8/mono8)")
+            self.warn.warn("color_enc", f"color image encoding '{h.encoding}' not supported (rgb8/bgr8/mono8)")
             return
-        if self._check_frame("color", msg):
-            self.color.add(c.stamp_to_ns(msg.header.stamp), ("raw", msg))
-            self._arrived("color", c.stamp_to_ns(msg.header.stamp))
+        if self._check_frame("color", h.frame_id):
+            self._evicted(self.color.add(h.stamp_ns, ("raw", raw)), "color")
+            self._arrived("color", h.stamp_ns)
             self._process()
 
-    def on_compressed(self, msg: CompressedImage) -> None:
+    def on_compressed(self, raw: bytes) -> None:
         self.diag.inc("received")
-        if self._check_frame("compressed color", msg):
-            self.color.add(c.stamp_to_ns(msg.header.stamp), ("compressed", msg))
-            self._arrived("color", c.stamp_to_ns(msg.header.stamp))
+        try:
+            stamp, frame, _fmt = cdr.compressed_image_header(raw)
+        except cdr.CdrError as e:
+            return self._unreadable("compressed color", e)
+        if self._check_frame("compressed color", frame):
+            self._evicted(self.color.add(stamp, ("compressed", raw)), "color")
+            self._arrived("color", stamp)
             self._process()
 
-    def on_depth(self, msg: Image) -> None:
+    def on_depth(self, raw: bytes) -> None:
         self.diag.inc("received")
-        if msg.encoding not in ("32FC1", "16UC1", "mono16"):
+        try:
+            h = cdr.image_header(raw)
+        except cdr.CdrError as e:
+            return self._unreadable("depth", e)
+        if h.encoding not in ("32FC1", "16UC1", "mono16"):
             self.diag.inc("rejected")
-            self.warn.warn("depth_enc", f"depth image encoding '{msg.encoding}' not supported (32FC1 m / 16UC1 mm)")
+            self.warn.warn("depth_enc", f"depth image encoding '{h.encoding}' not supported (32FC1 m / 16UC1 mm)")
             return
-        if self._check_frame("depth", msg):
-            self.depth.add(c.stamp_to_ns(msg.header.stamp), msg)
-            self._arrived("depth", c.stamp_to_ns(msg.header.stamp))
+        if self._check_frame("depth", h.frame_id):
+            self._evicted(self.depth.add(h.stamp_ns, raw), "depth")
+            self._arrived("depth", h.stamp_ns)
             self._process()
 
     def on_action(self, msg: InteractionAction) -> None:
@@ -246,6 +280,12 @@ class MaskProjectorNode(Node):
         nc = self.newest.get("color")
         if nc is not None and self.tracker.active:
             self._enqueue(self.tracker.due_steps(nc))
+        if not self.pending and not self.tracker.active and "action" in self.newest:
+            # Between episodes: the next t0 is after the newest (IDLE) action, so frames older
+            # than that minus the frame age window can never be used.
+            horizon = self.newest["action"] - int(float(self.p.max_frame_age_s) * NS_PER_S)
+            self.color.drop_before(horizon)
+            self.depth.drop_before(horizon)
         if self.pending and self.observer is None and not self._superquadric_ready():
             return
         now = time.monotonic()
@@ -321,8 +361,9 @@ class MaskProjectorNode(Node):
         if got is not None:
             cs, citem = got
             try:
-                kind, msg = citem
-                rgb = c.image_to_rgb(msg) if kind == "raw" else c.compressed_to_numpy(msg)
+                kind, raw = citem
+                rgb = (c.image_to_rgb(deserialize_message(raw, Image)) if kind == "raw" else
+                       c.compressed_to_numpy(deserialize_message(raw, CompressedImage)))
                 if rgb.shape[:2] != (H, W):
                     self.diag.inc("rejected")
                     self.warn.warn("colorsize", f"step {k}: color frame {rgb.shape[1]}x{rgb.shape[0]} "
@@ -335,9 +376,9 @@ class MaskProjectorNode(Node):
         got = self.depth.at_or_before(t_k)
         depth = None
         if got is not None:
-            ds, dmsg = got
+            ds, draw = got
             try:
-                d = c.depth_image_to_metres(dmsg)
+                d = c.depth_image_to_metres(deserialize_message(draw, Image))
                 if d.shape != (H, W):
                     self.diag.inc("rejected")
                     self.warn.warn("depthsize", f"depth {d.shape[1]}x{d.shape[0]} != camera_info {W}x{H}")
@@ -357,11 +398,12 @@ class MaskProjectorNode(Node):
         return obs, mask, frame_id
 
     def _tool_pose(self, t_ns: int):
-        return self.gripper.at_or_before(t_ns)
+        got = self.gripper.at_or_before(t_ns)
+        return None if got is None else (got[0], pose_to_matrix(got[1]))
 
 
 def main(args=None):
-    return c.run_node(MaskProjectorNode, args, executor="single")
+    return c.run_node(MaskProjectorNode, args, executor="events")
 
 
 if __name__ == "__main__":

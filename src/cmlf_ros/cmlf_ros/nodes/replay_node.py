@@ -237,18 +237,26 @@ class Progress:
 BACKPRESSURE_LIMIT_S = 30.0
 
 
-def _publish_with_backpressure(publish, raw: bytes, should_stop) -> bool:
+def _publish_with_backpressure(publish, raw: bytes, should_stop, waits: list | None = None) -> bool:
     """Publish; on a keep-all reliable topic whose history is full (a subscriber is behind),
     rmw refuses the sample after its blocking time: wait and retry, so max-rate replay is
-    lossless flow control instead of loss. False if it still fails after BACKPRESSURE_LIMIT_S."""
+    lossless flow control instead of loss. False if it still fails after BACKPRESSURE_LIMIT_S.
+    `waits` ([ns in publish, refused attempts]) accumulates where the playback thread waited."""
     deadline = None
     while True:
         try:
-            publish(raw)
+            if waits is None:
+                publish(raw)
+            else:
+                t = time.monotonic_ns()
+                publish(raw)
+                waits[0] += time.monotonic_ns() - t
             return True
         except Exception as exc:  # noqa: BLE001 - rclpy raises RCLError ("cannot publish data")
             if "cannot publish" not in str(exc):
                 raise
+            if waits is not None:
+                waits[1] += 1
             now = time.monotonic()
             deadline = deadline or now + BACKPRESSURE_LIMIT_S
             if now >= deadline or should_stop():
@@ -501,6 +509,10 @@ def _play(args, argv, bag: BagReader) -> int:
     count = 0
     loops = 0
     t_play0 = None
+    t_play0_unix = None  # system clock at the first message (to line up with other processes' logs)
+    # per topic [ns spent in publish, refused attempts]: with keep-all reliable QoS a slow
+    # subscriber shows up here, as the topic the playback thread waited on
+    publish_waits: dict[str, list] = {t: [0, 0] for t in publishers}
     monotonic_ns = time.monotonic_ns
     try:
         while not state["stop"]:
@@ -521,6 +533,7 @@ def _play(args, argv, bag: BagReader) -> int:
             clock.jump(window.start_ns)
             if t_play0 is None:
                 t_play0 = monotonic_ns()  # playback time excludes opening the bag / the reader
+                t_play0_unix = time.time_ns()
             next_house = monotonic_ns()
             for topic, stamp, raw in source:
                 if clock.max_rate and not clock.paused:
@@ -544,7 +557,7 @@ def _play(args, argv, bag: BagReader) -> int:
                         lateness.append(now - due)
                         if now - due > 1_000_000 and len(late_msgs) < 1000:
                             late_msgs.append((now - due, count, stamp, topic))
-                if not _publish_with_backpressure(raw_publish[topic], raw, should_stop):
+                if not _publish_with_backpressure(raw_publish[topic], raw, should_stop, publish_waits[topic]):
                     state["dropped"] = state.get("dropped", 0) + 1
                     log.warning(f"{topic}: a subscriber did not take messages for {BACKPRESSURE_LIMIT_S:g} s; "
                                 "message dropped")
@@ -582,6 +595,7 @@ def _play(args, argv, bag: BagReader) -> int:
         lat_ms = [x / 1e6 for x in lateness]
         stats = {
             "bag": str(bag.path), "messages": count, "loops": loops, "elapsed_s": elapsed,
+            "started_unix_ns": t_play0_unix,
             "msgs_per_s": count / elapsed if elapsed > 0 else float("nan"),
             "bag_seconds": total_s * max(1, loops), "rate": clock.rate,
             "real_time_factor": (total_s * max(1, loops)) / elapsed if elapsed > 0 else float("nan"),
@@ -590,6 +604,8 @@ def _play(args, argv, bag: BagReader) -> int:
             "latest_messages": [{"late_ms": d / 1e6, "index": i, "bag_time_s": (t - window.start_ns) / 1e9, "topic": tp}
                                 for d, i, t, tp in sorted(late_msgs, reverse=True)[:20]],
             "skipped": [str(s) for s in all_skipped], "interrupted": bool(state["stop"]),
+            "publish_s": {t: round(w[0] / 1e9, 4) for t, w in sorted(publish_waits.items(), key=lambda kv: -kv[1][0])},
+            "publish_refused": {t: w[1] for t, w in publish_waits.items() if w[1]},
         }
         if args.stats_json:
             Path(args.stats_json).write_text(json.dumps(stats, indent=2))
@@ -597,6 +613,10 @@ def _play(args, argv, bag: BagReader) -> int:
             print("[replay] skipped:\n" + "\n".join(f"  - {s}" for s in all_skipped), file=sys.stderr)
         print(f"[replay] {'interrupted' if state['stop'] else 'done'}: {count} messages in {elapsed:.3f} s "
               f"({stats['msgs_per_s']:.0f} msg/s, {stats['real_time_factor']:.2f}x real time)", file=sys.stderr)
+        slow = next(iter(stats["publish_s"].items()), None)
+        if clock.max_rate and slow is not None and slow[1] > 0.25 * elapsed:
+            print(f"[replay] {slow[1]:.2f} s of it in publish on {slow[0]} (a reliable subscriber that is behind "
+                  f"holds the max-rate replay back; --stats-json has every topic)", file=sys.stderr)
         if args.keep_alive and not state["stop"]:
             log.info("playback finished; keeping publishers alive (--keep-alive) until interrupted")
             idle(None, stamp=end_ns)  # /clock stays at the last stamp

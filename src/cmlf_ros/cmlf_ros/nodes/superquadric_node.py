@@ -88,6 +88,9 @@ class SuperquadricNode(Node):
             "table_z": P(0.0, "height of the support plane in the world frame (m)", min=-5.0, max=5.0),
             "quiet_time_s": P(1.0, "fit when no new view arrived for this long (s)", min=0.05, max=60.0),
             "onset_settle_s": P(0.2, "fit this long (wall) after palpation onset and the last view, so views still in flight are included (s)", min=0.0, max=10.0),
+            "exploration_views": P(0, "fit as soon as this many views of one exploration arrived (the rig's "
+                                      "exploration plan; 0 = unknown: fit at palpation onset or after the quiet "
+                                      "time). Later views of the episode are counted as dropped", min=0, max=1000),
             "min_points": P(200, "minimum accumulated points for a fit", min=30, max=10_000_000),
             "max_views": P(16, "views kept per exploration (oldest dropped)", min=1, max=1000),
             "max_points": P(3000, "points subsampled for the fit", min=100, max=1_000_000),
@@ -102,6 +105,7 @@ class SuperquadricNode(Node):
         self.last_stamp_ns = 0
         self.fitted = False          # the current exploration has been fitted
         self.episode_active = False
+        self.interaction_over = False   # the fitted exploration's episode has ended (IDLE again)
         self.onset_wall: float | None = None
         self.fit = None
         self.pub_sq = self.create_publisher(Superquadric, "/object/superquadric", c.latched_qos(1))
@@ -131,10 +135,13 @@ class SuperquadricNode(Node):
             self.diag.inc("rejected")
             self.warn.warn("empty", "/camera/points: empty cloud ignored")
             return
-        if self.fitted and not self.episode_active:
-            # a new exploration (next episode's lead-in)
+        if self.fitted and (self.interaction_over or not self.episode_active and self.last_view_wall is not None
+                            and time.monotonic() - self.last_view_wall >= float(self.p.quiet_time_s)):
+            # a new exploration: the next episode's lead-in, or views after a pause with no
+            # interaction in between
             self.views.clear()
             self.fitted = False
+            self.interaction_over = False
         if self.fitted:
             self.diag.inc("dropped")
             self.warn.warn("late", "/camera/points view during an episode after the fit: ignored")
@@ -145,6 +152,9 @@ class SuperquadricNode(Node):
         self.last_view_ns = c.now_ns(self)
         self.last_view_wall = time.monotonic()
         self.last_stamp_ns = max(self.last_stamp_ns, c.stamp_to_ns(msg.header.stamp))
+        n = int(self.p.exploration_views)
+        if n and len(self.views) >= n:
+            self.do_fit("exploration complete")
 
     def on_action(self, msg: InteractionAction) -> None:
         if msg.phase != InteractionAction.IDLE:
@@ -154,6 +164,8 @@ class SuperquadricNode(Node):
                 # just before the onset may still be in flight, so fit a moment later.
                 self.onset_wall = time.monotonic()
         else:
+            if self.episode_active and self.fitted:
+                self.interaction_over = True
             self.episode_active = False
             self.onset_wall = None
 

@@ -47,10 +47,13 @@ class TactileCdrDecoder:
     The layout only depends on the frame_id length and the pillar count, so the float
     offsets are computed once per (len, count) and cached; decoding is one frombuffer +
     fancy index. Returns (stamp_ns, sensor_id, sample (33,) float32 per pack_sensor_sample).
+    `decode_batch` does the same for a run of messages of one layout in a few numpy calls.
     """
 
     def __init__(self):
-        self._cache: dict[tuple[int, int], tuple[int, np.ndarray, int]] = {}
+        self._cache: dict[tuple[int, int], tuple[np.ndarray, int]] = {}
+        # serialized length -> (float slots, frame_id length, sensor_id offset, pillar-count offset)
+        self._by_len: dict[int, tuple[np.ndarray, int, int, int]] = {}
 
     def _layout(self, slen: int, npil: int, seq_off: int) -> tuple[np.ndarray, int]:
         # CDR offsets relative to the payload start (after the 4-byte encapsulation header)
@@ -78,8 +81,12 @@ class TactileCdrDecoder:
         sec, nsec = _I32U32.unpack_from(raw, 4)
         slen = _U32.unpack_from(raw, 12)[0]
         o = 12 + 4 + slen - 4  # payload-relative offset after the string
+        if 4 + o >= len(raw):
+            raise ValueError(f"truncated TactileSensorState (frame_id of {slen} B in {len(raw)} B)")
         sensor_id = raw[4 + o]
         seq_off = _align(o + 1, 4)
+        if 8 + seq_off > len(raw):
+            raise ValueError(f"truncated TactileSensorState ({len(raw)} B)")
         npil = _U32.unpack_from(raw, 4 + seq_off)[0]
         key = (slen, npil)
         lay = self._cache.get(key)
@@ -92,8 +99,34 @@ class TactileCdrDecoder:
         idx, end = lay
         if len(raw) < 4 + end:
             raise ValueError(f"truncated TactileSensorState ({len(raw)} B < {4 + end} B)")
+        self._by_len.setdefault(len(raw), (idx, slen, 4 + o, 4 + seq_off))
         f = np.frombuffer(raw, dtype="<f4", count=len(raw) // 4)
         return sec * 1_000_000_000 + nsec, int(sensor_id), f[idx]
+
+    def decode_batch(self, raws: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """decode() of every message, for messages of one known layout (same serialized length,
+        frame_id length and 9 pillars: what one sensor publishes): (stamps (n,) int64, sensor ids
+        (n,) int64, samples (n, 33) float32). None if they are not; decode() them one by one."""
+        n, L = len(raws), len(raws[0])
+        lay = self._by_len.get(L)
+        if lay is None:
+            return None
+        buf = b"".join(raws)
+        if len(buf) != n * L:
+            return None
+        idx, slen, sid_off, npil_off = lay
+
+        def column(dtype: str, offset: int, cols: int = 1) -> np.ndarray:
+            # one value (or `cols` consecutive 4-byte values) at `offset` of every message
+            shape, strides = ((n,), (L,)) if cols == 1 else ((n, cols), (L, 4))
+            return np.ndarray(shape, dtype=dtype, buffer=buf, offset=offset, strides=strides)
+
+        if not ((column("u1", 0) == 0).all() and (column("u1", 1) == 1).all()
+                and (column("<u4", 12) == slen).all() and (column("<u4", npil_off) == 9).all()):
+            return None
+        stamps = column("<i4", 4).astype(np.int64) * 1_000_000_000 + column("<u4", 8)
+        samples = column("<f4", 0, L // 4)[:, idx]
+        return stamps, column("u1", sid_off).astype(np.int64), samples
 
 
 def decode_typed(msg: TactileSensorState) -> tuple[int, int, np.ndarray]:
@@ -134,7 +167,10 @@ class TactileRestructurerNode(Node):
         self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
         self.pending: deque[tuple[int, int]] = deque()
         self.decoder = TactileCdrDecoder()
-        self.last_stamp = [None, None]
+        self.last_stamp = [None, None]        # newest stamp pushed to the restructurer, per sensor
+        self.newest = [-1, -1]                # newest stamp received (staged or pushed), per sensor
+        self.stage: list[list[bytes]] = [[], []]
+        self._need_ns = 0                     # both sensors past this stamp: a window may complete
         self.sensor_arrival_wall: list[float | None] = [None, None]   # wall time of each sensor's last sample
         self.latency_ms: deque[float] = deque(maxlen=2000)  # publish - arrival of the sample that completed it
         self.arrival_wall: float | None = None
@@ -155,39 +191,83 @@ class TactileRestructurerNode(Node):
         gc.freeze()
 
     # ----------------------------------------------------------------- inputs
+    # Raw samples are staged as they arrive (one stamp read each) and decoded in batches
+    # when a window can be completed, the stage is full or the timer fires: per-sample
+    # Python work is what limits max-rate replay at 1200 samples/s per episode second.
+    STAGE_MAX = 512
+
     def on_raw(self, sid: int, raw: bytes) -> None:
-        try:
-            stamp, msg_sid, sample = self.decoder.decode(raw)
-        except Exception as e:  # noqa: BLE001
+        if len(raw) < 12:
+            self.diag.inc("received")
             self.diag.inc("rejected")
-            self.warn.warn(f"decode{sid}", f"tactile sensor {sid}: undecodable message ({e})")
+            self.warn.warn(f"decode{sid}", f"tactile sensor {sid}: undecodable message ({len(raw)} B)")
             return
-        self._sample(sid, stamp, msg_sid, sample)
+        sec, nsec = _I32U32.unpack_from(raw, 4)
+        stamp = sec * 1_000_000_000 + nsec
+        stage = self.stage[sid]
+        stage.append(raw)
+        if stamp > self.newest[sid]:
+            self.newest[sid] = stamp
+        now = time.monotonic()
+        self.sensor_arrival_wall[sid] = now
+        self.arrival_wall = now
+        if len(stage) >= self.STAGE_MAX or min(self.newest) >= self._need_ns:
+            self._emit_ready()
 
     def on_typed(self, sid: int, msg: TactileSensorState) -> None:
+        self.diag.inc("received")
         if len(msg.pillars) != 9:
             self.diag.inc("rejected")
             self.warn.warn(f"pillars{sid}", f"tactile sensor {sid}: {len(msg.pillars)} pillars, expected 9")
             return
         stamp, msg_sid, sample = decode_typed(msg)
-        self._sample(sid, stamp, msg_sid, sample)
-
-    def _sample(self, sid: int, stamp: int, msg_sid: int, sample: np.ndarray) -> None:
-        self.diag.inc("received")
-        if msg_sid != sid:
-            self.warn.warn(f"sid{sid}", f"sensor_id {msg_sid} on the topic of sensor {sid}; using the topic")
-        if not np.isfinite(sample).all():
-            self.warn.warn(f"nan{sid}", f"tactile sensor {sid}: non-finite values at {stamp} ns (gap-filled)")
-        last = self.last_stamp[sid]
-        if last is not None:
-            gap = int(round((stamp - last) / INPUT_PERIOD_NS)) - 1
-            if gap > 0:
-                self.diag.inc("dropped", gap)
-        self.last_stamp[sid] = stamp if last is None else max(last, stamp)
-        self.sensor_arrival_wall[sid] = time.monotonic()
-        self.rs.push(sid, stamp, sample)
-        self.arrival_wall = time.monotonic()
+        self.newest[sid] = max(self.newest[sid], stamp)
+        self.sensor_arrival_wall[sid] = self.arrival_wall = time.monotonic()
+        self._push(sid, np.array([stamp], np.int64), np.array([msg_sid]), sample[None])
         self._emit_ready()
+
+    def _flush(self) -> None:
+        """Decode the staged raw samples of both sensors and push them to the restructurer."""
+        for sid in (0, 1):
+            raws = self.stage[sid]
+            if not raws:
+                continue
+            self.stage[sid] = []
+            self.diag.inc("received", len(raws))
+            got = self.decoder.decode_batch(raws)
+            if got is None:  # a new layout or a bad message among them: one by one
+                rows = []
+                for raw in raws:
+                    try:
+                        rows.append(self.decoder.decode(raw))
+                    except Exception as e:  # noqa: BLE001
+                        self.diag.inc("rejected")
+                        self.warn.warn(f"decode{sid}", f"tactile sensor {sid}: undecodable message ({e})")
+                if not rows:
+                    continue
+                got = (np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows]),
+                       np.stack([r[2] for r in rows]))
+            self._push(sid, *got)
+
+    def _push(self, sid: int, stamps: np.ndarray, sids: np.ndarray, samples: np.ndarray) -> None:
+        """Samples of one sensor in arrival order: (n,) ns, (n,) sensor_id fields, (n, 33)."""
+        if (sids != sid).any():
+            self.warn.warn(f"sid{sid}", f"sensor_id {int(sids[sids != sid][0])} on the topic of sensor {sid}; "
+                                        f"using the topic")
+        bad = ~np.isfinite(samples).all(axis=1)
+        if bad.any():
+            self.warn.warn(f"nan{sid}", f"tactile sensor {sid}: {int(bad.sum())} samples with non-finite values "
+                                        f"(first at {int(stamps[bad][0])} ns): gap-filled")
+        # stamp gaps (dropped samples) between consecutive arrivals, as a stream of running maxima
+        last = self.last_stamp[sid]
+        seq = stamps if last is None else np.concatenate([[last], stamps])
+        run = np.maximum.accumulate(seq)
+        gaps = np.rint((seq[1:] - run[:-1]) / INPUT_PERIOD_NS).astype(np.int64) - 1
+        dropped = int(gaps[gaps > 0].sum())
+        if dropped:
+            self.diag.inc("dropped", dropped)
+        self.last_stamp[sid] = int(run[-1])
+        self.rs.push_many(sid, stamps, samples)
 
     def on_action(self, msg: InteractionAction) -> None:
         stamp = c.stamp_to_ns(msg.header.stamp)
@@ -208,6 +288,21 @@ class TactileRestructurerNode(Node):
 
     # ----------------------------------------------------------------- output
     def _emit_ready(self, timer: bool = False) -> None:
+        self._flush()
+        try:
+            self._emit_windows()
+        finally:
+            self._need_ns = self._next_need_ns()
+
+    def _next_need_ns(self) -> int:
+        """Stamp both sensors must pass before the next window can complete (on_raw flushes then)."""
+        if self.pending:
+            return self.pending[0][1] + LOOKAHEAD_NS
+        if self.tracker.active and self.tracker.next_k < self.tracker.num_steps:
+            return self.tracker.step_time(self.tracker.next_k) + LOOKAHEAD_NS
+        return 2**62  # no step to come: the stage is flushed when full or by the timer
+
+    def _emit_windows(self) -> None:
         newest = max((v for v in self.last_stamp if v is not None), default=None)
         if newest is not None and self.tracker.active:
             # steps whose end t_k has been reached by the sensor stamps

@@ -18,6 +18,8 @@ source tree) has two top-level sections::
       startup_timeout: 30.0      # s to wait for every node to appear in the ROS graph (and the
                                  # recorder to subscribe) before the replay starts anyway
       startup_delay: 0.5         # s between that and starting the replay
+      dds_profile: fastdds.xml   # optional Fast DDS XML profile (relative to this YAML), exported
+                                 # to every child as FASTRTPS_DEFAULT_PROFILES_FILE unless set
       replay:
         bag: bags/episode_000    # relative paths are relative to the current directory
         rate: 1.0                # 0 = max rate
@@ -182,7 +184,29 @@ def load_config(path: Path) -> dict:
         replay["qos_overrides"] = str(qpath if qpath.is_absolute() else (path.parent / qpath).resolve())
         if not Path(replay["qos_overrides"]).is_file():
             raise ConfigError(f"{path}: pipeline.replay.qos_overrides: file not found: {replay['qos_overrides']}")
+    prof = doc["pipeline"].get("dds_profile")
+    if prof:
+        ppath = Path(str(prof))
+        doc["pipeline"]["dds_profile"] = str(ppath if ppath.is_absolute() else (path.parent / ppath).resolve())
+        if not Path(doc["pipeline"]["dds_profile"]).is_file():
+            raise ConfigError(f"{path}: pipeline.dds_profile: file not found: {doc['pipeline']['dds_profile']}")
     return doc
+
+
+DDS_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"  # Fast DDS 2.x (ROS 2 Jazzy)
+
+
+def apply_dds_profile(doc: dict) -> str | None:
+    """Export pipeline.dds_profile for the children; a profile the user already exported wins."""
+    prof = doc["pipeline"].get("dds_profile")
+    if not prof:
+        return None
+    if os.environ.get(DDS_PROFILE_ENV):
+        say(f"{DDS_PROFILE_ENV} already set ({os.environ[DDS_PROFILE_ENV]}): pipeline.dds_profile {prof} not used")
+        return os.environ[DDS_PROFILE_ENV]
+    os.environ[DDS_PROFILE_ENV] = prof
+    say(f"Fast DDS profile {prof}")
+    return prof
 
 
 def _uses_sim_time(params: dict, node: str) -> bool:
@@ -595,6 +619,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_CONFIG
     try:
         say(f"config {cfg_path}")
+        if not opts.dry_run:
+            apply_dds_profile(doc)
         if opts.dry_run:
             for p in procs:
                 print(f"{p.name}: {shlex.join(p.command)}")

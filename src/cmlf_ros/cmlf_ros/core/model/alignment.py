@@ -233,7 +233,6 @@ class PropertyAlignment:
         points at mean +- sqrt(n var), equal positive weights); `step` is unused.
         ``calibrated``: the regressor at the mean, and the held-out RMS error of `step` (steps past
         the calibrated horizon use its last row; None uses step 0, the widest)."""
-        from filterpy.kalman import MerweScaledSigmaPoints
         mu = np.asarray(latent_mean, np.float64).reshape(-1)
         var = np.asarray(latent_var, np.float64).reshape(-1)
         if mu.shape != (self.feature_dim,) or var.shape != (self.feature_dim,):
@@ -245,6 +244,8 @@ class PropertyAlignment:
             return self.predict_norm(mu[None])[0], self.calibrated_std(step)
         mean = np.zeros(6)
         std = np.zeros(6)
+        from filterpy.kalman import MerweScaledSigmaPoints  # UT only: a 2 s import chain (scipy.stats)
+
         if not hasattr(self, "_sp"):
             self._sp = {}
         for (f, p), m in zip(self.groups, self.models):

@@ -78,6 +78,19 @@ class CMLFFilter:
         self.state = self.model.initial_state(1)
         self.k = 0
 
+    def warm_up(self) -> float:
+        """Run one step with both modalities (zeros) and reset: torch's first-call set-up and
+        the read-out's lazy state are paid here, not by an episode's first step. Returns the
+        seconds it took."""
+        import time
+
+        t = time.perf_counter()
+        cfg = self.model.cfg
+        self.step(np.zeros(cfg.visual_shape, np.float32), np.zeros(cfg.tactile_shape, np.float32),
+                  np.zeros(cfg.action_dim, np.float32))
+        self.reset()
+        return time.perf_counter() - t
+
     @torch.no_grad()
     def step(self, visual_obs, tactile_obs, action) -> StepOutput:
         cfg = self.model.cfg
