@@ -45,6 +45,14 @@ def test_tactile_batch_decode_equals_typed_decode():
         assert (st, sid) == (ts, tsid)
         np.testing.assert_array_equal(x, tx)
     assert one[0] == stamps[0] and samples.shape == (50, 33) and samples.dtype == np.float32
+    # the other sensor: a frame_id of another length, padded to the same serialized length
+    right = [serialize_message(tactile_msg(rng, 7 + i, sensor_id=1, frame_id="tactile_right")) for i in range(5)]
+    assert len(right[0]) == len(raws[0])
+    dec.decode(right[0])
+    st, _, x = dec.decode_batch(right)
+    assert list(st) == [7, 8, 9, 10, 11]
+    np.testing.assert_array_equal(x[2], dec.decode(right[2])[2])
+    assert dec.decode_batch(raws) is not None   # both layouts stay known
 
 
 def test_tactile_batch_decode_refuses_mixed_layouts():

@@ -219,7 +219,7 @@ class SuperquadricNode(Node):
 
 
 def main(args=None):
-    return c.run_node(SuperquadricNode, args, executor="single")
+    return c.run_node(SuperquadricNode, args, executor="events")
 
 
 if __name__ == "__main__":

@@ -52,8 +52,8 @@ class TactileCdrDecoder:
 
     def __init__(self):
         self._cache: dict[tuple[int, int], tuple[np.ndarray, int]] = {}
-        # serialized length -> (float slots, frame_id length, sensor_id offset, pillar-count offset)
-        self._by_len: dict[int, tuple[np.ndarray, int, int, int]] = {}
+        # (serialized length, frame_id length) -> (float slots, sensor_id offset, pillar-count offset)
+        self._by_len: dict[tuple[int, int], tuple[np.ndarray, int, int]] = {}
 
     def _layout(self, slen: int, npil: int, seq_off: int) -> tuple[np.ndarray, int]:
         # CDR offsets relative to the payload start (after the 4-byte encapsulation header)
@@ -99,7 +99,7 @@ class TactileCdrDecoder:
         idx, end = lay
         if len(raw) < 4 + end:
             raise ValueError(f"truncated TactileSensorState ({len(raw)} B < {4 + end} B)")
-        self._by_len.setdefault(len(raw), (idx, slen, 4 + o, 4 + seq_off))
+        self._by_len.setdefault((len(raw), slen), (idx, 4 + o, 4 + seq_off))
         f = np.frombuffer(raw, dtype="<f4", count=len(raw) // 4)
         return sec * 1_000_000_000 + nsec, int(sensor_id), f[idx]
 
@@ -108,13 +108,16 @@ class TactileCdrDecoder:
         frame_id length and 9 pillars: what one sensor publishes): (stamps (n,) int64, sensor ids
         (n,) int64, samples (n, 33) float32). None if they are not; decode() them one by one."""
         n, L = len(raws), len(raws[0])
-        lay = self._by_len.get(L)
+        if L < 16:
+            return None
+        slen = _U32.unpack_from(raws[0], 12)[0]
+        lay = self._by_len.get((L, slen))
         if lay is None:
             return None
         buf = b"".join(raws)
         if len(buf) != n * L:
             return None
-        idx, slen, sid_off, npil_off = lay
+        idx, sid_off, npil_off = lay
 
         def column(dtype: str, offset: int, cols: int = 1) -> np.ndarray:
             # one value (or `cols` consecutive 4-byte values) at `offset` of every message
