@@ -133,3 +133,27 @@ def test_streaming_equals_batch():
     assert rs.window(steps[-1] + 10**9) is None
     assert sum(g.missing_samples for g in got.values()) > 0
     assert LOOKAHEAD_NS < 30_000_000
+
+
+def test_ring_range_lookup_same_in_and_out_of_stamp_order():
+    """in_range (binary search while stamps ascend, a scan once one arrived out of order)
+    selects exactly what a scan of the whole ring selects, across the ring's wrap."""
+    from cmlf_ros.core.tactile_restructure import _SensorBuffer
+
+    rng = np.random.default_rng(0)
+    for out_of_order in (False, True):
+        buf = _SensorBuffer(300)
+        st = np.cumsum(rng.integers(1, 5, size=1000))
+        if out_of_order:
+            st[500] = st[10]
+        x = rng.normal(size=(1000, 33)).astype(np.float32)
+        for i in range(1000):
+            buf.push(int(st[i]), x[i])
+            if i % 37 == 0 or i in (299, 300, 301, 599, 600):
+                lo, hi = int(st[max(0, i - 100)]), int(st[i]) + 2
+                got_st, got_x = buf.in_range(lo, hi)
+                all_st, all_x = buf.arrays()
+                keep = (all_st >= lo) & (all_st <= hi)
+                np.testing.assert_array_equal(got_st, all_st[keep])
+                np.testing.assert_array_equal(got_x, all_x[keep])
+        assert buf.in_order is (not out_of_order)

@@ -182,14 +182,17 @@ class _SensorBuffer:
         self.sm = np.zeros((self.cap, SENSOR_SAMPLE_SIZE), dtype=np.float32)
         self.n = 0          # total pushed
         self.latest = None  # max stamp seen
+        self.in_order = True  # every push so far was stamped >= the one before (the usual case)
 
     def push(self, stamp: int, sample) -> None:
         i = self.n % self.cap
         self.st[i] = stamp
         self.sm[i] = sample
         self.n += 1
-        if self.latest is None or stamp > self.latest:
+        if self.latest is None or stamp >= self.latest:
             self.latest = int(stamp)
+        else:
+            self.in_order = False
 
     def push_many(self, stamps: np.ndarray, samples: np.ndarray) -> None:
         """push() of each row, in order: stamps (n,) int ns, samples (n, SENSOR_SAMPLE_SIZE)."""
@@ -208,6 +211,8 @@ class _SensorBuffer:
             self.st[:n - first] = stamps[first:]
             self.sm[:n - first] = samples[first:]
         self.n += n
+        if (self.latest is not None and stamps[0] < self.latest) or (n > 1 and (np.diff(stamps) < 0).any()):
+            self.in_order = False
         top = int(np.max(stamps))
         if self.latest is None or top > self.latest:
             self.latest = top
@@ -221,6 +226,16 @@ class _SensorBuffer:
     def in_range(self, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray]:
         """Samples with lo <= stamp <= hi, in arrival order (what restructure_window would
         select from arrays(), without copying the whole ring)."""
+        if self.in_order:
+            # stamps ascend through the ring's logical order: two binary searches, not a scan
+            parts = [(0, self.n)] if self.n <= self.cap else [(self.n % self.cap, self.cap), (0, self.n % self.cap)]
+            st, sm = [], []
+            for a, b in parts:
+                seg = self.st[a:b]
+                i0, i1 = np.searchsorted(seg, lo, "left"), np.searchsorted(seg, hi, "right")
+                st.append(seg[i0:i1])
+                sm.append(self.sm[a + i0:a + i1])
+            return (st[0], sm[0]) if len(st) == 1 else (np.concatenate(st), np.concatenate(sm))
         if self.n <= self.cap:
             st = self.st[: self.n]
             idx = np.flatnonzero((st >= lo) & (st <= hi))
@@ -233,6 +248,7 @@ class _SensorBuffer:
     def clear(self) -> None:
         self.n = 0
         self.latest = None
+        self.in_order = True
 
 
 class TactileRestructurer:
