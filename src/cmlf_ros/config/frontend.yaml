@@ -10,6 +10,7 @@ superquadric_node:
     table_z: 0.0            # support plane height (m)
     quiet_time_s: 1.0       # fit when no new view came for this long (or at palpation onset)
     onset_settle_s: 0.2     # ... at onset: this long after the onset and the last view (views in flight)
+    exploration_views: 0    # >0: fit as soon as this many views arrived (the rig's exploration plan)
     min_points: 200
     max_views: 16
     max_points: 3000        # points subsampled for the fit

@@ -361,6 +361,24 @@ def now_ns(node: Node) -> int:
 # --------------------------------------------------------------------------- poses
 
 
+def read_tool_pose(raw: bytes, world_frame: str, diag: "Diagnostics", warn: "ThrottledWarner"):
+    """Serialized /gripper/pose (PoseStamped) -> (stamp ns, [x y z qx qy qz qw] (7,)), or None
+    after counting it rejected and warning (unreadable, or not in `world_frame`)."""
+    from . import cdr
+
+    try:
+        stamp, frame, pose = cdr.pose_stamped(raw)
+    except cdr.CdrError as e:
+        diag.inc("rejected")
+        warn.warn("gripdec", f"/gripper/pose unreadable: {e}")
+        return None
+    if frame and frame != world_frame:
+        diag.inc("rejected")
+        warn.warn("gripframe", f"/gripper/pose frame_id '{frame}' != '{world_frame}'")
+        return None
+    return stamp, pose
+
+
 def pose_msg_to_matrix(pose: Pose) -> np.ndarray:
     p, q = pose.position, pose.orientation
     return pose_to_matrix(np.array([p.x, p.y, p.z, q.x, q.y, q.z, q.w]))

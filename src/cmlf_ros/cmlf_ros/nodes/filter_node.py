@@ -38,7 +38,6 @@ from ..core.stamped_buffer import StampedBuffer
 from ..core.step_grid import step_time_ns
 from ..core.step_sync import StepSynchronizer
 from ..core.tactile_restructure import WINDOW_INPUT_SAMPLES
-from . import cdr
 from . import common as c
 
 # Position/orientation std of the pose estimate before grasp comes from the fit
@@ -176,13 +175,9 @@ class FilterNode(Node):
         self.T_world_obj0 = c.pose_msg_to_matrix(msg.pose)
 
     def on_gripper_pose(self, raw: bytes) -> None:
-        try:
-            stamp, _frame, pose = cdr.pose_stamped(raw)
-        except cdr.CdrError as e:
-            self.diag.inc("rejected")
-            self.warn.warn("gripdec", f"/gripper/pose unreadable: {e}")
-            return
-        self.tool_poses.add(stamp, pose)   # (7,); a matrix only when a step looks it up
+        got = c.read_tool_pose(raw, self.p.frame_id, self.diag, self.warn)
+        if got is not None:
+            self.tool_poses.add(*got)   # (7,); a matrix only when a step looks it up
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.reset_belief()  # the step grid goes on: the next step keeps its index k

@@ -167,18 +167,10 @@ class MaskProjectorNode(Node):
         self.fit_stamp = c.stamp_to_ns(msg.header.stamp)
 
     def on_gripper(self, raw: bytes) -> None:
-        try:
-            stamp, frame, pose = cdr.pose_stamped(raw)
-        except cdr.CdrError as e:
-            self.diag.inc("rejected")
-            self.warn.warn("gripdec", f"/gripper/pose unreadable: {e}")
-            return
-        if frame and frame != self.p.world_frame:
-            self.diag.inc("rejected")
-            self.warn.warn("gripframe", f"/gripper/pose frame_id '{frame}' != '{self.p.world_frame}'")
-            return
-        self.gripper.add(stamp, pose)   # (7,); made a matrix only when a step looks it up
-        self._arrived("gripper", stamp)
+        got = c.read_tool_pose(raw, self.p.world_frame, self.diag, self.warn)
+        if got is not None:
+            self.gripper.add(*got)   # (7,); made a matrix only when a step looks it up
+            self._arrived("gripper", got[0])
 
     def _check_frame(self, kind: str, frame_id: str) -> bool:
         if self.cam_frame and frame_id and frame_id != self.cam_frame:
