@@ -11,7 +11,7 @@ core. Also: samples received vs published, dropped (gap) count and gap-filled sa
 the windows, window latency = receipt of /cmlf/tactile_obs at a subscriber in this process
 minus the publish time of the last input sample the window needs (t_k + 23.3 ms lookahead).
 
-    python bench/bench_tactile_restructurer.py [--seconds 60]
+    python bench/bench_tactile_restructurer.py [--seconds 60] [--realtime PRIO]
 
 Prints a table and writes bench/results/tactile_restructurer.json (machine included).
 """
@@ -125,6 +125,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--warmup", type=float, default=3.0, help="seconds excluded from the CPU window")
+    ap.add_argument("--realtime", type=int, default=0, metavar="PRIO",
+                    help="run the node with realtime_priority PRIO (SCHED_RR; 0 = normal scheduling)")
     ap.add_argument("--out", default=str(REPO / "bench" / "results" / "tactile_restructurer.json"))
     a = ap.parse_args(argv)
     env = dict(os.environ)
@@ -166,7 +168,7 @@ def main(argv=None) -> int:
     th.start()
 
     node = subprocess.Popen([sys.executable, "-m", "cmlf_ros.nodes.tactile_restructurer_node", "--ros-args",
-                             "-p", "num_steps:=100000"], env=env, stdout=open(tmp / "node.log", "w"),
+                             "-p", "num_steps:=100000", "-p", f"realtime_priority:={a.realtime}"], env=env, stdout=open(tmp / "node.log", "w"),
                             stderr=subprocess.STDOUT)
     bare = {k: subprocess.Popen([sys.executable, "-c", BARE, k, str(tmp / f"bare_{k}.json")], env=env)
             for k in ("typed", "raw")}
@@ -211,6 +213,7 @@ def main(argv=None) -> int:
     complete = [m for m in missing]
     res = {
         "benchmark": "tactile_restructurer", "machine": info, "seconds": a.seconds, "cpu_window_s": wall,
+        "node_realtime_priority": a.realtime,
         "published_per_sensor": int(len(stamps)), "rate_hz_per_sensor": float(len(stamps) / a.seconds),
         "cpu_percent_of_core": cpu,
         "node_over_bare_typed": cpu["node"] / cpu["bare_typed"] if cpu["bare_typed"] > 0 else None,

@@ -1,6 +1,8 @@
 """filter_node as a real process: step pairing, predict-only steps, values, reset, new episodes."""
 from __future__ import annotations
 
+import contextlib
+
 import os
 import subprocess
 import sys
@@ -105,12 +107,26 @@ def wait_for_subscribers(ex, pubs, timeout=30.0):
     return spin_until(ex, lambda: all(p.get_subscription_count() > 0 for p in pubs), timeout)
 
 
-def test_filter_node_steps_pairs_and_matches_offline_filter(model_dir, ros):
-    node, ex = ros
+@contextlib.contextmanager
+def running_filter(model_dir, node, ex, *extra):
+    """filter_node as a process, wired to the test node: yields (beliefs, visual, tactile,
+    action publishers, output) once it subscribed; output["text"] holds the node's
+    stdout + stderr after it was stopped."""
     got, pv, pt, pa = wire(node)
-    proc = start_filter(model_dir)
+    proc = start_filter(model_dir, *extra)
+    output = {"text": ""}
     try:
         assert wait_for_subscribers(ex, [pv, pt, pa]), "filter_node did not subscribe"
+        yield got, pv, pt, pa, output
+    finally:
+        proc.terminate()
+        output["text"], _ = proc.communicate(timeout=20)
+        output["returncode"] = proc.returncode
+
+
+def test_filter_node_steps_pairs_and_matches_offline_filter(model_dir, ros):
+    node, ex = ros
+    with running_filter(model_dir, node, ex) as (got, pv, pt, pa, output):
         assert spin_until(ex, lambda: node.count_publishers("/object_properties") > 0, 10)
         vis, tac, act = observations(1)
         pa.publish(action_msg(T0, act[0], InteractionAction.PALPATION))
@@ -156,18 +172,12 @@ def test_filter_node_steps_pairs_and_matches_offline_filter(model_dir, ros):
         fresh = CMLFFilter(load_model(model_dir)).step(vis2[0], tac2[0], act2[0])
         np.testing.assert_allclose([p.mean for p in got[0].properties], fresh.property_mean, rtol=1e-5, atol=1e-6)
         assert got[0].step == k
-    finally:
-        proc.terminate()
-        out, _ = proc.communicate(timeout=20)
-    assert proc.returncode in (0, -15), out
+    assert output["returncode"] in (0, -15), output["text"]
 
 
 def test_filter_node_keeps_running_on_bad_observations(model_dir, ros):
     node, ex = ros
-    got, pv, pt, pa = wire(node)
-    proc = start_filter(model_dir)
-    try:
-        assert wait_for_subscribers(ex, [pv, pt, pa])
+    with running_filter(model_dir, node, ex) as (got, pv, pt, pa, output):
         vis, tac, act = observations(3)
         pa.publish(action_msg(T0, act[0], InteractionAction.PALPATION))
         spin_until(ex, lambda: False, 0.3)
@@ -185,9 +195,7 @@ def test_filter_node_keeps_running_on_bad_observations(model_dir, ros):
         pv.publish(visual_msg(2, vis[2]))
         assert spin_until(ex, lambda: len(got) >= 3, 30), f"got {len(got)}"
         assert [(m.visual_observed, m.tactile_observed) for m in got] == [(False, False), (True, False), (True, True)]
-    finally:
-        proc.terminate()
-        out, _ = proc.communicate(timeout=20)
+    out = output["text"]
     assert "rejected" in out and "expected one of ['32FC1']" in out, out
     assert "rows*cols = 80*80 = 6400" in out, out
     assert "NaN/inf" in out, out
@@ -204,10 +212,7 @@ def test_missing_model_directory_fails_with_its_path(tmp_path):
 def test_observations_arriving_before_the_first_action_are_kept(model_dir, ros):
     """At max-rate replay an observation can overtake its episode's first action."""
     node, ex = ros
-    got, pv, pt, pa = wire(node)
-    proc = start_filter(model_dir)
-    try:
-        assert wait_for_subscribers(ex, [pv, pt, pa])
+    with running_filter(model_dir, node, ex) as (got, pv, pt, pa, _output):
         vis, tac, act = observations(4)
         pt.publish(tactile_msg(0, tac[0]))
         pv.publish(visual_msg(0, vis[0]))
@@ -215,6 +220,3 @@ def test_observations_arriving_before_the_first_action_are_kept(model_dir, ros):
         pa.publish(action_msg(T0, act[0], InteractionAction.PALPATION))
         assert spin_until(ex, lambda: len(got) >= 1, 20)
         assert got[0].step == 0 and got[0].visual_observed and got[0].tactile_observed
-    finally:
-        proc.terminate()
-        proc.communicate(timeout=20)

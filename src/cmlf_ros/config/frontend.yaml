@@ -57,3 +57,4 @@ tactile_restructurer_node:
     num_steps: 99
     buffer_s: 60.0
     frame_id: tool0
+    realtime_priority: 0    # 1-99: SCHED_RR for the node's threads (window latency on a loaded host; needs CAP_SYS_NICE)

@@ -26,6 +26,7 @@ Typical use in a node::
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -359,6 +360,24 @@ def now_ns(node: Node) -> int:
 
 
 # --------------------------------------------------------------------------- poses
+
+
+def set_realtime_priority(node: Node, priority: int) -> bool:
+    """SCHED_RR at `priority` (1-99) for every thread of this process, DDS receive threads
+    included (they exist once the node does); 0 leaves the scheduling alone. Needs
+    CAP_SYS_NICE or an rtprio limit; without it, logs a warning and returns False."""
+    if priority <= 0:
+        return False
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+        for tid in tids:
+            os.sched_setscheduler(tid, os.SCHED_RR, os.sched_param(int(priority)))
+    except (OSError, AttributeError, ValueError) as exc:
+        node.get_logger().warning(f"realtime_priority {priority}: cannot set SCHED_RR ({exc}); "
+                                  f"running with normal scheduling")
+        return False
+    node.get_logger().info(f"SCHED_RR priority {priority} for {len(tids)} threads")
+    return True
 
 
 def read_tool_pose(raw: bytes, world_frame: str, diag: "Diagnostics", warn: "ThrottledWarner"):

@@ -144,7 +144,7 @@ class SuperquadricNode(Node):
             self.interaction_over = False
         if self.fitted:
             self.diag.inc("dropped")
-            self.warn.warn("late", "/camera/points view during an episode after the fit: ignored")
+            self.warn.warn("late", "/camera/points view after this exploration was fitted: ignored (counted as dropped)")
             return
         self.views.append(pts)
         if len(self.views) > self.p.max_views:

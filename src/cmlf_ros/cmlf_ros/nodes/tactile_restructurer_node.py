@@ -163,6 +163,10 @@ class TactileRestructurerNode(Node):
             "buffer_s": P(60.0, "per-sensor ring buffer length (s of samples; covers one sensor running ahead "
                                 "of the other at max-rate replay)", min=0.5, max=600.0, read_only=True),
             "frame_id": P("tool0", "frame_id of the published observations (gripper tool frame)"),
+            "realtime_priority": P(0, "SCHED_RR priority (1-99) for the node's threads, so that a window "
+                                      "is not delayed by other processes' time slices; 0 = normal "
+                                      "scheduling (needs CAP_SYS_NICE or an rtprio limit)",
+                                   min=0, max=99, read_only=True),
         })
         self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows"))
         self.warn = c.ThrottledWarner(self)
@@ -192,6 +196,7 @@ class TactileRestructurerNode(Node):
         # at 1200 samples/s, from walking them.
         gc.collect()
         gc.freeze()
+        c.set_realtime_priority(self, int(self.p.realtime_priority))
 
     # ----------------------------------------------------------------- inputs
     # Raw samples are staged as they arrive (one stamp read each) and decoded in batches
