@@ -322,7 +322,7 @@ class MaskProjectorNode(Node):
         m.roi = RegionOfInterest(x_offset=max(x, 0), y_offset=max(y, 0), width=w, height=h, do_rectify=False)
         m.mask_coverage = float(obs.mask_coverage)
         m.valid = bool(obs.valid)
-        if mask is not None:
+        if mask is not None and self.pub_mask.get_subscription_count() > 0:  # a full-size image: only when wanted
             self.pub_mask.publish(c.numpy_to_image(mask.astype(np.uint8) * 255, "mono8", stamp=stamp,
                                                    frame_id=frame_id))
         self.pub_obs.publish(m)
