@@ -161,3 +161,40 @@ def test_crop_for_episode_is_fixed_and_inside():
     uv, _ = project_points(T0[:3, 3][None], K, Twc)
     assert abs(c.x + 100 - uv[0, 0]) <= 1
     assert crop_for_episode(T0, K, Twc, 640, 240, size_px=1000).size == 240  # clamped to the image
+
+
+def test_episode_object_pose_attaches_at_grasp_and_stays_where_released():
+    """The rule shared by the mask projector, the dataset builder and filter_node's pose."""
+    from cmlf_ros.core.stamped_buffer import StampedBuffer
+    from cmlf_ros.core.visual_observer import EpisodeObjectPose
+
+    T0 = np.eye(4)
+    T0[:3, 3] = [0.5, 0.0, 0.06]
+    tools = StampedBuffer(100)
+
+    def tool_at(z: float, yaw: float = 0.0) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = [[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]]
+        T[:3, 3] = [0.5, 0.0, z]
+        return T
+
+    s = 1_000_000_000
+    for t, z, yaw in ((0, 0.10, 0.0), (1, 0.06, 0.0), (2, 0.06, 0.0), (3, 0.16, 0.0), (4, 0.16, 0.5),
+                      (5, 0.16, 0.5), (6, 0.30, 0.5)):
+        tools.add(t * s, tool_at(z, yaw))
+    track = EpisodeObjectPose(T0, open_margin_m=0.003)
+    # PALPATION, GRASP (fingers close to 0.05), LIFT, ROTATE, PLACE: open to 0.06 at t = 5 s
+    for t, phase, width in ((0, 1, 0.08), (2, 2, 0.05), (3, 3, 0.05), (4, 4, 0.05), (5, 5, 0.06), (6, 5, 0.08)):
+        track.on_action(t * s, phase, width)
+    look = tools.at_or_before
+    assert track.grasp_ns == 2 * s and track.release_ns == 5 * s
+    np.testing.assert_allclose(track.pose(1 * s, look), T0)            # before grasp: the fit
+    lifted = track.pose(3 * s, look)                                   # held: follows the tool up 0.10 m
+    np.testing.assert_allclose(lifted[:3, 3], [0.5, 0.0, 0.16], atol=1e-12)
+    turned = track.pose(4 * s, look)
+    np.testing.assert_allclose(turned[:3, :3], tool_at(0.16, 0.5)[:3, :3], atol=1e-12)
+    placed = track.pose(6 * s, look)                                   # released at 5 s: stays when the tool leaves
+    np.testing.assert_allclose(placed, track.pose(5 * s, look))
+    assert placed[2, 3] == pytest.approx(0.16)
+    assert track.held_s(1 * s) == 0.0 and track.held_s(4 * s) == pytest.approx(2.0)
+    assert track.held_s(6 * s) == pytest.approx(3.0)                   # holding ends at the release

@@ -68,6 +68,58 @@ def fit_exploration_clouds(clouds: list[np.ndarray], table_z: float = 0.0, seed:
 Lookup = Callable[[int], "tuple[int, object] | None"]   # t_ns -> (stamp, value) latest at or before t
 
 
+class EpisodeObjectPose:
+    """World <- object pose through one episode, from the stamped actions and tool poses
+    (DESIGN.md §6): the fitted pose until grasp onset (first action with phase >= GRASP),
+    then rigidly attached to the tool, frozen where the tool left it once the fingers open in
+    PLACE (commanded width > its minimum since grasp + `open_margin_m`). The mask projector,
+    the dataset builder and the filter node's published pose all use this one rule."""
+
+    def __init__(self, T_world_obj0: np.ndarray, open_margin_m: float = 0.003):
+        self.T_world_obj0 = np.asarray(T_world_obj0, np.float64)
+        self.open_margin_m = float(open_margin_m)
+        self.tracker = ObjectPoseTracker(self.T_world_obj0, open_margin_m=self.open_margin_m)
+        self.grasp_ns: int | None = None
+        self.release_ns: int | None = None
+        self._min_width = float("inf")
+
+    def on_action(self, stamp_ns: int, phase: int, gripper_width: float) -> None:
+        """Grasp onset and release times from the action stream (a pure function of the
+        stamped actions, so it does not matter how far ahead of the frames they arrive)."""
+        width = float(gripper_width)
+        if self.grasp_ns is None:
+            if int(phase) >= PHASE_GRASP:
+                self.grasp_ns = int(stamp_ns)
+                self._min_width = width
+            return
+        if self.release_ns is None:
+            self._min_width = min(self._min_width, width)
+            if int(phase) == PHASE_PLACE and width > self._min_width + self.open_margin_m:
+                self.release_ns = int(stamp_ns)
+
+    def held_s(self, t_ns: int) -> float:
+        """Seconds the object has been held (grasp onset to t_ns, or to the release): 0 before grasp."""
+        if self.grasp_ns is None or t_ns < self.grasp_ns:
+            return 0.0
+        end = t_ns if self.release_ns is None else min(t_ns, self.release_ns)
+        return (end - self.grasp_ns) / NS_PER_S
+
+    def pose(self, t_ns: int, tool_pose: Lookup) -> np.ndarray:
+        """World <- object at t_ns; `tool_pose(t)` gives the latest (stamp, 4x4 T_world_tool) <= t.
+        Call in non-decreasing t_ns (the grasp and release poses are captured once)."""
+        tr = self.tracker
+        if self.grasp_ns is not None and t_ns >= self.grasp_ns and not tr.grasped:
+            at = tool_pose(self.grasp_ns)
+            if at is not None:
+                tr.grasp(at[1])
+        if self.release_ns is not None and t_ns >= self.release_ns and tr.grasped and not tr.released:
+            at = tool_pose(self.release_ns)
+            if at is not None:
+                tr.release(at[1])
+        now = tool_pose(t_ns)
+        return tr.pose(now[1] if now is not None else None)
+
+
 class EpisodeVisualObserver:
     """Per-episode state of the visual pipeline (see the module docstring).
 
@@ -84,38 +136,15 @@ class EpisodeVisualObserver:
         self.cfg = cfg
         self.crop: CropSpec = crop_for_episode(fit.T_world_obj, self.K, self.T_world_cam, self.width, self.height,
                                                size_px=int(cfg.crop_size_px), lift_margin_m=float(cfg.lift_margin_m))
-        self.tracker = ObjectPoseTracker(fit.T_world_obj, open_margin_m=float(cfg.release_open_margin_m))
-        self.grasp_ns: int | None = None
-        self.release_ns: int | None = None
-        self._min_width = float("inf")
+        self.pose_track = EpisodeObjectPose(fit.T_world_obj, open_margin_m=float(cfg.release_open_margin_m))
 
     def on_action(self, stamp_ns: int, phase: int, gripper_width: float) -> None:
-        """Grasp onset and release times from the action stream (a pure function of the
-        stamped actions, so it does not matter how far ahead of the frames they arrive)."""
-        width = float(gripper_width)
-        if self.grasp_ns is None:
-            if int(phase) >= PHASE_GRASP:
-                self.grasp_ns = int(stamp_ns)
-                self._min_width = width
-            return
-        if self.release_ns is None:
-            self._min_width = min(self._min_width, width)
-            if int(phase) == PHASE_PLACE and width > self._min_width + float(self.cfg.release_open_margin_m):
-                self.release_ns = int(stamp_ns)
+        """Every /gripper/action of the episode, in stamp order (see EpisodeObjectPose)."""
+        self.pose_track.on_action(stamp_ns, phase, gripper_width)
 
     def object_pose(self, t_ns: int, tool_pose: Lookup) -> np.ndarray:
-        """World <- object at t_ns; `tool_pose(t)` gives the latest (stamp, 4x4 T_world_tool) <= t."""
-        tr = self.tracker
-        if self.grasp_ns is not None and t_ns >= self.grasp_ns and not tr.grasped:
-            at = tool_pose(self.grasp_ns)
-            if at is not None:
-                tr.grasp(at[1])
-        if self.release_ns is not None and t_ns >= self.release_ns and tr.grasped and not tr.released:
-            at = tool_pose(self.release_ns)
-            if at is not None:
-                tr.release(at[1])
-        now = tool_pose(t_ns)
-        return tr.pose(now[1] if now is not None else None)
+        """World <- object at t_ns (EpisodeObjectPose.pose)."""
+        return self.pose_track.pose(t_ns, tool_pose)
 
     def observe(self, t_k_ns: int, color: tuple[int, np.ndarray] | None, depth: tuple[int, np.ndarray] | None,
                 tool_pose: Lookup) -> tuple[VisualObs, np.ndarray | None, str]:

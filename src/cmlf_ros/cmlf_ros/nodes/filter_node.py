@@ -10,7 +10,8 @@ Services    ~/reset (std_srvs/Trigger)
 All estimation lives in core: observations are paired per step by
 ``core.step_sync.StepSynchronizer`` and fused by ``core.model.CMLFFilter``; the
 object pose follows the superquadric, rigidly attached to the gripper from grasp
-onset (``core.mask_projection.RigidAttachment``, as in the mask projector).
+onset and left where the gripper released it (``core.visual_observer.EpisodeObjectPose``,
+the rule of the mask projector and the dataset builder).
 """
 from __future__ import annotations
 
@@ -31,13 +32,13 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from ..core.geometry import pose_to_matrix
-from ..core.mask_projection import RigidAttachment
 from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
 from ..core.stamped_buffer import StampedBuffer
 from ..core.step_grid import step_time_ns
 from ..core.step_sync import StepSynchronizer
 from ..core.tactile_restructure import WINDOW_INPUT_SAMPLES
+from ..core.visual_observer import EpisodeObjectPose
 from . import common as c
 
 # Position/orientation std of the pose estimate before grasp comes from the fit
@@ -60,6 +61,8 @@ class FilterNode(Node):
             "num_steps": c.Param(99, "filter steps per episode (3 Hz)", min=1, max=10000),
             "frame_id": c.Param("world", "frame of the published belief and pose", read_only=True),
             "reliable_inputs": c.RELIABLE_INPUTS_PARAM,
+            "release_open_margin_m": c.Param(0.003, "finger opening in PLACE that releases the object (m); "
+                                                    "as the mask projector's", min=0.0, max=0.1),
         })
         model_path = self.p.model or None
         loaded = load_model(model_path, threads=int(self.p.threads))
@@ -77,9 +80,9 @@ class FilterNode(Node):
 
         self.sq: Superquadric | None = None
         self.T_world_obj0: np.ndarray | None = None
-        self.attachment: RigidAttachment | None = None
         self.tool_poses = StampedBuffer(maxlen=6000)   # (stamp, [x y z qx qy qz qw]), 60 s at 100 Hz
-        self.grasp_stamp_ns: int | None = None
+        self.episode_actions: list[tuple[int, int, float]] = []   # (stamp, phase, width) of this episode
+        self.pose_track: EpisodeObjectPose | None = None          # built from self.sq when a step needs it
 
         self.pub = self.create_publisher(ObjectProperties, "/object_properties", c.reliable_qos(100))
         obs_qos = c.reliable_qos(100)
@@ -104,8 +107,8 @@ class FilterNode(Node):
         if event == "start":
             self._finish_episode()
             self.reset_belief()
-            self.attachment = None
-            self.grasp_stamp_ns = None
+            self.episode_actions = []
+            self.pose_track = None
             self.sync.start_episode(stamp)
             self.diag.inc("episodes")
             early, self._early = self._early, []
@@ -117,8 +120,11 @@ class FilterNode(Node):
             self.get_logger().info(f"episode {self.tracker.episode}: t0 = {stamp} ns")
         # An IDLE "end" does not flush: at max-rate replay the last observations can still
         # be in flight behind it; they complete normally (or time out).
-        if msg.phase == InteractionAction.GRASP and self.grasp_stamp_ns is None and self.tracker.active:
-            self.grasp_stamp_ns = stamp
+        if self.tracker.active:
+            a = (stamp, int(msg.phase), float(msg.gripper_width))
+            self.episode_actions.append(a)
+            if self.pose_track is not None:
+                self.pose_track.on_action(*a)
         # with its arrival time: a step waits until the actions have reached its t_k
         self.sync.add_action(stamp, [msg.gripper_width, msg.lift_velocity, msg.rotation_velocity], time.monotonic())
         self.tick()
@@ -173,11 +179,16 @@ class FilterNode(Node):
     def on_superquadric(self, msg: Superquadric) -> None:
         self.sq = msg
         self.T_world_obj0 = c.pose_msg_to_matrix(msg.pose)
+        self.pose_track = None   # rebuilt on this fit, with the episode's actions so far
 
     def on_gripper_pose(self, raw: bytes) -> None:
         got = c.read_tool_pose(raw, self.p.frame_id, self.diag, self.warn)
         if got is not None:
             self.tool_poses.add(*got)   # (7,); a matrix only when a step looks it up
+
+    def _tool_pose(self, t_ns: int):
+        got = self.tool_poses.at_or_before(t_ns)
+        return None if got is None else (got[0], pose_to_matrix(got[1]))
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.reset_belief()  # the step grid goes on: the next step keeps its index k
@@ -258,19 +269,12 @@ class FilterNode(Node):
             np.fill_diagonal(cov, 1e6)
             pwc.covariance = cov.ravel().tolist()
             return pwc
-        T = self.T_world_obj0
-        sigma = max(float(self.sq.fit_rmse), 1e-4)
-        if self.grasp_stamp_ns is not None and t_k_ns >= self.grasp_stamp_ns:
-            # same rule as the mask projector and the dataset builder: the attachment is
-            # captured with the latest tool pose at or before grasp onset
-            if self.attachment is None:
-                onset = self.tool_poses.at_or_before(self.grasp_stamp_ns)
-                if onset is not None:
-                    self.attachment = RigidAttachment.capture(pose_to_matrix(onset[1]), self.T_world_obj0)
-            now = self.tool_poses.at_or_before(t_k_ns)
-            if self.attachment is not None and now is not None:
-                T = self.attachment.object_pose(pose_to_matrix(now[1]))
-                sigma += ATTACHED_POSE_DRIFT_M_PER_S * (t_k_ns - self.grasp_stamp_ns) * 1e-9
+        if self.pose_track is None:
+            self.pose_track = EpisodeObjectPose(self.T_world_obj0, float(self.p.release_open_margin_m))
+            for a in self.episode_actions:
+                self.pose_track.on_action(*a)
+        T = self.pose_track.pose(t_k_ns, self._tool_pose)
+        sigma = max(float(self.sq.fit_rmse), 1e-4) + ATTACHED_POSE_DRIFT_M_PER_S * self.pose_track.held_s(t_k_ns)
         pwc.pose = c.matrix_to_pose_msg(T)
         ang = sigma / max(float(min(self.sq.a1, self.sq.a2, self.sq.a3)), 1e-3)
         np.fill_diagonal(cov, [sigma**2] * 3 + [ang**2] * 3)
