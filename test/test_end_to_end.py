@@ -1,8 +1,9 @@
 """End to end: each bundled bag replayed at max rate through all nodes.
 
 Checks one /object_properties per step, no dropped tactile sample, values equal to
-offline batch inference on the same bag (no train/serve skew), and final estimates
-within the tolerance the shipped model's card states (models/<id>/acceptance.json).
+offline batch inference on the same bag (no train/serve skew), the published object pose
+against the bag's motion capture, and final estimates within the tolerance the shipped
+model's card states (models/<id>/acceptance.json).
 """
 from __future__ import annotations
 
@@ -108,6 +109,25 @@ def test_bag_through_all_nodes_matches_offline_inference(bag, tmp_path):
         if attempt == 0:
             warnings.warn(f"{bag.name}: first pipeline run not equal to offline inference: {why[:800]}")
     assert len(failures) < 2, "\n---\n".join(f[:3000] for f in failures)
+    # the published object pose against the bag's motion capture, at every step
+    err_mm, std_mm = pose_errors_mm(tmp_path / f"run{attempt}", bag)
+    assert len(err_mm) == NUM_STEPS
+    assert err_mm.max() <= 10.0, f"object position off by {err_mm.max():.1f} mm at step {int(err_mm.argmax())}"
+    covered = float(np.mean(err_mm <= 3 * std_mm))
+    assert covered >= 0.95, f"position error within 3 published std at only {covered:.0%} of the steps"
+
+
+def pose_errors_mm(run: Path, bag: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Per published step: |position - /mocap/object_pose at t_k| and the published position std (mm)."""
+    ep, _ = read_episode(bag)
+    ms, mp = np.asarray(ep.mocap_stamps_ns), np.asarray(ep.object_pose)[:, :3]
+    err, std = [], []
+    for m in read_properties(run, "/object_properties"):
+        i = np.searchsorted(ms, m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, "right") - 1
+        p = m.pose.pose.position
+        err.append(np.linalg.norm(np.array([p.x, p.y, p.z]) - mp[i]) * 1e3)
+        std.append(np.sqrt(m.pose.covariance[0]) * 1e3)
+    return np.array(err), np.array(std)
 
 
 def _final_errors(bag: Path) -> tuple[dict, dict]:
