@@ -398,6 +398,13 @@ def read_tool_pose(raw: bytes, world_frame: str, diag: "Diagnostics", warn: "Thr
     return stamp, pose
 
 
+def tool_pose_at(poses, t_ns: int):
+    """(stamp, 4x4 T_world_tool) of the latest pose at or before t_ns in a StampedBuffer of
+    read_tool_pose's (7,) poses, or None: the lookup core.visual_observer expects."""
+    got = poses.at_or_before(t_ns)
+    return None if got is None else (got[0], pose_to_matrix(got[1]))
+
+
 def pose_msg_to_matrix(pose: Pose) -> np.ndarray:
     p, q = pose.position, pose.orientation
     return pose_to_matrix(np.array([p.x, p.y, p.z, q.x, q.y, q.z, q.w]))

@@ -31,7 +31,6 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from ..core.geometry import pose_to_matrix
 from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
 from ..core.stamped_buffer import StampedBuffer
@@ -186,10 +185,6 @@ class FilterNode(Node):
         if got is not None:
             self.tool_poses.add(*got)   # (7,); a matrix only when a step looks it up
 
-    def _tool_pose(self, t_ns: int):
-        got = self.tool_poses.at_or_before(t_ns)
-        return None if got is None else (got[0], pose_to_matrix(got[1]))
-
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.reset_belief()  # the step grid goes on: the next step keeps its index k
         response.success = True
@@ -273,7 +268,7 @@ class FilterNode(Node):
             self.pose_track = EpisodeObjectPose(self.T_world_obj0, float(self.p.release_open_margin_m))
             for a in self.episode_actions:
                 self.pose_track.on_action(*a)
-        T = self.pose_track.pose(t_k_ns, self._tool_pose)
+        T = self.pose_track.pose(t_k_ns, lambda t: c.tool_pose_at(self.tool_poses, t))
         sigma = max(float(self.sq.fit_rmse), 1e-4) + ATTACHED_POSE_DRIFT_M_PER_S * self.pose_track.held_s(t_k_ns)
         pwc.pose = c.matrix_to_pose_msg(T)
         ang = sigma / max(float(min(self.sq.a1, self.sq.a2, self.sq.a3)), 1e-3)

@@ -42,7 +42,6 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, RegionOfInterest
 
 from cmlf_msgs.msg import InteractionAction, Superquadric, VisualObservation
 
-from ..core.geometry import pose_to_matrix
 from ..core.stamped_buffer import StampedBuffer
 from ..core.step_grid import NS_PER_S, NUM_STEPS
 from ..core.visual_observer import EpisodeVisualObserver, VisualObserverConfig
@@ -180,11 +179,17 @@ class MaskProjectorNode(Node):
             return False
         return True
 
-    def _evicted(self, evicted: bool, stream: str) -> None:
-        if evicted:
+    def _add_frame(self, kind: str, stream: str, stamp_ns: int, frame_id: str, value) -> None:
+        """Keep a (still serialized) frame of `stream` ("color" / "depth") if its frame_id is the
+        camera's, count an eviction from a full buffer, then process what became due."""
+        if not self._check_frame(kind, frame_id):
+            return
+        if (self.color if stream == "color" else self.depth).add(stamp_ns, value):
             self.diag.inc("dropped")
             self.warn.warn(f"full_{stream}", f"{stream} frame buffer full ({self.p.frame_buffer} frames, no step "
                                              f"due yet: is /gripper/action arriving?): oldest frame dropped")
+        self._arrived(stream, stamp_ns)
+        self._process()
 
     def _unreadable(self, kind: str, e: Exception) -> None:
         self.diag.inc("rejected")
@@ -200,10 +205,7 @@ class MaskProjectorNode(Node):
             self.diag.inc("rejected")
             self.warn.warn("color_enc", f"color image encoding '{h.encoding}' not supported (rgb8/bgr8/mono8)")
             return
-        if self._check_frame("color", h.frame_id):
-            self._evicted(self.color.add(h.stamp_ns, ("raw", raw)), "color")
-            self._arrived("color", h.stamp_ns)
-            self._process()
+        self._add_frame("color", "color", h.stamp_ns, h.frame_id, ("raw", raw))
 
     def on_compressed(self, raw: bytes) -> None:
         self.diag.inc("received")
@@ -211,10 +213,7 @@ class MaskProjectorNode(Node):
             stamp, frame, _fmt = cdr.compressed_image_header(raw)
         except cdr.CdrError as e:
             return self._unreadable("compressed color", e)
-        if self._check_frame("compressed color", frame):
-            self._evicted(self.color.add(stamp, ("compressed", raw)), "color")
-            self._arrived("color", stamp)
-            self._process()
+        self._add_frame("compressed color", "color", stamp, frame, ("compressed", raw))
 
     def on_depth(self, raw: bytes) -> None:
         self.diag.inc("received")
@@ -226,10 +225,7 @@ class MaskProjectorNode(Node):
             self.diag.inc("rejected")
             self.warn.warn("depth_enc", f"depth image encoding '{h.encoding}' not supported (32FC1 m / 16UC1 mm)")
             return
-        if self._check_frame("depth", h.frame_id):
-            self._evicted(self.depth.add(h.stamp_ns, raw), "depth")
-            self._arrived("depth", h.stamp_ns)
-            self._process()
+        self._add_frame("depth", "depth", h.stamp_ns, h.frame_id, raw)
 
     def on_action(self, msg: InteractionAction) -> None:
         stamp = c.stamp_to_ns(msg.header.stamp)
@@ -390,8 +386,7 @@ class MaskProjectorNode(Node):
         return obs, mask, frame_id
 
     def _tool_pose(self, t_ns: int):
-        got = self.gripper.at_or_before(t_ns)
-        return None if got is None else (got[0], pose_to_matrix(got[1]))
+        return c.tool_pose_at(self.gripper, t_ns)
 
 
 def main(args=None):

@@ -237,7 +237,7 @@ class Progress:
 BACKPRESSURE_LIMIT_S = 30.0
 
 
-def _publish_with_backpressure(publish, raw: bytes, should_stop, waits: list | None = None) -> bool:
+def _publish_with_backpressure(publish, raw: bytes, should_stop, waits: list) -> bool:
     """Publish; on a keep-all reliable topic whose history is full (a subscriber is behind),
     rmw refuses the sample after its blocking time: wait and retry, so max-rate replay is
     lossless flow control instead of loss. False if it still fails after BACKPRESSURE_LIMIT_S.
@@ -245,18 +245,14 @@ def _publish_with_backpressure(publish, raw: bytes, should_stop, waits: list | N
     deadline = None
     while True:
         try:
-            if waits is None:
-                publish(raw)
-            else:
-                t = time.monotonic_ns()
-                publish(raw)
-                waits[0] += time.monotonic_ns() - t
+            t = time.monotonic_ns()
+            publish(raw)
+            waits[0] += time.monotonic_ns() - t
             return True
         except Exception as exc:  # noqa: BLE001 - rclpy raises RCLError ("cannot publish data")
             if "cannot publish" not in str(exc):
                 raise
-            if waits is not None:
-                waits[1] += 1
+            waits[1] += 1
             now = time.monotonic()
             deadline = deadline or now + BACKPRESSURE_LIMIT_S
             if now >= deadline or should_stop():

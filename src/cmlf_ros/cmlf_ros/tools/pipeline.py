@@ -176,21 +176,22 @@ def load_config(path: Path) -> dict:
     for node, body in params.items():
         if not isinstance(body, dict) or "ros__parameters" not in body:
             raise ConfigError(f"{path}: parameters.{node}: expected a 'ros__parameters' mapping")
-    replay = doc["pipeline"].get("replay") or {}
-    qos = replay.get("qos_overrides")
-    if qos:
-        # a file shipped next to the pipeline YAML: relative to the YAML, not to the cwd
-        qpath = Path(str(qos))
-        replay["qos_overrides"] = str(qpath if qpath.is_absolute() else (path.parent / qpath).resolve())
-        if not Path(replay["qos_overrides"]).is_file():
-            raise ConfigError(f"{path}: pipeline.replay.qos_overrides: file not found: {replay['qos_overrides']}")
-    prof = doc["pipeline"].get("dds_profile")
-    if prof:
-        ppath = Path(str(prof))
-        doc["pipeline"]["dds_profile"] = str(ppath if ppath.is_absolute() else (path.parent / ppath).resolve())
-        if not Path(doc["pipeline"]["dds_profile"]).is_file():
-            raise ConfigError(f"{path}: pipeline.dds_profile: file not found: {doc['pipeline']['dds_profile']}")
+    # files shipped next to the pipeline YAML: relative to the YAML, not to the cwd
+    _resolve_file(path, doc["pipeline"].get("replay") or {}, "qos_overrides", "pipeline.replay.qos_overrides")
+    _resolve_file(path, doc["pipeline"], "dds_profile", "pipeline.dds_profile")
     return doc
+
+
+def _resolve_file(yaml_path: Path, section: dict, key: str, what: str) -> None:
+    """section[key], if set, made an absolute path (relative ones are relative to the YAML);
+    ConfigError naming `what` when the file is not there."""
+    value = section.get(key)
+    if not value:
+        return
+    p = Path(str(value))
+    section[key] = str(p if p.is_absolute() else (yaml_path.parent / p).resolve())
+    if not Path(section[key]).is_file():
+        raise ConfigError(f"{yaml_path}: {what}: file not found: {section[key]}")
 
 
 DDS_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"  # Fast DDS 2.x (ROS 2 Jazzy)
@@ -619,12 +620,11 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_CONFIG
     try:
         say(f"config {cfg_path}")
-        if not opts.dry_run:
-            apply_dds_profile(doc)
         if opts.dry_run:
             for p in procs:
                 print(f"{p.name}: {shlex.join(p.command)}")
             return EXIT_OK
+        apply_dds_profile(doc)
         return run(procs, settings)
     finally:
         if tmp is not None:
