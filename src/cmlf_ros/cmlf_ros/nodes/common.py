@@ -665,7 +665,8 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *, 
         try:
             # Loops that come back to check rclpy.ok(): the EventsExecutor's spin() does not
             # return on SIGINT. Its spin_once runs one callback, so at 1200 samples/s it spins
-            # on a never-completed future instead (returns every 0.2 s; ~20 % less CPU).
+            # on a never-completed future instead (returns every 0.2 s; a subscriber of 42 k tactile
+            # messages used 1.86 instead of 2.11 CPU-s, start-up included).
             if executor == "events":
                 from rclpy.task import Future
 
