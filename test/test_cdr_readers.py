@@ -123,3 +123,33 @@ def test_cdr_errors_say_what_is_wrong():
         cdr.image_header(b"\x00\x00" + raw[2:])
     with pytest.raises(cdr.CdrError, match="too short"):
         cdr.pose_stamped(b"\x00\x01\x00\x00")
+
+
+def test_tactile_observation_writer_round_trips_through_rclpy():
+    import array
+
+    from rclpy.serialization import deserialize_message
+
+    from cmlf_msgs.msg import TactileObservation
+
+    from cmlf_ros.core.tactile_channels import CHANNEL_NAMES
+
+    rng = np.random.default_rng(3)
+    data = rng.normal(size=(80, 80)).astype(np.float32)
+    for frame in ("tool0", "ab", "x" * 7):          # every padding of the frame_id
+        m = TactileObservation()
+        m.header.stamp.sec, m.header.stamp.nanosec = 12, 345_678_901
+        m.header.frame_id = frame
+        m.window_start.sec, m.window_start.nanosec = 12, 12_345_568
+        m.rows, m.cols = 80, 80
+        m.channel_names = list(CHANNEL_NAMES)
+        m.data = array.array("f", data.tobytes())
+        m.missing_samples = 7
+        w = cdr.TactileObservationWriter(frame, list(CHANNEL_NAMES))
+        raw = w.serialize(12_345_678_901, 12_012_345_568, data, 7)
+        assert len(raw) == len(serialize_message(m))   # same layout (padding bytes are unspecified)
+        back = deserialize_message(raw, TactileObservation)
+        assert back == m
+        assert np.array_equal(np.asarray(back.data, np.float32).reshape(80, 80), data)
+    with pytest.raises(ValueError, match="79 columns, the writer has 80"):
+        w.serialize(0, 0, data[:, :79], 0)

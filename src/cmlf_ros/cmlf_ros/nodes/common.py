@@ -250,7 +250,8 @@ def declare_parameters(node: Node, specs: Mapping[str, Param]) -> Params:
 class Diagnostics:
     """Counters published as diagnostic_msgs/DiagnosticArray on /diagnostics at `period_s`.
 
-    `inc("dropped", n)`; `set_value("latency_ms", 1.2)`; level escalates to WARN while a
+    `inc("dropped", n)`; `set_value("latency_ms", 1.2)` (or a callable, evaluated at each report:
+    for statistics too costly to update per message); level escalates to WARN while a
     `warn_if` counter grew since the last report, `set_error(msg)` forces ERROR until cleared.
     """
 
@@ -297,8 +298,9 @@ class Diagnostics:
             st.level = DiagnosticStatus.OK
             st.message = self._message
         st.values = [KeyValue(key=k, value=str(v)) for k, v in self.counts.items()]
+        vals = {k: (v() if callable(v) else v) for k, v in self.values.items()}
         st.values += [KeyValue(key=k, value=(f"{v:.6g}" if isinstance(v, float) else str(v)))
-                      for k, v in self.values.items()]
+                      for k, v in vals.items()]
         arr = DiagnosticArray()
         arr.header.stamp = self._node.get_clock().now().to_msg()
         arr.status = [st]

@@ -17,7 +17,6 @@ sensor stays silent. Spins on the EventsExecutor (never the multi-threaded one).
 """
 from __future__ import annotations
 
-import array
 import gc
 import struct
 import time
@@ -29,8 +28,9 @@ from rclpy.node import Node
 from cmlf_msgs.msg import InteractionAction, TactileObservation, TactileSensorState
 
 from ..core.step_grid import NUM_STEPS
-from ..core.tactile_channels import CHANNEL_NAMES, NUM_CHANNELS, SENSOR_SAMPLE_SIZE
-from ..core.tactile_restructure import INPUT_PERIOD_NS, LOOKAHEAD_NS, WINDOW_ROWS, TactileRestructurer
+from ..core.tactile_channels import CHANNEL_NAMES, SENSOR_SAMPLE_SIZE
+from ..core.tactile_restructure import INPUT_PERIOD_NS, LOOKAHEAD_NS, TactileRestructurer
+from . import cdr
 from . import common as c
 
 _U32 = struct.Struct("<I")
@@ -183,6 +183,9 @@ class TactileRestructurerNode(Node):
         self.arrival_wall: float | None = None
         self.names = list(CHANNEL_NAMES)
         self.pub = self.create_publisher(TactileObservation, self.p.output_topic, c.reliable_qos(100))
+        self.writer = cdr.TactileObservationWriter(self.p.frame_id, self.names)
+        self.diag.set_value("window_latency_p99_ms",
+                            lambda: float(np.percentile(self.latency_ms, 99)) if self.latency_ms else float("nan"))
         qos = c.input_qos(bool(self.p.reliable_inputs), int(self.p.qos_depth))
         raw = bool(self.p.raw_decode)
         for sid, topic in ((0, self.p.left_topic), (1, self.p.right_topic)):
@@ -202,7 +205,9 @@ class TactileRestructurerNode(Node):
     # Raw samples are staged as they arrive (one stamp read each) and decoded in batches
     # when a window can be completed, the stage is full or the timer fires: per-sample
     # Python work is what limits max-rate replay at 1200 samples/s per episode second.
-    STAGE_MAX = 512
+    # A small stage keeps the decode done inside the completing sample's callback short
+    # (the window's latency); 64 samples already amortise the per-batch cost.
+    STAGE_MAX = 64
 
     def on_raw(self, sid: int, raw: bytes) -> None:
         if len(raw) < 12:
@@ -338,21 +343,13 @@ class TactileRestructurerNode(Node):
                 self.latency_ms.append((time.monotonic() - self.arrival_wall) * 1e3)
 
     def publish(self, k: int, t_k: int, w) -> None:
-        m = TactileObservation()
-        m.header.stamp = c.ns_to_stamp(t_k)
-        m.header.frame_id = self.p.frame_id
-        m.window_start = c.ns_to_stamp(w.window_start_ns)
-        m.rows = WINDOW_ROWS
-        m.cols = NUM_CHANNELS
-        m.channel_names = self.names
-        m.data = array.array("f", np.ascontiguousarray(w.data, dtype=np.float32).tobytes())
-        m.missing_samples = int(w.missing_samples)
-        self.pub.publish(m)
+        if self.writer.frame_id != self.p.frame_id:
+            self.writer = cdr.TactileObservationWriter(self.p.frame_id, self.names)
+        # pre-serialized (the 80 channel names encoded once): the window's latency
+        self.pub.publish(self.writer.serialize(t_k, w.window_start_ns, w.data, int(w.missing_samples)))
         self.diag.inc("windows")
         self.diag.inc("repaired", int(w.missing_samples))
         self.diag.set_value("last_step", k)
-        if self.latency_ms:
-            self.diag.set_value("window_latency_p99_ms", float(np.percentile(self.latency_ms, 99)))
 
 
 def main(args=None):
