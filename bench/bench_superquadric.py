@@ -16,8 +16,8 @@ least_squares trf + soft-L1 on the radial distance, PCA start, no support plane)
     python bench/bench_superquadric.py [--seeds N] [--no-reference]
     python bench/bench_superquadric.py --mask-iou   # mask projector IoU per phase (full episodes)
 
---mask-iou: the mask the mask projector publishes (core.mask_projection.object_mask with
-the node's pose logic, as test_frontend_mask.episode_masks replays it) against the
+--mask-iou: the mask the mask projector publishes (its core, core.visual_observer, fed from
+arrays as test_frontend_mask.episode_masks does: slip correction and finger removal included) against the
 simulator's true visible-object mask, per phase, on full-length 3 Hz episodes (5 primitives
 × 2 height/texture/configuration combinations); writes bench/results/mask_iou.json.
 

@@ -8,7 +8,7 @@ import pytest
 from cmlf_ros.core.geometry import pose_to_matrix
 from cmlf_ros.core.mask_projection import (ObjectPoseTracker, RigidAttachment, mask_iou, object_mask,
                                            project_mask, project_points)
-from cmlf_ros.core.superquadric import fit_superquadric
+from cmlf_ros.core.visual_observer import EpisodeVisualObserver, VisualObserverConfig, fit_exploration_clouds
 from cmlf_ros.core.visual_preproc import (OBS_SIZE, CropSpec, clamp_crop, crop_for_episode, depth_mm_to_m,
                                           invalid_observation, make_visual_observation)
 
@@ -19,28 +19,41 @@ def _latest(st, t):
     return int(np.searchsorted(st, t, side="right") - 1)
 
 
-def episode_masks(ep):
-    """Replays the node's logic offline: per frame (phase, IoU) of object_mask vs true_mask."""
-    fit = fit_superquadric(np.concatenate([np.asarray(p).reshape(-1, 3) for _, p in ep.clouds]), rng=0)
-    a_st, ph, g = ep.action_stamps_ns, ep.phase, ep.gripper_stamps_ns
-    K, Twc = ep.camera.K, ep.camera.T_world_cam
-    W, H = ep.camera.width, ep.camera.height
-    events, det = [], ObjectPoseTracker(fit.T_world_obj)
-    for i, st in enumerate(a_st):
-        e = det.update_action(int(ph[i]), float(ep.action[i, 0]))
-        if e:
-            events.append((e, int(st)))
-            (det.grasp if e == "grasp" else det.release)(pose_to_matrix(ep.gripper_pose[_latest(g, st)]))
-    tr, j, out = ObjectPoseTracker(fit.T_world_obj), 0, []
+def tool_lookup(ep):
+    """The observer's tool-pose lookup over a simulated episode's /gripper/pose stream."""
+    g = ep.gripper_stamps_ns
+
+    def tool(t):
+        i = _latest(g, t)
+        return None if i < 0 else (int(g[i]), pose_to_matrix(ep.gripper_pose[i]))
+
+    return tool
+
+
+def episode_observer(ep, cfg: VisualObserverConfig = VisualObserverConfig()) -> EpisodeVisualObserver:
+    """The mask projector's core for a simulated episode, every action fed (as the node feeds it)."""
+    fit = fit_exploration_clouds([np.asarray(p).reshape(-1, 3) for _, p in ep.clouds])
+    ob = EpisodeVisualObserver(fit, ep.camera.K, ep.camera.T_world_cam, ep.camera.width, ep.camera.height, cfg)
+    for st, a, ph in zip(ep.action_stamps_ns, ep.action, ep.phase):
+        ob.on_action(int(st), int(ph), float(a[0]))
+    return ob
+
+
+def episode_masks(ep, cfg: VisualObserverConfig = VisualObserverConfig()):
+    """The mask the mask projector publishes for every frame of a simulated episode (its core,
+    core.visual_observer, fed from arrays as the dataset builder feeds it) against the
+    simulator's true visible-object mask: (fit, events, [(phase, IoU) per frame])."""
+    ob = episode_observer(ep, cfg)
+    tool = tool_lookup(ep)
+    a_st, ph = ep.action_stamps_ns, ep.phase
+    out = []
     for fi, st in enumerate(ep.frame_stamps_ns):
-        while j < len(events) and events[j][1] <= st:
-            e, es = events[j]
-            (tr.grasp if e == "grasp" else tr.release)(pose_to_matrix(ep.gripper_pose[_latest(g, es)]))
-            j += 1
-        T = tr.pose(pose_to_matrix(ep.gripper_pose[_latest(g, st)]))
-        m = object_mask(fit, T, K, Twc, W, H, ep.depth[fi])
+        st = int(st)
+        _, m, _ = ob.observe(st, (st, ep.color[fi]), (st, ep.depth[fi]), tool)
         out.append((int(ph[max(0, _latest(a_st, st))]), mask_iou(m, ep.true_mask[fi])))
-    return fit, [e for e, _ in events], out
+    pt = ob.pose_track
+    events = [e for e, t in (("grasp", pt.grasp_ns), ("release", pt.release_ns)) if t is not None]
+    return ob.fit, events, out
 
 
 @pytest.fixture(scope="module")
@@ -64,9 +77,10 @@ def test_mask_iou_per_phase(episodes):
             (before if p <= 1 else after).append(iou)
         per_phase = {PHASES[p]: round(float(np.median([i for q, i in res if q == p])), 3) for p in {q for q, _ in res}}
         print(ep.obj.object_id, per_phase)
-    assert np.median(allv) >= 0.9
-    assert np.median(before) >= 0.9
-    assert np.median(after) >= 0.85
+    assert np.median(allv) >= 0.93
+    assert np.median(before) >= 0.93
+    # measured 0.957; 0.940 without the finger-pixel removal and the slip correction
+    assert np.median(after) >= 0.95
 
 
 def test_projection_of_a_known_point():
@@ -198,3 +212,98 @@ def test_episode_object_pose_attaches_at_grasp_and_stays_where_released():
     assert placed[2, 3] == pytest.approx(0.16)
     assert track.held_s(1 * s) == 0.0 and track.held_s(4 * s) == pytest.approx(2.0)
     assert track.held_s(6 * s) == pytest.approx(3.0)                   # holding ends at the release
+
+
+@pytest.fixture(scope="module")
+def slipping_episode():
+    """A full-length episode whose grasp slips in ROTATE (~10 mm and ~10 degrees in one event)."""
+    pytest.importorskip("cmlf_ros.sim.episode")
+    from cmlf_ros.sim.catalog import get_object
+    from cmlf_ros.sim.episode import simulate_episode
+    from cmlf_ros.sim.protocol import get_config
+
+    ep = simulate_episode(get_object("cylinder_h120_t0"), get_config(3), seed=7, frame_rate_hz=3.0)
+    assert ep.info["n_slip_events"] >= 1
+    return ep
+
+
+def _held_pose_errors(ep, cfg):
+    """Per held frame: (centre error vs mocap (m), error of the turn about tool y since grasp (rad))."""
+    from cmlf_ros.core.geometry import invert
+
+    ob, tool = episode_observer(ep, cfg), tool_lookup(ep)
+    ms = ep.mocap_stamps_ns
+
+    def mocap(t):
+        return pose_to_matrix(ep.object_pose[_latest(ms, t)])
+
+    def turn(T_tool_obj, T_tool_obj0):
+        R = T_tool_obj[:3, :3] @ T_tool_obj0[:3, :3].T
+        return np.arctan2(R[0, 2], R[2, 2])
+
+    out, ref = [], None
+    for fi, st in enumerate(ep.frame_stamps_ns):
+        st = int(st)
+        ob.observe(st, (st, ep.color[fi]), (st, ep.depth[fi]), tool)
+        if not ob.held(st):
+            continue
+        g = ob.pose_track.grasp_ns
+        if ref is None:
+            ref = (invert(tool(g)[1]) @ mocap(g), invert(tool(g)[1]) @ ob.object_pose(g, tool))
+        Tt = invert(tool(st)[1])
+        est, true = Tt @ ob.object_pose(st, tool), Tt @ mocap(st)
+        out.append((np.linalg.norm(est[:3, 3] - true[:3, 3]), turn(est, ref[1]) - turn(true, ref[0])))
+    return np.array(out)
+
+
+def test_slip_correction_tracks_the_object_through_a_slip(slipping_episode):
+    err = _held_pose_errors(slipping_episode, VisualObserverConfig())
+    rigid = _held_pose_errors(slipping_episode, VisualObserverConfig(refine_slip=False))
+    print("centre error mm: corrected max %.1f, rigid max %.1f; turn error deg: corrected max %.1f, rigid max %.1f"
+          % (1e3 * err[:, 0].max(), 1e3 * rigid[:, 0].max(), np.degrees(np.abs(err[:, 1])).max(),
+             np.degrees(np.abs(rigid[:, 1])).max()))
+    assert rigid[:, 0].max() > 0.008 and np.degrees(np.abs(rigid[:, 1])).max() > 5.0   # the slip is real
+    # measured: max 4.0 mm (the step of the slip, recovered within ~4 steps), median 0.9 mm
+    assert err[:, 0].max() <= 0.005 and np.median(err[:, 0]) <= 0.0015
+    assert np.degrees(np.abs(err[:, 1])).max() <= 2.0
+
+
+def test_slip_refinement_recovers_a_known_slip_among_outliers():
+    from cmlf_ros.core.inhand_pose import SlipCorrection, SlipRefineConfig, _corrected, refine_slip
+    from cmlf_ros.core.mask_projection import surface_samples
+    from cmlf_ros.core.superquadric import SuperquadricFit
+    from cmlf_ros.core.geometry import transform_points
+
+    rng = np.random.default_rng(0)
+    fit = SuperquadricFit(scale=np.array([0.03, 0.025, 0.06]), epsilon=np.array([0.3, 0.8]), T_world_obj=np.eye(4),
+                          rmse=0.0, num_points=0, shape_class="cuboid")
+    T_tool_obj = np.eye(4)
+    T_tool_obj[:3, 3] = [0.0, 0.0, 0.01]
+    true = SlipCorrection(0.004, -0.006, np.radians(8.0))
+    P = surface_samples(fit, 1500)
+    P = P[P[:, 0] > -0.01]                      # one side visible
+    pts = transform_points(_corrected(T_tool_obj, true.tx, true.tz, true.theta), P)
+    pts = pts + rng.normal(0.0, 0.0005, pts.shape)
+    pts = np.r_[pts, rng.uniform(-0.08, 0.08, (len(pts) // 5, 3))]   # 20 % outliers
+    cfg = SlipRefineConfig()
+    got = SlipCorrection()
+    for _ in range(6):   # the pull toward the previous correction: a few steps to converge
+        got, rms = refine_slip(fit, T_tool_obj, pts, got, cfg)
+    assert abs(got.tx - true.tx) < 1e-3 and abs(got.tz - true.tz) < 1e-3
+    assert abs(np.degrees(got.theta - true.theta)) < 0.5
+    assert rms < 0.0015
+    # too few points: the previous correction is kept
+    assert refine_slip(fit, T_tool_obj, pts[:cfg.min_points - 1], got, cfg) == (got, float("inf"))
+
+
+def test_finger_footprint_separates_fingers_from_an_object_bulging_past_the_pads():
+    from cmlf_ros.core.inhand_pose import FingerGeometry, on_fingers
+
+    g = FingerGeometry(half_width_x=0.011, z_min=-0.042, z_max=0.018)
+    width = 0.05
+    pts = np.array([[0.0, 0.027, 0.0],      # on the right finger (beyond the pad face, in its footprint)
+                    [0.005, -0.03, -0.03],  # on the left finger
+                    [0.02, 0.028, 0.0],     # object bulging past the pad plane beside the finger
+                    [0.0, 0.01, 0.0],       # object between the pads
+                    [0.0, 0.027, 0.04]])    # below the fingertips
+    assert on_fingers(pts, width, g, margin_m=0.002).tolist() == [True, True, False, False, False]

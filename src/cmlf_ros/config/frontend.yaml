@@ -43,6 +43,13 @@ mask_projector_node:
     frame_buffer: 1000
     num_steps: 99
     min_coverage: 0.001
+    refine_slip: true       # in-grasp slip correction of the attached pose from depth (core.inhand_pose)
+    drop_finger_pixels: true
+    finger_margin_m: 0.002
+    finger_half_width_x_m: 0.011   # finger footprint in the tool frame: the bundled simulator's gripper
+    finger_z_min_m: -0.042
+    finger_z_max_m: 0.018
+    table_z: 0.0
 
 tactile_restructurer_node:
   ros__parameters:

@@ -33,20 +33,24 @@ def project_points(points_world: np.ndarray, K: np.ndarray, T_world_cam: np.ndar
     return np.c_[u, v], z
 
 
-def _surface_cache(fit: SuperquadricFit, n: int) -> np.ndarray:
-    key = (tuple(np.round(fit.scale, 9)), tuple(np.round(fit.epsilon, 9)), n)
+def surface_samples(fit: SuperquadricFit, n: int) -> np.ndarray:
+    """Surface samples of `fit` in its frame, cached on the fit per sample count (the mask, the
+    z-buffer and the slip fit use different counts for the same fit every frame)."""
+    shape = (tuple(np.round(fit.scale, 9)), tuple(np.round(fit.epsilon, 9)))
     cache = fit.primitive.setdefault("_surface_cache", {}) if isinstance(fit.primitive, dict) else {}
-    if key not in cache:
+    if cache.get("shape") != shape:
         cache.clear()
-        cache[key] = superquadric_surface_points(fit, n)
-    return cache[key]
+        cache["shape"] = shape
+    if n not in cache:
+        cache[n] = superquadric_surface_points(fit, n)
+    return cache[n]
 
 
 def project_mask(fit: SuperquadricFit, T_world_obj: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray,
                  width: int, height: int, dilate_px: int = 2, *, num_surface_points: int = 1500) -> np.ndarray:
     """(height, width) bool mask of the superquadric silhouette in the image."""
     K = np.asarray(K, dtype=np.float64).reshape(3, 3)
-    P = transform_points(np.asarray(T_world_obj, float), _surface_cache(fit, num_surface_points))
+    P = transform_points(np.asarray(T_world_obj, float), surface_samples(fit, num_surface_points))
     uv, z = project_points(P, K, T_world_cam)
     ok = (z > 1e-3) & np.isfinite(uv).all(axis=1)
     mask = np.zeros((int(height), int(width)), dtype=np.uint8)
@@ -67,7 +71,7 @@ def project_mask(fit: SuperquadricFit, T_world_obj: np.ndarray, K: np.ndarray, T
 def object_depth_range(fit: SuperquadricFit, T_world_obj: np.ndarray, T_world_cam: np.ndarray,
                        num_surface_points: int = 1500) -> tuple[float, float]:
     """(nearest, farthest) camera depth of the superquadric surface (m)."""
-    P = transform_points(np.asarray(T_world_obj, float), _surface_cache(fit, num_surface_points))
+    P = transform_points(np.asarray(T_world_obj, float), surface_samples(fit, num_surface_points))
     z = transform_points(invert(np.asarray(T_world_cam, float)), P)[:, 2]
     return float(z.min()), float(z.max())
 
@@ -108,7 +112,7 @@ def render_depth(fit: SuperquadricFit, T_world_obj: np.ndarray, K: np.ndarray, T
     """(H, W) float32 z-buffer of the superquadric (camera z of its nearest surface, inf where
     it does not project): dense surface splats, holes closed by a 3 × 3 min filter."""
     K = np.asarray(K, dtype=np.float64).reshape(3, 3)
-    P = transform_points(np.asarray(T_world_obj, float), _surface_cache(fit, num_surface_points))
+    P = transform_points(np.asarray(T_world_obj, float), surface_samples(fit, num_surface_points))
     uv, z = project_points(P, K, T_world_cam)
     u = np.round(uv[:, 0]).astype(np.int64, copy=False) if np.isfinite(uv).all() else np.round(
         np.nan_to_num(uv[:, 0], nan=-1)).astype(np.int64)

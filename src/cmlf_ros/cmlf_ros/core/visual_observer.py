@@ -11,16 +11,21 @@ same numbers:
   at or before t_k, frozen when the fingers open in PLACE;
 * the frame for t_k: the latest color frame at or before t_k and newer than
   t_k - ``max_frame_age_s``; depth likewise (missing depth: zero channel, unrefined mask);
+* while the object is held (grasp onset to release) and depth is there: the attached pose
+  corrected for in-grasp slip (``inhand_pose.refine_slip``, tracked from step to step), and
+  the mask pixels on the fingers dropped (``inhand_pose.drop_finger_pixels``);
 * the mask: ``mask_projection.object_mask`` (projected silhouette + depth refinement).
 """
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from .geometry import matrix_to_pose, pose_to_matrix
+from .inhand_pose import FingerGeometry, SlipCorrection, SlipRefineConfig, drop_finger_pixels, refine_slip, slip_points
 from .mask_projection import ObjectPoseTracker, object_mask
 from .step_grid import NS_PER_S
 from .superquadric import SuperquadricFit, fit_superquadric
@@ -42,6 +47,13 @@ class VisualObserverConfig:
     release_open_margin_m: float = 0.003   # finger opening in PLACE that releases the object (m)
     max_frame_age_s: float = 1.0 / 3.0     # frames older than this before t_k are not used (s)
     min_coverage: float = 1e-3         # mask coverage of the crop below which the observation is invalid
+    refine_slip: bool = True           # correct the attached pose for in-grasp slip from depth
+    drop_finger_pixels: bool = True    # drop mask pixels whose depth puts them on a finger
+    finger_margin_m: float = 0.002     # margin of the finger footprint test (m)
+    finger_half_width_x_m: float = 0.011   # finger footprint in the tool frame (FingerGeometry, m)
+    finger_z_min_m: float = -0.042
+    finger_z_max_m: float = 0.018
+    table_z_m: float = 0.0             # support plane height (world z, m)
 
 
 def as_published(fit: SuperquadricFit) -> SuperquadricFit:
@@ -137,14 +149,56 @@ class EpisodeVisualObserver:
         self.crop: CropSpec = crop_for_episode(fit.T_world_obj, self.K, self.T_world_cam, self.width, self.height,
                                                size_px=int(cfg.crop_size_px), lift_margin_m=float(cfg.lift_margin_m))
         self.pose_track = EpisodeObjectPose(fit.T_world_obj, open_margin_m=float(cfg.release_open_margin_m))
+        self.slip_cfg = SlipRefineConfig()
+        self.fingers = FingerGeometry(float(cfg.finger_half_width_x_m), float(cfg.finger_z_min_m),
+                                      float(cfg.finger_z_max_m))
+        self.slip = SlipCorrection()
+        self.slip_rms_m = float("nan")           # residual of the last slip update (m)
+        self._frozen: np.ndarray | None = None   # slip-corrected pose left at the release
+        self._action_ns: list[int] = []
+        self._width: list[float] = []
 
     def on_action(self, stamp_ns: int, phase: int, gripper_width: float) -> None:
         """Every /gripper/action of the episode, in stamp order (see EpisodeObjectPose)."""
         self.pose_track.on_action(stamp_ns, phase, gripper_width)
+        self._action_ns.append(int(stamp_ns))
+        self._width.append(float(gripper_width))
+
+    def gripper_width(self, t_ns: int) -> float | None:
+        """Commanded finger opening (m) of the latest action at or before t_ns."""
+        i = bisect.bisect_right(self._action_ns, int(t_ns)) - 1
+        return self._width[i] if i >= 0 else None
+
+    def held(self, t_ns: int) -> bool:
+        """Between grasp onset and release (the fingers are around the object)."""
+        pt = self.pose_track
+        return pt.grasp_ns is not None and t_ns >= pt.grasp_ns and (pt.release_ns is None or t_ns < pt.release_ns)
 
     def object_pose(self, t_ns: int, tool_pose: Lookup) -> np.ndarray:
-        """World <- object at t_ns (EpisodeObjectPose.pose)."""
-        return self.pose_track.pose(t_ns, tool_pose)
+        """World <- object at t_ns: EpisodeObjectPose.pose, with the slip correction tracked so far
+        while held and where the tool left it after the release."""
+        T = self.pose_track.pose(t_ns, tool_pose)
+        tr = self.pose_track.tracker
+        if not self.cfg.refine_slip or tr.attachment is None:
+            return T
+        if tr.released:
+            if self._frozen is None:
+                at = tool_pose(self.pose_track.release_ns)
+                self._frozen = self.slip.apply(at[1], tr.attachment.T_tool_obj) if at is not None else T
+            return self._frozen
+        now = tool_pose(t_ns)
+        return self.slip.apply(now[1], tr.attachment.T_tool_obj) if now is not None else T
+
+    def _update_slip(self, t_ns: int, depth: np.ndarray, tool_pose: Lookup) -> None:
+        tr = self.pose_track.tracker
+        now = tool_pose(t_ns)
+        width = self.gripper_width(t_ns)
+        if tr.attachment is None or tr.released or now is None or width is None:
+            return
+        T_pred = self.slip.apply(now[1], tr.attachment.T_tool_obj)
+        pts = slip_points(self.fit, T_pred, now[1], depth, self.K, self.T_world_cam, width, self.slip_cfg,
+                          table_z=float(self.cfg.table_z_m), geom=self.fingers)
+        self.slip, self.slip_rms_m = refine_slip(self.fit, tr.attachment.T_tool_obj, pts, self.slip, self.slip_cfg)
 
     def observe(self, t_k_ns: int, color: tuple[int, np.ndarray] | None, depth: tuple[int, np.ndarray] | None,
                 tool_pose: Lookup) -> tuple[VisualObs, np.ndarray | None, str]:
@@ -160,9 +214,18 @@ class EpisodeVisualObserver:
         d = depth[1] if depth is not None and depth[0] > t_k_ns - max_age else None
         T_wo = self.object_pose(t_k_ns, tool_pose)
         c = self.cfg
+        held = self.held(t_k_ns)
+        if held and d is not None and c.refine_slip:
+            self._update_slip(t_k_ns, d, tool_pose)
+            T_wo = self.object_pose(t_k_ns, tool_pose)
         mask = object_mask(self.fit, T_wo, self.K, self.T_world_cam, self.width, self.height, d,
                            dilate_px=int(c.dilate_px), refine=bool(c.refine_with_depth),
                            margin_front=float(c.margin_front_m), margin_back=float(c.margin_back_m))
+        width = self.gripper_width(t_k_ns)
+        now = tool_pose(t_k_ns)
+        if held and c.drop_finger_pixels and d is not None and width is not None and now is not None:
+            mask = drop_finger_pixels(mask, d, self.K, self.T_world_cam, now[1], width, self.fingers,
+                                      float(c.finger_margin_m))
         depth_for_obs = d if d is not None else np.full((self.height, self.width), np.nan, np.float32)
         obs = make_visual_observation(rgb, depth_for_obs, mask, self.crop, min_coverage=float(c.min_coverage))
         return obs, mask, "ok" if d is not None else "no_depth"

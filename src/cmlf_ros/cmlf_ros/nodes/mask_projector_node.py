@@ -26,8 +26,11 @@ or after t_k (or `step_timeout_s` of wall time after it became due): the frame u
 latest color frame at or before t_k and newer than t_k - `max_frame_age_s` (else an invalid
 observation); depth is the latest depth frame at or before t_k in the same age window.
 Object pose at t_k: initial superquadric pose until grasp onset (first action with phase
->= GRASP), then rigidly attached to the gripper pose (latest at or before t_k), frozen when
-the fingers open in PLACE. The crop is fixed per episode (see core.visual_preproc).
+>= GRASP), then rigidly attached to the gripper pose (latest at or before t_k), corrected
+for in-grasp slip from the depth image (`refine_slip`), frozen when the fingers open in
+PLACE; while held, mask pixels on the fingers are dropped (`drop_finger_pixels`,
+core.inhand_pose). /diagnostics reports the current slip correction (slip_mm, slip_deg)
+and its fit residual (slip_rms_mm). The crop is fixed per episode (see core.visual_preproc).
 """
 from __future__ import annotations
 
@@ -86,6 +89,15 @@ class MaskProjectorNode(Node):
                                         "processing steps without it (s)", min=0.0, max=120.0),
             "min_coverage": P(1e-3, "mask coverage of the crop below which the observation is invalid",
                               min=0.0, max=1.0),
+            "refine_slip": P(True, "correct the attached object pose for in-grasp slip (tool x/z, about tool y) "
+                                   "from the depth image while the object is held"),
+            "drop_finger_pixels": P(True, "drop mask pixels whose depth puts them on a finger while held"),
+            "finger_margin_m": P(0.002, "margin of the finger footprint test (m)", min=0.0, max=0.05),
+            "finger_half_width_x_m": P(0.011, "finger half-width along tool x (m)", min=0.0, max=0.5),
+            "finger_z_min_m": P(-0.042, "finger base along tool z (palm side, m)", min=-1.0, max=1.0),
+            "finger_z_max_m": P(0.018, "fingertip along tool z (m)", min=-1.0, max=1.0),
+            "table_z": P(0.0, "height of the support plane in the world frame (m; as superquadric_node)",
+                         min=-5.0, max=5.0),
         })
         self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
                                                   "invalid_steps"))
@@ -116,7 +128,11 @@ class MaskProjectorNode(Node):
             dilate_px=int(self.p.dilate_px), refine_with_depth=bool(self.p.refine_with_depth),
             margin_front_m=float(self.p.margin_front_m), margin_back_m=float(self.p.margin_back_m),
             release_open_margin_m=float(self.p.release_open_margin_m),
-            max_frame_age_s=float(self.p.max_frame_age_s), min_coverage=float(self.p.min_coverage))
+            max_frame_age_s=float(self.p.max_frame_age_s), min_coverage=float(self.p.min_coverage),
+            refine_slip=bool(self.p.refine_slip), drop_finger_pixels=bool(self.p.drop_finger_pixels),
+            finger_margin_m=float(self.p.finger_margin_m), finger_half_width_x_m=float(self.p.finger_half_width_x_m),
+            finger_z_min_m=float(self.p.finger_z_min_m), finger_z_max_m=float(self.p.finger_z_max_m),
+            table_z_m=float(self.p.table_z))
         self._new_episode_state()
 
         self.pub_mask = self.create_publisher(Image, "/object/mask", c.reliable_qos(10))
@@ -326,6 +342,11 @@ class MaskProjectorNode(Node):
         if not obs.valid:
             self.diag.inc("invalid_steps")
         self.diag.set_value("last_step", k)
+        if self.observer is not None and self.cfg.refine_slip:
+            sl = self.observer.slip
+            self.diag.set_value("slip_mm", float(np.hypot(sl.tx, sl.tz) * 1e3))
+            self.diag.set_value("slip_deg", float(np.degrees(sl.theta)))
+            self.diag.set_value("slip_rms_mm", float(self.observer.slip_rms_m * 1e3))
 
     def _observe(self, k: int, t_k: int):
         frame_id = self.cam_frame or "camera_color_optical_frame"
