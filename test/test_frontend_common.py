@@ -81,6 +81,11 @@ def test_params_and_diagnostics():
         kv = {k.key: k.value for k in arr.status[0].values}
         assert kv["received"] == "3" and kv["dropped"] == "1" and arr.status[0].level == c.DiagnosticStatus.WARN
         assert d.build().status[0].level == c.DiagnosticStatus.OK
+        # a callable value is evaluated at each report (the restructurer's latency p99)
+        lat = []
+        d.set_value("p99_ms", lambda: max(lat) if lat else float("nan"))
+        lat += [1.5, 2.25]
+        assert {k.key: k.value for k in d.build().status[0].values}["p99_ms"] == "2.25"
         node.destroy_node()
     finally:
         rclpy.shutdown()
