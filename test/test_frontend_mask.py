@@ -269,7 +269,7 @@ def test_slip_correction_tracks_the_object_through_a_slip(slipping_episode):
 
 
 def test_slip_refinement_recovers_a_known_slip_among_outliers():
-    from cmlf_ros.core.inhand_pose import SlipCorrection, SlipRefineConfig, _corrected, refine_slip
+    from cmlf_ros.core.inhand_pose import SlipCorrection, SlipRefineConfig, corrected_offset, refine_slip
     from cmlf_ros.core.mask_projection import surface_samples
     from cmlf_ros.core.superquadric import SuperquadricFit
     from cmlf_ros.core.geometry import transform_points
@@ -282,7 +282,7 @@ def test_slip_refinement_recovers_a_known_slip_among_outliers():
     true = SlipCorrection(0.004, -0.006, np.radians(8.0))
     P = surface_samples(fit, 1500)
     P = P[P[:, 0] > -0.01]                      # one side visible
-    pts = transform_points(_corrected(T_tool_obj, true.tx, true.tz, true.theta), P)
+    pts = transform_points(corrected_offset(T_tool_obj, true.tx, true.tz, true.theta), P)
     pts = pts + rng.normal(0.0, 0.0005, pts.shape)
     pts = np.r_[pts, rng.uniform(-0.08, 0.08, (len(pts) // 5, 3))]   # 20 % outliers
     cfg = SlipRefineConfig()

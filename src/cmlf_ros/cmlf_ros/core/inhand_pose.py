@@ -113,11 +113,13 @@ class SlipCorrection:
 
     def apply(self, T_world_tool: np.ndarray, T_tool_obj: np.ndarray) -> np.ndarray:
         """World <- object for the attached offset T_tool_obj corrected by this slip."""
-        return np.asarray(T_world_tool, np.float64) @ _corrected(np.asarray(T_tool_obj, np.float64),
-                                                                 self.tx, self.tz, self.theta)
+        T_tool_obj = corrected_offset(np.asarray(T_tool_obj, np.float64), self.tx, self.tz, self.theta)
+        return np.asarray(T_world_tool, np.float64) @ T_tool_obj
 
 
-def _corrected(T_tool_obj: np.ndarray, tx: float, tz: float, th: float) -> np.ndarray:
+def corrected_offset(T_tool_obj: np.ndarray, tx: float, tz: float, th: float) -> np.ndarray:
+    """(4, 4) tool <- object offset T_tool_obj moved by (tx, 0, tz) m and turned by th rad about
+    tool y through the object's centre (see SlipCorrection)."""
     c, s = np.cos(th), np.sin(th)
     Ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
     T = T_tool_obj.copy()
@@ -167,7 +169,7 @@ def slip_points(fit: SuperquadricFit, T_world_obj_pred: np.ndarray, T_world_tool
 
 
 def _object_coords(T_tool_obj: np.ndarray, x: np.ndarray, points_tool: np.ndarray) -> np.ndarray:
-    T = _corrected(T_tool_obj, x[0], x[1], x[2])
+    T = corrected_offset(T_tool_obj, x[0], x[1], x[2])
     return (points_tool - T[:3, 3]) @ T[:3, :3]
 
 
