@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from cmlf_ros.core.geometry import pose_to_matrix
-from cmlf_ros.core.mask_projection import (ObjectPoseTracker, RigidAttachment, mask_iou, object_mask,
+from cmlf_ros.core.mask_projection import (RigidAttachment, mask_iou, object_mask,
                                            project_mask, project_points)
-from cmlf_ros.core.visual_observer import EpisodeVisualObserver, VisualObserverConfig, fit_exploration_clouds
+from cmlf_ros.core.visual_observer import (EpisodeObjectPose, EpisodeVisualObserver, VisualObserverConfig,
+                                           fit_exploration_clouds)
 from cmlf_ros.core.visual_preproc import (OBS_SIZE, CropSpec, clamp_crop, crop_for_episode, depth_mm_to_m,
                                           invalid_observation, make_visual_observation)
 
@@ -100,23 +101,26 @@ def test_mask_follows_attachment_and_release():
     Twc[:3, 3] = [0, 0, -0.6]
     tool0 = np.eye(4)
     tool0[:3, 3] = [0, 0, 0.1]
-    tr = ObjectPoseTracker(np.eye(4))
-    assert tr.update_action(1, 0.08) is None
-    assert tr.update_action(2, 0.08) == "grasp"
-    tr.grasp(tool0)
-    for w in (0.07, 0.06, 0.061):
-        assert tr.update_action(3, w) is None
-    moved = tool0.copy()
+    moved, far = tool0.copy(), tool0.copy()
     moved[:3, 3] += [0.05, 0, 0]
-    assert np.allclose(tr.pose(moved)[:3, 3], [0.05, 0, 0])
-    assert tr.update_action(5, 0.0605) is None
-    assert tr.update_action(5, 0.066) == "release"
-    tr.release(moved)
-    far = moved.copy()
-    far[:3, 3] += [0, 0.2, 0]
-    assert np.allclose(tr.pose(far)[:3, 3], [0.05, 0, 0])  # stays where it was put down
+    far[:3, 3] += [0.05, 0.2, 0]
+
+    def tool(t):  # the tool: at tool0, moved 5 cm in x from 2 s, then 20 cm in y from 5 s
+        return t, (tool0 if t < 2_000_000_000 else moved if t < 5_000_000_000 else far)
+
+    ep = EpisodeObjectPose(np.eye(4), open_margin_m=0.003)
+    for t_s, phase, width in ((0.0, 1, 0.08), (1.0, 2, 0.08), (2.0, 3, 0.07), (3.0, 3, 0.06), (3.5, 3, 0.061),
+                              (4.0, 5, 0.0605), (4.5, 5, 0.066)):
+        ep.on_action(int(t_s * 1e9), phase, width)
+    # grasp at the first GRASP action; release once PLACE opens 3 mm past the narrowest width
+    assert (ep.grasp_ns, ep.release_ns) == (1_000_000_000, 4_500_000_000)
+    assert np.allclose(ep.pose(500_000_000, tool), np.eye(4))
+    assert np.allclose(ep.pose(3_000_000_000, tool)[:3, 3], [0.05, 0, 0])
+    assert np.allclose(ep.pose(6_000_000_000, tool)[:3, 3], [0.05, 0, 0])  # stays where it was put down
+    assert ep.held_s(6_000_000_000) == 3.5
+    T_far = ep.pose(6_000_000_000, tool)
     m0 = project_mask(fit, np.eye(4), K, Twc, 640, 240, dilate_px=0)
-    m1 = project_mask(fit, tr.pose(far), K, Twc, 640, 240, dilate_px=0)
+    m1 = project_mask(fit, T_far, K, Twc, 640, 240, dilate_px=0)
     xs0, xs1 = np.nonzero(m0)[1], np.nonzero(m1)[1]
     # 5 cm shift seen end-on between depth 0.54 (near cap) and 0.66 m (far cap)
     assert 0.05 * 300 / 0.66 - 1 < xs1.mean() - xs0.mean() < 0.05 * 300 / 0.54 + 1

@@ -149,19 +149,14 @@ class ObjectPoseTracker:
 
     Before grasp onset: the fitted initial pose. `grasp(T_world_tool)` at grasp onset
     captures the offset object <- tool; `release(T_world_tool)` (fingers opening in PLACE)
-    freezes the object where the gripper left it. `pose(T_world_tool_now)`.
-    `update_action(phase, width)` detects the release from the commanded finger width:
-    PLACE and width > min width since grasp + `open_margin_m`; returns "release" then.
+    freezes the object where the gripper left it. `pose(T_world_tool_now)`. When grasp and
+    release happen is decided from the actions by `visual_observer.EpisodeObjectPose`.
     """
 
-    GRASP, PLACE = 2, 5
-
-    def __init__(self, T_world_obj0: np.ndarray, open_margin_m: float = 0.003):
+    def __init__(self, T_world_obj0: np.ndarray):
         self.T0 = np.asarray(T_world_obj0, float)
         self.attachment: RigidAttachment | None = None
         self.T_frozen: np.ndarray | None = None
-        self.min_width = np.inf
-        self.open_margin = float(open_margin_m)
         self.grasped = False
         self.released = False
 
@@ -173,15 +168,6 @@ class ObjectPoseTracker:
         if self.attachment is not None:
             self.T_frozen = self.attachment.object_pose(T_world_tool)
         self.released = True
-
-    def update_action(self, phase: int, width: float) -> str | None:
-        if phase >= self.GRASP and not self.grasped:
-            return "grasp"
-        if self.grasped and not self.released:
-            self.min_width = min(self.min_width, float(width))
-            if phase == self.PLACE and float(width) > self.min_width + self.open_margin:
-                return "release"
-        return None
 
     def pose(self, T_world_tool_now: np.ndarray | None) -> np.ndarray:
         if self.released and self.T_frozen is not None:

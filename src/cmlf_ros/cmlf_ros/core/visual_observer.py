@@ -90,7 +90,7 @@ class EpisodeObjectPose:
     def __init__(self, T_world_obj0: np.ndarray, open_margin_m: float = 0.003):
         self.T_world_obj0 = np.asarray(T_world_obj0, np.float64)
         self.open_margin_m = float(open_margin_m)
-        self.tracker = ObjectPoseTracker(self.T_world_obj0, open_margin_m=self.open_margin_m)
+        self.tracker = ObjectPoseTracker(self.T_world_obj0)
         self.grasp_ns: int | None = None
         self.release_ns: int | None = None
         self._min_width = float("inf")

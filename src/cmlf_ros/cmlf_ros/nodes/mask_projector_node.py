@@ -1,7 +1,7 @@
 """mask_projector_node: camera frames + superquadric + gripper pose -> /object/mask, /cmlf/visual_obs per step t_k.
 
-Thin adapter over core.mask_projection (object_mask, ObjectPoseTracker) and
-core.visual_preproc (crop_for_episode, make_visual_observation).
+Thin adapter over core.visual_observer (EpisodeVisualObserver: object_mask, the object pose,
+the slip correction of core.inhand_pose, the crop and observation of core.visual_preproc).
 
 Subscribes
   /camera/color/image_raw              sensor_msgs/Image rgb8 / bgr8 (sensor QoS)
