@@ -83,6 +83,9 @@ def test_train_resume_export_and_filter(ds, tmp_path):
         np.testing.assert_allclose(o.feature_mean, feat[0, t], atol=1e-5)
         np.testing.assert_allclose(o.feature_mean, res["feat_mu"][0, t].numpy(), atol=2e-2)
     assert o.property_mean.shape == (6,)
+    # a fresh run (no --resume) into the same directory starts its epoch log over
+    trainer.main(base + ["--epochs", "1"])
+    assert [json.loads(l)["epoch"] for l in (out / "metrics.jsonl").read_text().splitlines()] == [1]
 
 
 def test_evaluator_outputs(ds, tmp_path):

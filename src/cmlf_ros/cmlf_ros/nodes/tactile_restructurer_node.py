@@ -292,7 +292,7 @@ class TactileRestructurerNode(Node):
         self._emit_ready()
 
     def on_timer(self) -> None:
-        self._emit_ready(timer=True)
+        self._emit_ready()
 
     def _enqueue(self, steps) -> None:
         now = time.monotonic()
@@ -300,7 +300,7 @@ class TactileRestructurerNode(Node):
             self.pending.append((k, t_k, now))
 
     # ----------------------------------------------------------------- output
-    def _emit_ready(self, timer: bool = False) -> None:
+    def _emit_ready(self) -> None:
         self._flush()
         try:
             self._emit_windows()

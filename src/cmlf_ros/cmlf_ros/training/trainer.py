@@ -157,6 +157,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         elapsed_prev = float(ck.get("elapsed_s", 0.0))
         if rank == 0:
             print(f"resumed from {ckpt_path} at epoch {start_epoch}", file=sys.stderr)
+    elif rank == 0 and (out / "metrics.jsonl").exists():
+        # a fresh run into an old run directory: its epoch log starts over (the model card reads it)
+        (out / "metrics.jsonl").unlink()
     steps_per_epoch = len(loader)
     total = max(1, args.epochs * steps_per_epoch)
     history: list[dict[str, Any]] = []
