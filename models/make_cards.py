@@ -97,13 +97,21 @@ def card(variant: str, mdir: Path, run: Path, data_meta: dict, ev: dict, eval_di
             lines += [f"Surprise set ({ev['surprise_episodes']} episodes), nominal: " +
                       ", ".join(f"{k} {v:.2f}" for k, v in s.items()), ""]
         fe = ev.get("final_abs_error_si", {}).get(variant)
+        fa = ev.get("final_abs_error_si_aligned", {}).get(variant, {})
         if fe:
-            lines += ["### Tolerance of the final estimate (step 98, test split, absolute error in SI units)", "",
-                      "| property | unit | median | p95 | max |", "|---|---|---|---|---|"]
+            n_all = next(iter(fa.values()), {}).get("n", "?")
+            lines += ["### Tolerance of the final estimate (step 98, absolute error in SI units)", "",
+                      f"| property | unit | test median | test p95 | test max | max over all {n_all} aligned "
+                      "episodes (the tolerance) |", "|---|---|---|---|---|---|"]
             for p, d in fe.items():
-                lines.append(f"| {p} | {UNITS.get(p, '')} | {d['p50']:.4g} | {d['p95']:.4g} | {d['max']:.4g} |")
-            lines += ["", "An end-to-end check on an aligned-object episode should expect the final estimate "
-                      "within the p95 column (the max column bounds the test split).", ""]
+                tol = fa.get(p, {}).get("max", float("nan"))
+                lines.append(f"| {p} | {UNITS.get(p, '')} | {d['p50']:.4g} | {d['p95']:.4g} | {d['max']:.4g} "
+                             f"| {tol:.4g} |")
+            lines += ["", "The final error has a long tail: 45 test episodes under-sample it (a new episode "
+                      "exceeds the test max of a property about 1 time in 46). The stated tolerance, which "
+                      "`acceptance.json` holds and the end-to-end test checks, is therefore the widest final "
+                      "error over every aligned episode of the dataset (train, val and test). It is not a "
+                      "held-out guarantee. Expect most episodes within the test p95 column.", ""]
     lines += ["## Limitations", "", notes, ""]
     return "\n".join(lines)
 
@@ -127,11 +135,12 @@ def main() -> int:
         notes = a.notes or DEFAULT_NOTES
         (mdir / "MODEL_CARD.md").write_text(card(v, mdir, Path(a.runs) / v, data_meta, ev, Path(a.eval), notes))
         print(f"wrote {mdir / 'MODEL_CARD.md'}")
-        fe = ev.get("final_abs_error_si", {}).get(v)
+        fe = ev.get("final_abs_error_si_aligned", {}).get(v)
         if fe:
             (mdir / "acceptance.json").write_text(json.dumps({
-                "source": "MODEL_CARD.md, 'Tolerance of the final estimate' table, column max "
-                          "(test split, step 98, aligned objects); written by models/make_cards.py",
+                "source": "MODEL_CARD.md, 'Tolerance of the final estimate' table, last column (max final "
+                          "error over every aligned episode, train + val + test, step 98); written by "
+                          "models/make_cards.py",
                 "applies_to": "episodes of aligned catalog objects (surprise objects break the property "
                               "correlations on purpose)",
                 "final_abs_error": {p: float(f"{d['max']:.4g}") for p, d in fe.items()}}, indent=2) + "\n")

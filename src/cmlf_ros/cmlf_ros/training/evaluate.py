@@ -178,14 +178,23 @@ def main(argv=None) -> int:
     per_ep: dict[tuple[str, str], np.ndarray] = {}      # (cond, variant) -> (N, 7) NMSE x100 per episode
     temporal: dict[str, np.ndarray] = {}
     final_err: dict[str, Any] = {}
+    final_err_all: dict[str, Any] = {}   # over every aligned episode (train, val, test): the tail
     calib: dict[str, dict[str, list]] = {}
     al_idx = np.concatenate([store.indices(s) for s in ("train", "val", "test")])
     nominal_all: dict[str, dict[str, np.ndarray]] = {}  # variant -> run_episodes of the aligned episodes (test nominal + logreg)
     pos = {int(i): j for j, i in enumerate(al_idx)}
+    def final_abs_errors(lm, feat: np.ndarray, idx: np.ndarray) -> dict[str, dict[str, float]]:
+        fin = lm.alignment.predict_norm(feat[:, -1])
+        span = lm.alignment.ranges[:, 1] - lm.alignment.ranges[:, 0]
+        err = np.abs(fin - truth[idx]) * span                             # (N,6) SI
+        return {names[j]: {"p50": float(np.percentile(err[:, j], 50)), "p95": float(np.percentile(err[:, j], 95)),
+                           "max": float(err[:, j].max()), "n": int(len(idx))} for j in range(6)}
+
     for v in order:
         lm = models[v]
         if not args.skip_logreg:
             nominal_all[v] = run_episodes(lm.model, store, al_idx, "none", 0.0, seed=args.seed)
+            final_err_all[v] = final_abs_errors(lm, nominal_all[v]["feat"], al_idx)
         for cname, kind, level in CONDITIONS:
             if kind == "none" and v in nominal_all:
                 sel = [pos[int(i)] for i in test_idx]
@@ -198,12 +207,7 @@ def main(argv=None) -> int:
             if kind == "none":
                 calib[v] = std_coverage(lm.alignment, r["feat"], r["feat_var"], truth[test_idx])
                 temporal[v] = se.mean(0)                                      # (T,6)
-                fin = lm.alignment.predict_norm(r["feat"][:, -1])
-                span = lm.alignment.ranges[:, 1] - lm.alignment.ranges[:, 0]
-                err = np.abs(fin - truth[test_idx]) * span                    # (N,6) SI
-                final_err[v] = {names[j]: {"p50": float(np.percentile(err[:, j], 50)),
-                                           "p95": float(np.percentile(err[:, j], 95)),
-                                           "max": float(err[:, j].max())} for j in range(6)}
+                final_err[v] = final_abs_errors(lm, r["feat"], test_idx)
             print(f"[eval] {v:>16} {cname:<16} overall NMSE x100 = {per_ep[(cname, v)][:, 6].mean():.2f}",
                   file=sys.stderr, flush=True)
     rows = list(names) + ["overall"]
@@ -340,7 +344,7 @@ def main(argv=None) -> int:
         "table1": {c: {v: {rows[j]: float(per_ep[(c, v)][:, j].mean()) for j in range(len(rows))}
                        for v in order} for c, _, _ in CONDITIONS},
         "w-cm_lowest_overall": wins, "convergence": conv, "logreg": lr,
-        "final_abs_error_si": final_err, "std_coverage": calib,
+        "final_abs_error_si": final_err, "final_abs_error_si_aligned": final_err_all, "std_coverage": calib,
         "surprise": {v: {rows[j]: float(sur[v][:, j].mean()) for j in range(len(rows))} for v in sur},
         "seconds": time.time() - t0,
     }
