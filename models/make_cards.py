@@ -145,6 +145,9 @@ def main() -> int:
                               "correlations on purpose)",
                 "final_abs_error": {p: float(f"{d['max']:.4g}") for p, d in fe.items()}}, indent=2) + "\n")
             print(f"wrote {mdir / 'acceptance.json'}")
+        else:
+            print(f"{mdir / 'acceptance.json'} NOT updated: the evaluation has no final errors over all aligned "
+                  "episodes (evaluate.py ran with --skip-logreg)")
     return 0
 
 

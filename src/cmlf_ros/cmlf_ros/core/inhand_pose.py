@@ -85,7 +85,8 @@ def drop_finger_pixels(mask: np.ndarray, depth_m: np.ndarray, K: np.ndarray, T_w
 
 @dataclass(frozen=True)
 class SlipRefineConfig:
-    """Parameters of :func:`refine_slip` (mask projector parameters ``slip_*``)."""
+    """Parameters of :func:`slip_points` and :func:`refine_slip`. Not node parameters: the defaults
+    were tuned on the simulator's episodes (bench_superquadric.py --mask-iou)."""
 
     roi_margin_px: int = 15          # search region: predicted silhouette's bounding box grown by this
     stride: int = 2                  # every stride-th pixel of it in u and v
@@ -177,9 +178,9 @@ def refine_slip(fit: SuperquadricFit, T_tool_obj: np.ndarray, points_tool: np.nd
                 cfg: SlipRefineConfig = SlipRefineConfig()) -> tuple[SlipCorrection, float]:
     """The slip correction that best puts `points_tool` (N, 3) on the superquadric attached at
     T_tool_obj: iteratively reweighted Gauss-Newton on the radial distance (soft-L1 weights,
-    scale annealed down to loss_scale_m) plus a Gaussian pull toward `prev` (prior_m, prior_rad), the change
-    bounded per update. Returns it and the RMS radial residual (m) of the points within 5
-    loss scales (`prev` and inf with fewer than min_points points)."""
+    scale annealed down to loss_scale_m) plus a Gaussian pull toward `prev` (prior_m,
+    prior_rad), the change bounded per update. Returns it and the RMS radial residual (m) of
+    the points within 5 loss scales (`prev` and inf with fewer than min_points points)."""
     n = len(points_tool)
     if n < cfg.min_points:
         return prev, float("inf")

@@ -109,6 +109,11 @@ class EpisodeObjectPose:
             if int(phase) == PHASE_PLACE and width > self._min_width + self.open_margin_m:
                 self.release_ns = int(stamp_ns)
 
+    def held(self, t_ns: int) -> bool:
+        """Between grasp onset and release (the fingers are around the object)."""
+        return self.grasp_ns is not None and t_ns >= self.grasp_ns and (self.release_ns is None
+                                                                         or t_ns < self.release_ns)
+
     def held_s(self, t_ns: int) -> float:
         """Seconds the object has been held (grasp onset to t_ns, or to the release): 0 before grasp."""
         if self.grasp_ns is None or t_ns < self.grasp_ns:
@@ -170,9 +175,8 @@ class EpisodeVisualObserver:
         return self._width[i] if i >= 0 else None
 
     def held(self, t_ns: int) -> bool:
-        """Between grasp onset and release (the fingers are around the object)."""
-        pt = self.pose_track
-        return pt.grasp_ns is not None and t_ns >= pt.grasp_ns and (pt.release_ns is None or t_ns < pt.release_ns)
+        """Between grasp onset and release (EpisodeObjectPose.held)."""
+        return self.pose_track.held(t_ns)
 
     def object_pose(self, t_ns: int, tool_pose: Lookup) -> np.ndarray:
         """World <- object at t_ns: EpisodeObjectPose.pose, with the slip correction tracked so far
@@ -189,14 +193,13 @@ class EpisodeVisualObserver:
         now = tool_pose(t_ns)
         return self.slip.apply(now[1], tr.attachment.T_tool_obj) if now is not None else T
 
-    def _update_slip(self, t_ns: int, depth: np.ndarray, tool_pose: Lookup) -> None:
+    def _update_slip(self, depth: np.ndarray, T_world_tool: np.ndarray, width: float) -> None:
+        """One slip update from the depth image, with the tool pose and finger opening at t_k."""
         tr = self.pose_track.tracker
-        now = tool_pose(t_ns)
-        width = self.gripper_width(t_ns)
-        if tr.attachment is None or tr.released or now is None or width is None:
+        if tr.attachment is None or tr.released:
             return
-        T_pred = self.slip.apply(now[1], tr.attachment.T_tool_obj)
-        pts = slip_points(self.fit, T_pred, now[1], depth, self.K, self.T_world_cam, width, self.slip_cfg,
+        T_pred = self.slip.apply(T_world_tool, tr.attachment.T_tool_obj)
+        pts = slip_points(self.fit, T_pred, T_world_tool, depth, self.K, self.T_world_cam, width, self.slip_cfg,
                           table_z=float(self.cfg.table_z_m), geom=self.fingers)
         self.slip, self.slip_rms_m = refine_slip(self.fit, tr.attachment.T_tool_obj, pts, self.slip, self.slip_cfg)
 
@@ -212,18 +215,18 @@ class EpisodeVisualObserver:
             return invalid_observation(self.crop), None, "no_frame"
         rgb = color[1]
         d = depth[1] if depth is not None and depth[0] > t_k_ns - max_age else None
-        T_wo = self.object_pose(t_k_ns, tool_pose)
+        T_wo = self.object_pose(t_k_ns, tool_pose)   # also captures the attachment at grasp onset
         c = self.cfg
-        held = self.held(t_k_ns)
-        if held and d is not None and c.refine_slip:
-            self._update_slip(t_k_ns, d, tool_pose)
+        now, width = tool_pose(t_k_ns), self.gripper_width(t_k_ns)
+        # the in-hand steps need depth, the tool pose and the finger opening at t_k
+        in_hand = self.held(t_k_ns) and d is not None and now is not None and width is not None
+        if in_hand and c.refine_slip:
+            self._update_slip(d, now[1], width)
             T_wo = self.object_pose(t_k_ns, tool_pose)
         mask = object_mask(self.fit, T_wo, self.K, self.T_world_cam, self.width, self.height, d,
                            dilate_px=int(c.dilate_px), refine=bool(c.refine_with_depth),
                            margin_front=float(c.margin_front_m), margin_back=float(c.margin_back_m))
-        width = self.gripper_width(t_k_ns)
-        now = tool_pose(t_k_ns)
-        if held and c.drop_finger_pixels and d is not None and width is not None and now is not None:
+        if in_hand and c.drop_finger_pixels:
             mask = drop_finger_pixels(mask, d, self.K, self.T_world_cam, now[1], width, self.fingers,
                                       float(c.finger_margin_m))
         depth_for_obs = d if d is not None else np.full((self.height, self.width), np.nan, np.float32)

@@ -183,6 +183,7 @@ def main(argv=None) -> int:
     al_idx = np.concatenate([store.indices(s) for s in ("train", "val", "test")])
     nominal_all: dict[str, dict[str, np.ndarray]] = {}  # variant -> run_episodes of the aligned episodes (test nominal + logreg)
     pos = {int(i): j for j, i in enumerate(al_idx)}
+
     def final_abs_errors(lm, feat: np.ndarray, idx: np.ndarray) -> dict[str, dict[str, float]]:
         fin = lm.alignment.predict_norm(feat[:, -1])
         span = lm.alignment.ranges[:, 1] - lm.alignment.ranges[:, 0]
