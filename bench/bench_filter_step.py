@@ -3,11 +3,20 @@
 network forward of the same step (prepare + encode + recurrent step, no checks, no alignment)
 measured in the same run (DESIGN.md section 9).
 
-    python bench/bench_filter_step.py [--model models/cmlf_w-cm] [--steps 300] [--json bench/results/filter_step.json]
+    python bench/bench_filter_step.py [--model models/cmlf_w-cm] [--episodes 3] [--bag BAG]
+                                      [--random-inputs] [--json bench/results/filter_step.json]
 
-Rows: the bare forward (the reference), CMLFFilter.step without properties, with the model's own
-property read-out (its alignment's ``uncertainty`` mode) and, for comparison, with the unscented
-transform forced.
+Inputs are a recorded episode: the bundled cylinder bag's observations as the front end makes
+them (``training.episode_features``, the dataset builder's path; ~20 s to decode), replayed
+`--episodes` times with a reset in between. ``--random-inputs`` feeds uniform noise images and
+Gaussian tactile windows instead, as this bench did before: their latents lie far from every
+support point of the read-out, which is not what a filter sees.
+
+Rows: the bare forward (the reference), CMLFFilter.step without properties and with the
+model's own property read-out (its alignment's ``uncertainty`` mode) are measured
+*interleaved* - at every step each of the three runs once, in rotating order - so that a slow
+spell of this shared machine hits all three alike instead of whichever row ran then. A
+separate pass with the unscented transform forced follows, for comparison.
 """
 from __future__ import annotations
 
@@ -36,59 +45,86 @@ def pct(x, q):
 def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--model", default=str(REPO / "models" / "cmlf_w-cm"))
-    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--episodes", type=int, default=3, help="times the episode is replayed")
+    p.add_argument("--bag", default=str(REPO / "bags" / "cylinder_h120_t0__c05__r0"))
+    p.add_argument("--random-inputs", action="store_true", help="noise inputs (out-of-distribution latents)")
     p.add_argument("--json", default=str(REPO / "bench" / "results" / "filter_step.json"))
     a = p.parse_args()
     torch.set_num_threads(1)
     lm = load_model(a.model)
     m = lm.model
     cfg = m.cfg
-    rng = np.random.default_rng(0)
-    vis = rng.random((a.steps, *cfg.visual_shape), dtype=np.float32)
-    tac = rng.normal(size=(a.steps, *cfg.tactile_shape)).astype(np.float32)
-    act = rng.normal(size=(a.steps, 3)).astype(np.float32) * 0.01
+    if a.random_inputs:
+        rng = np.random.default_rng(0)
+        n = 99 * a.episodes
+        vis = rng.random((n, *cfg.visual_shape), dtype=np.float32)
+        tac = rng.normal(size=(n, *cfg.tactile_shape)).astype(np.float32)
+        act = rng.normal(size=(n, 3)).astype(np.float32) * 0.01
+        ep_len, source = 99, "random inputs"
+    else:
+        from cmlf_ros.bagio.episode_reader import read_episode
+        from cmlf_ros.training.episode_features import episode_features
+        t = time.perf_counter()
+        f = episode_features(read_episode(a.bag)[0])
+        print(f"episode features of {Path(a.bag).name}: {time.perf_counter() - t:.1f} s", flush=True)
+        ep_len, source = len(f["vision"]), Path(a.bag).name
+        vis, tac, act = (np.concatenate([np.asarray(f[k], np.float32)] * a.episodes)
+                         for k in ("vision", "tactile", "action"))
+    steps = len(vis)
+    true_ = {"V": torch.tensor([True]), "T": torch.tensor([True])}
 
-    def bare():
-        st = m.initial_state(1)
-        ts = []
-        with torch.no_grad():
-            for k in range(a.steps):
-                t = time.perf_counter()
-                vp, tp = m.prepare(torch.from_numpy(vis[k])[None], torch.from_numpy(tac[k])[None])
-                enc = m.encode(vp, tp)
-                st, _ = m.step(st, enc, {"V": torch.tensor([True]), "T": torch.tensor([True])},
-                               torch.from_numpy(act[k])[None])
-                ts.append(time.perf_counter() - t)
-        return ts
+    class Bare:
+        """prepare + encode + recurrent step: what the network itself costs."""
+        def reset(self):
+            self.st = m.initial_state(1)
 
-    def filt(props: bool, force_ut: bool = False):
-        al = lm.alignment
-        saved = al.residual_std
-        if force_ut:
-            al.set_calibration(None)
-        f = CMLFFilter(lm, compute_properties=props)
-        ts = []
-        for k in range(a.steps):
+        @torch.no_grad()
+        def step(self, v, t, u):
+            vp, tp = m.prepare(torch.from_numpy(v)[None], torch.from_numpy(t)[None])
+            self.st, _ = m.step(self.st, m.encode(vp, tp), true_, torch.from_numpy(u)[None])
+
+    runs = {"bare_forward": Bare(), "filter_step": CMLFFilter(lm, compute_properties=False),
+            f"filter_step+properties({lm.alignment.uncertainty})": CMLFFilter(lm, compute_properties=True)}
+    order = list(runs)
+    times: dict[str, list[float]] = {k: [] for k in order}
+    for r in runs.values():                      # warm-up (torch's first calls, lazy caches)
+        r.reset()
+        r.step(vis[0], tac[0], act[0])
+    for k in range(steps):
+        if k % ep_len == 0:
+            for r in runs.values():
+                r.reset()
+        for j in range(len(order)):
+            name = order[(k + j) % len(order)]
+            t = time.perf_counter()
+            runs[name].step(vis[k], tac[k], act[k])
+            times[name].append(time.perf_counter() - t)
+
+    res = dict(times)
+    if lm.alignment.uncertainty != "ut":
+        saved = lm.alignment.residual_std
+        lm.alignment.set_calibration(None)
+        f = CMLFFilter(lm, compute_properties=True)
+        ut = []
+        for k in range(steps):
+            if k % ep_len == 0:
+                f.reset()
             t = time.perf_counter()
             f.step(vis[k], tac[k], act[k])
-            ts.append(time.perf_counter() - t)
-        al.set_calibration(saved)
-        return ts
-
-    bare()  # warm-up
-    mode = lm.alignment.uncertainty
-    res = {"bare_forward": bare(), "filter_step": filt(False), f"filter_step+properties({mode})": filt(True)}
-    if mode != "ut":
-        res["filter_step+properties(ut, forced)"] = filt(True, force_ut=True)
+            ut.append(time.perf_counter() - t)
+        lm.alignment.set_calibration(saved)
+        res["filter_step+properties(ut, forced)"] = ut
     ref = pct(res["bare_forward"], 99)
     out = {"benchmark": "filter_step", "machine": machine_info.machine(torch=torch.__version__, threads=1),
-           "model": lm.model_id, "uncertainty": mode, "steps": a.steps, "reference": "bare_forward p99",
+           "model": lm.model_id, "uncertainty": lm.alignment.uncertainty, "inputs": source, "steps": steps,
+           "reference": "bare_forward p99", "measurement": "bare / step / step+properties interleaved per step",
            "target": "filter step p99 <= 1.3 x bare forward p99", "results": {}}
-    print(f"{'what':<30} {'p50 ms':>8} {'p99 ms':>8} {'p99 / bare p99':>15}")
+    print(f"{'what':<36} {'p50 ms':>8} {'p99 ms':>8} {'p99 / bare p99':>15}")
     for k, v in res.items():
         r = {"p50_ms": pct(v, 50), "p99_ms": pct(v, 99), "p99_ratio_to_bare": pct(v, 99) / ref}
         out["results"][k] = r
-        print(f"{k:<30} {r['p50_ms']:8.3f} {r['p99_ms']:8.3f} {r['p99_ratio_to_bare']:15.2f}")
+        print(f"{k:<36} {r['p50_ms']:8.3f} {r['p99_ms']:8.3f} {r['p99_ratio_to_bare']:15.2f}")
+    print(f"inputs: {source}, {steps} steps")
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(out, indent=2))
     return 0

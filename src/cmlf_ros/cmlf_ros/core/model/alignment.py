@@ -124,20 +124,29 @@ class _KRR:
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         """(n, d) latent means -> (n, k) predictions. The support set, its squared norms and the
-        weights are kept as tensors after the first call (the filter calls this every step)."""
+        weights are kept as tensors after the first call (the filter calls this every step).
+
+        The kernel is evaluated in float32 and the weighted sum accumulated in float64. The dual
+        weights are large and of both signs (small ridge): a float32 *sum* loses ~1e-3 of the
+        property range, a float32 *kernel* only ~1e-5 (at most 2e-4 for the shipped models,
+        measured on perturbed support points). The float32 support set (3000 x 64: 0.77 MB, half
+        of float64) is what keeps the read-out from evicting the network's weights from the
+        core's cache at every step; node and offline inference share this path, so they agree."""
         import torch
         if getattr(self, "_cache", None) is None:
-            # float64 throughout: the dual weights are large and of both signs (small ridge), so a
-            # float32 sum loses ~2e-3 of the property range - more than node vs offline may differ.
-            # -gamma |x - x_i|^2 = 2 gamma x.x_i - gamma |x_i|^2 - gamma |x|^2: one addmm per call
             xt = torch.from_numpy(np.ascontiguousarray(self.x_train, np.float64))
-            self._cache = (xt.T.contiguous(), -self.gamma * (xt * xt).sum(1),
-                           torch.from_numpy(np.ascontiguousarray(self.alpha, np.float64)))
-        xtT, bias, alpha = self._cache
-        xs = torch.from_numpy((np.asarray(x, np.float64) - self.x_mean) / self.x_std)
-        arg = torch.addmm(bias, xs, xtT, alpha=2.0 * self.gamma) - self.gamma * (xs * xs).sum(1, keepdim=True)
-        K = torch.exp(arg.clamp_max_(0.0))       # clamp: rounding can make a squared distance negative
-        return (K @ alpha).numpy() + self.y_mean
+            # -gamma |x - x_i|^2 = 2 gamma x.x_i - gamma |x_i|^2 - gamma |x|^2: one addmm per call
+            self._cache = (xt.T.contiguous().float(), (-self.gamma * (xt * xt).sum(1)).float(),
+                           torch.from_numpy(np.ascontiguousarray(self.alpha, np.float64)),
+                           np.asarray(self.x_mean, np.float64), 1.0 / np.asarray(self.x_std, np.float64))
+        xtT, bias, alpha, x_mean, inv_std = self._cache
+        xs = (np.asarray(x, np.float64) - x_mean) * inv_std                     # (n, d) standardised
+        arg = torch.addmm(bias, torch.from_numpy(xs.astype(np.float32)), xtT, alpha=2.0 * self.gamma)
+        arg -= torch.from_numpy(self.gamma * np.einsum("ij,ij->i", xs, xs)[:, None])
+        # clamp: rounding can make a squared distance negative; -80 keeps exp() out of float32's
+        # subnormal range (slow on x86), which far-off latents would otherwise hit (weight < 2e-35)
+        K = arg.clamp_(-80.0, 0.0).exp_()
+        return (K.double() @ alpha).numpy() + self.y_mean
 
 
 class PropertyAlignment:
@@ -149,6 +158,10 @@ class PropertyAlignment:
         self.ranges = np.asarray(ranges, np.float64)        # (6, 2) lo, hi in SI
         self.names, self.units = tuple(names), tuple(units)
         self.feature_dim = int(max(int(f.max()) for f, _ in self.groups) + 1)
+        # contiguous feature groups (all shipped groupings) index with a slice: a view, no copy
+        self._feature_index = [slice(int(f[0]), int(f[-1]) + 1) if np.array_equal(f, np.arange(f[0], f[-1] + 1))
+                               else f for f, _ in self.groups]
+        self._span = self.ranges[:, 1] - self.ranges[:, 0]
         self.residual_std: np.ndarray | None = None
         if residual_std is not None:
             self.set_calibration(residual_std)
@@ -174,8 +187,10 @@ class PropertyAlignment:
         uses step 0 (the widest). Only for ``calibrated`` alignments."""
         if self.residual_std is None:
             raise AlignmentError("calibrated_std: this alignment has no calibration (uncertainty 'ut')")
-        k = np.clip(0 if steps is None else np.asarray(steps, np.int64), 0, len(self.residual_std) - 1)
-        return self.residual_std[k].copy()
+        last = len(self.residual_std) - 1
+        if steps is None or isinstance(steps, (int, np.integer)):   # the per-step call: no array ops
+            return self.residual_std[min(max(int(steps or 0), 0), last)].copy()
+        return self.residual_std[np.clip(np.asarray(steps, np.int64), 0, last)].copy()
 
     @property
     def grouping(self) -> str:
@@ -217,7 +232,7 @@ class PropertyAlignment:
         if x.shape[1] != self.feature_dim:
             raise AlignmentError(f"alignment expects latent dim {self.feature_dim}, got {x.shape[1]}")
         out = np.zeros((x.shape[0], 6))
-        for (f, p), m in zip(self.groups, self.models):
+        for f, (_, p), m in zip(self._feature_index, self.groups, self.models):
             out[:, p] = m.predict(x[:, f])
         return out
 
@@ -225,14 +240,18 @@ class PropertyAlignment:
         lo, hi = self.ranges[:, 0], self.ranges[:, 1]
         return lo + np.asarray(norm) * (hi - lo)
 
-    def predict_properties_norm(self, latent_mean, latent_var, step: int | None = None
+    def predict_properties_norm(self, latent_mean, latent_var, step: int | None = None, validate: bool = True
                                 ) -> tuple[np.ndarray, np.ndarray]:
         """Latent Gaussian (D,), (D,) at step index `step` (0-based) -> normalised mean, std (6,).
 
         ``ut``: unscented transform (filterpy Merwe sigma points, alpha=1, beta=0, kappa=0: 2n
         points at mean +- sqrt(n var), equal positive weights); `step` is unused.
         ``calibrated``: the regressor at the mean, and the held-out RMS error of `step` (steps past
-        the calibrated horizon use its last row; None uses step 0, the widest)."""
+        the calibrated horizon use its last row; None uses step 0, the widest).
+        ``validate=False`` skips the shape and finiteness checks: for callers whose latents are
+        the float64 (D,) arrays of a network pass they made (CMLFFilter, every step)."""
+        if not validate and self.residual_std is not None:
+            return self.predict_norm(latent_mean[None])[0], self.calibrated_std(step)
         mu = np.asarray(latent_mean, np.float64).reshape(-1)
         var = np.asarray(latent_var, np.float64).reshape(-1)
         if mu.shape != (self.feature_dim,) or var.shape != (self.feature_dim,):
@@ -261,12 +280,12 @@ class PropertyAlignment:
             mean[p], std[p] = ym, np.sqrt(yv)
         return mean, std
 
-    def predict_properties(self, latent_mean, latent_var, step: int | None = None
+    def predict_properties(self, latent_mean, latent_var, step: int | None = None, validate: bool = True
                            ) -> tuple[np.ndarray, np.ndarray]:
-        """Latent Gaussian (D,), (D,) at step index `step` -> property mean (6,), std (6,) in SI units."""
-        mean_n, std_n = self.predict_properties_norm(latent_mean, latent_var, step)
-        span = self.ranges[:, 1] - self.ranges[:, 0]
-        return self.to_si(mean_n), std_n * span
+        """Latent Gaussian (D,), (D,) at step index `step` -> property mean (6,), std (6,) in SI units
+        (`validate`: see :meth:`predict_properties_norm`)."""
+        mean_n, std_n = self.predict_properties_norm(latent_mean, latent_var, step, validate)
+        return self.ranges[:, 0] + mean_n * self._span, std_n * self._span
 
     # ------------------------------------------------------------- I/O
     def save(self, path: str | Path) -> None:

@@ -47,10 +47,15 @@ class StepOutput:
 
 
 def check_array(x, shape: tuple[int, ...], name: str) -> np.ndarray:
-    a = np.array(x, dtype=np.float32)  # a private, writable copy
+    """`x` as a float32 array of `shape` that torch may wrap (writable), or ObservationError.
+    A writable float32 array is used as is: the filter only reads it."""
+    a = np.asarray(x, dtype=np.float32)
+    if not a.flags.writeable:
+        a = a.copy()
     if a.shape != tuple(shape):
         raise ObservationError(f"{name}: expected shape {tuple(shape)}, got {a.shape}")
-    if not np.isfinite(a).all():
+    # one pass: a float64 sum of float32 values is non-finite only if a value is
+    if not np.isfinite(a.sum(dtype=np.float64)):
         raise ObservationError(f"{name}: contains {int((~np.isfinite(a)).sum())} NaN/inf values")
     return a
 
@@ -68,6 +73,9 @@ class CMLFFilter:
         self.alignment = alignment
         self.cm_gate = None if cross_modal else 0.0
         self.compute_properties = compute_properties and alignment is not None
+        # the four observed/missing combinations, built once (two tensor constructions per step)
+        self._masks = {(v, t): {"V": torch.tensor([v]), "T": torch.tensor([t])}
+                       for v in (False, True) for t in (False, True)}
         self.reset()
 
     @property
@@ -101,30 +109,35 @@ class CMLFFilter:
         tt = torch.from_numpy(tac if tac is not None else np.zeros(cfg.tactile_shape, np.float32))[None]
         vp, tp = self.model.prepare(vt, tt)
         enc = self.model.encode(vp, tp)
-        mask = {"V": torch.tensor([vis is not None]), "T": torch.tensor([tac is not None])}
+        mask = self._masks[vis is not None, tac is not None]
         self.state, o = self.model.step(self.state, enc, mask, torch.from_numpy(a)[None], False, self.cm_gate)
         out = self._pack(o, vis is not None, tac is not None)
         self.k += 1
         return out
 
     def _pack(self, o, v_obs: bool, t_obs: bool) -> StepOutput:
-        g = lambda k: o[k][0].numpy().astype(np.float64)  # noqa: E731
-        lat: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         streams = self.model.streams
-        for s in streams:
-            lat[f"z{s}"] = (g(f"z{s}_mu"), g(f"z{s}_var"))
-            if self.model.cfg.hierarchical:
-                lat[f"y{s}"] = (g(f"y{s}_mu"), g(f"y{s}_var"))
+        hier = self.model.cfg.hierarchical
+        names = [n for s in streams for n in ((f"z{s}", f"y{s}") if hier else (f"z{s}",))]
+        keys = [k for n in names for k in (f"{n}_mu", f"{n}_var")] + ["feat_mu", "feat_var"]
+        # one concatenation and one float64 conversion instead of one per latent (step latency)
+        flat = torch.cat([o[k][0] for k in keys] + [o["v2t_weight"], o["t2v_weight"]]).numpy().astype(np.float64)
+        parts, i = {}, 0
+        for k in keys:
+            n = o[k].shape[1]
+            parts[k], i = flat[i:i + n], i + n
+        lat = {n: (parts[f"{n}_mu"], parts[f"{n}_var"]) for n in names}
 
         def cat(s):
-            names = [f"z{s}"] + ([f"y{s}"] if self.model.cfg.hierarchical else [])
-            return np.concatenate([lat[n][0] for n in names]), np.concatenate([lat[n][1] for n in names])
+            ns = [f"z{s}"] + ([f"y{s}"] if hier else [])
+            return np.concatenate([lat[n][0] for n in ns]), np.concatenate([lat[n][1] for n in ns])
 
         vm, vv = cat("V" if "V" in streams else "S")
         tm, tv = cat("T" if "T" in streams else "S")
-        out = StepOutput(self.k, v_obs, t_obs, lat, vm, vv, tm, tv, g("feat_mu"), g("feat_var"),
-                         float(o["v2t_weight"][0]), float(o["t2v_weight"][0]))
+        out = StepOutput(self.k, v_obs, t_obs, lat, vm, vv, tm, tv, parts["feat_mu"], parts["feat_var"],
+                         float(flat[i]), float(flat[i + 1]))
         if self.compute_properties:
-            out.property_mean, out.property_std = self.alignment.predict_properties(out.feature_mean, out.feature_var, self.k)
+            out.property_mean, out.property_std = self.alignment.predict_properties(
+                out.feature_mean, out.feature_var, self.k, validate=False)
             out.property_names, out.property_units = self.alignment.names, self.alignment.units
         return out
