@@ -228,6 +228,35 @@ def test_nan_and_shape_inputs_rejected():
     with pytest.raises(ObservationError, match="action"):
         f.step(vis, tac, [0.0, np.inf, 0.0])
     assert f.k == 0  # rejected steps do not advance the filter
+    # a read-only input (np.frombuffer of a message) is copied, not wrapped (torch would warn),
+    # and a writable one is used as is but left unchanged
+    ro = np.frombuffer(np.full((2, 128, 128), 0.5, np.float32).tobytes(), np.float32).reshape(2, 128, 128)
+    tac_w = np.full((80, 80), 1.5, np.float32)
+    f.step(ro, tac_w, np.zeros(3))
+    assert f.k == 1 and (tac_w == 1.5).all()
+
+
+def test_alignment_readout_matches_float64_kernel_ridge():
+    """The read-out evaluates its kernel in float32 (cache footprint); with a small ridge the
+    dual weights are large and of both signs, so check it against the float64 formula."""
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(1500, 32))
+    Y = 0.5 + 0.3 * np.tanh(X[:, :6] * X[:, 6:12]) + 0.01 * rng.normal(size=(1500, 6))
+    al = PropertyAlignment.fit(X, Y, np.tile([0.0, 1.0], (6, 1)), separate=False, reg=1e-3)
+    m = al.models[0]
+    assert np.abs(m.alpha).sum(0).max() > 100          # large weights: the case float32 sums fail
+    Xq = X[rng.choice(1500, 200)] + 0.3 * rng.normal(size=(200, 32))
+    xs = (Xq - m.x_mean) / m.x_std
+    d2 = ((xs[:, None, :] - m.x_train[None]) ** 2).sum(-1)
+    exact = np.exp(-m.gamma * d2) @ m.alpha + m.y_mean
+    batch = al.predict_norm(Xq)
+    # measured 2e-6; an all-float32 read-out (float32 weighted sum) is off by 1.5-2e-5 here
+    assert np.abs(batch - exact).max() < 1e-5, np.abs(batch - exact).max()
+    single = np.stack([al.predict_norm(x[None])[0] for x in Xq[:20]])    # the filter's per-step call
+    assert np.abs(single - exact[:20]).max() < 1e-5
+    # a latent far from every support point reads the training mean (no NaN, no subnormals)
+    far = al.predict_norm(np.full((1, 32), 1e3))[0]
+    assert np.allclose(far, m.y_mean, atol=1e-12)
 
 
 def test_alignment_recovers_linear_map():
