@@ -654,6 +654,21 @@ def make_executor(kind: str = "single"):
     return rclpy.executors.SingleThreadedExecutor()
 
 
+def prime_log_caller_lookup() -> float:
+    """Pay rclpy's logging set-up cost now instead of at the first message logged while data
+    flows. Every rclpy log call finds its caller with inspect.getframeinfo, whose first use in
+    a process resolves the file of every imported module (os.path.realpath each; 16-32 ms for
+    the 700-1800 modules the nodes import, measured). Without this, the nodes' "episode 1:
+    t0 = ..." line stalled the first step of the first episode by that much. Returns the
+    seconds it took."""
+    import inspect
+    import time
+
+    t = time.perf_counter()
+    inspect.getframeinfo(inspect.currentframe())
+    return time.perf_counter() - t
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *, executor: str = "single") -> int:
     """rclpy.init, build the node, spin until Ctrl-C / shutdown, clean up. Returns 0."""
     import rclpy.executors  # noqa: F401
@@ -662,6 +677,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *, 
     node = None
     try:
         node = factory()
+        prime_log_caller_lookup()
         ex = make_executor(executor)
         ex.add_node(node)
         try:
