@@ -8,8 +8,14 @@ no ROS), the replay alone at max rate with no subscriber, and the transport floo
 replay into four processes that make the nodes' subscriptions (same topics, same QoS, raw,
 EventsExecutor) and do nothing with the messages - what DDS delivery alone costs here.
 
-    python bench/bench_end_to_end.py [--bag BAG] [--model DIR] [--out bench/results/end_to_end.json]
+    python bench/bench_end_to_end.py [--bag BAG] [--model DIR] [--repeat N] [--out bench/results/end_to_end.json]
     python bench/bench_end_to_end.py --floor-subscriber NODE   (one floor process; internal)
+
+Each pipeline run also reports the machine-wide CPU seconds it used and the steal time during
+it (/proc/stat; steal = CPU time the hypervisor gave to other guests while this VM wanted a
+core), start-up included. On the shared 2-core machines the same run needs 5-9 CPU seconds
+from one run to the next, and its RTF follows; `--repeat N` runs the pipeline N times and
+reports the median of the complete ones.
 
 Prints a table and writes JSON with the machine description.
 """
@@ -197,6 +203,8 @@ def main(argv=None) -> int:
     ap.add_argument("--bag", default=str(REPO / "bags/hexagonal_prism_h175_t4__c05__r0"))
     ap.add_argument("--model", default=None, help="model directory (default: the shipped default model)")
     ap.add_argument("--out", default=str(REPO / "bench/results/end_to_end.json"))
+    ap.add_argument("--repeat", type=int, default=1, metavar="N",
+                    help="pipeline runs (the references run once); the table shows each and the median")
     ap.add_argument("--floor-subscriber", metavar="NODE", choices=sorted(FLOOR_SUBSCRIPTIONS), default=None,
                     help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -207,19 +215,37 @@ def main(argv=None) -> int:
     res["raw_read"] = raw_read(bag)
     res["replay_alone"] = replay_alone(bag)
     res["transport_floor"] = transport_floor(bag)
-    res["pipeline"] = pipeline(bag, args.model)
+    runs = []
+    for _ in range(max(1, args.repeat)):
+        c0 = machine_info.cpu_seconds()
+        runs.append(pipeline(bag, args.model))
+        runs[-1]["cpu"] = machine_info.cpu_delta(c0, machine_info.cpu_seconds())
+    res["pipeline"] = runs[0] if len(runs) == 1 else runs
+    valid = sorted(x["rtf_processing"] for x in runs if x["complete"])
+    res["pipeline_rtf"] = {"runs": [x["rtf_processing"] for x in runs], "complete": [x["complete"] for x in runs],
+                           "median_complete": valid[len(valid) // 2] if valid else None}
     res["machine"]["loadavg_end"] = list(os.getloadavg())
-    p, r, a, f = res["pipeline"], res["raw_read"], res["replay_alone"], res["transport_floor"]
+    r, a, f = res["raw_read"], res["replay_alone"], res["transport_floor"]
     print(f"end-to-end benchmark on {bag.name} ({res['machine']['cores']} cores, load {res['machine']['loadavg_start'][0]:.1f})")
-    print(f"{'':34s} {'wall s':>8s} {'RTF':>7s}")
-    print(f"{'raw read (rosbags, no ROS)':34s} {r['wall_s']:8.2f} {r['rtf']:7.1f}")
-    print(f"{'replay alone, max rate':34s} {a['play_s']:8.2f} {a['rtf']:7.1f}")
-    print(f"{'transport floor (empty callbacks)':34s} {f['play_s']:8.2f} {f['rtf']:7.1f}"
+    print(f"{'':36s} {'wall s':>8s} {'RTF':>7s}  {'CPU s':>6s} {'steal s':>7s}")
+    print(f"{'raw read (rosbags, no ROS)':36s} {r['wall_s']:8.2f} {r['rtf']:7.1f}")
+    print(f"{'replay alone, max rate':36s} {a['play_s']:8.2f} {a['rtf']:7.1f}")
+    print(f"{'transport floor (empty callbacks)':36s} {f['play_s']:8.2f} {f['rtf']:7.1f}"
           f"{'' if f['lossless'] else '  (messages lost: ' + str(f['received']) + ')'}")
-    print(f"{'pipeline: first message..last step':34s} {p['processing_span_s']:8.2f} {p['rtf_processing']:7.1f}")
-    print(f"{'pipeline: whole run incl. start-up':34s} {p['process_wall_s']:8.2f} {p['rtf_whole_run']:7.1f}")
+    for i, p in enumerate(runs):
+        tag = f" #{i + 1}" if len(runs) > 1 else ""
+        print(f"{'pipeline' + tag + ': first message..last step':36s} {p['processing_span_s']:8.2f} "
+              f"{p['rtf_processing']:7.1f}  {p['cpu'].get('busy_s', float('nan')):6.1f} "
+              f"{p['cpu'].get('steal_s', float('nan')):7.2f}"
+              f"{'' if p['complete'] else '  INCOMPLETE (RTF not valid)'}")
+    p = runs[0]
+    print(f"{'pipeline: whole run incl. start-up':36s} {p['process_wall_s']:8.2f} {p['rtf_whole_run']:7.1f}")
     print(f"beliefs {p['beliefs']}/{NUM_STEPS}, tactile windows {p['windows']}, gap-filled samples "
           f"{p['gap_filled_samples']} -> {'COMPLETE' if p['complete'] else 'INCOMPLETE (RTF not valid)'}")
+    if len(runs) > 1:
+        m = res["pipeline_rtf"]["median_complete"]
+        print(f"pipeline RTF over {len(runs)} runs: median of complete runs "
+              f"{'n/a' if m is None else f'{m:.1f}'} (CPU s / steal s: the whole run incl. start-up, all cores)")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(res, indent=2))
     print(f"wrote {args.out}")
