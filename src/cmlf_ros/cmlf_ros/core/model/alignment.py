@@ -129,9 +129,10 @@ class _KRR:
         The kernel is evaluated in float32 and the weighted sum accumulated in float64. The dual
         weights are large and of both signs (small ridge): a float32 *sum* loses ~1e-3 of the
         property range, a float32 *kernel* only ~1e-5 (at most 2e-4 for the shipped models,
-        measured on perturbed support points). The float32 support set (3000 x 64: 0.77 MB, half
-        of float64) is what keeps the read-out from evicting the network's weights from the
-        core's cache at every step; node and offline inference share this path, so they agree."""
+        measured on perturbed support points). The float32 support set (3000 x 64) is 0.77 MB
+        instead of 1.5 MB, and float32 exp() is cheaper; inside the filter loop this alone took
+        the read-out from 0.26 to 0.24 ms per step (the rest of the saving is call overhead).
+        Node and offline inference share this path, so they agree."""
         import torch
         if getattr(self, "_cache", None) is None:
             xt = torch.from_numpy(np.ascontiguousarray(self.x_train, np.float64))
