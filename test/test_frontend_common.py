@@ -89,3 +89,25 @@ def test_params_and_diagnostics():
         node.destroy_node()
     finally:
         rclpy.shutdown()
+
+
+def test_steps_per_episode_follows_the_front_end_rule():
+    """What the pipeline counts from a bag's actions to know the filter has published all."""
+    from cmlf_ros.core.step_grid import NS_PER_S, steps_per_episode
+
+    t0 = 1_700_000_000 * NS_PER_S
+    hz = NS_PER_S // 30
+    # episode 1: 40 s of 30 Hz non-IDLE actions (more than 99 steps' worth), then IDLE
+    s1 = [t0 + i * hz for i in range(1200)]
+    # episode 2: starts 5 s later, 2.0 s of actions, ended by an IDLE action at +2.5 s:
+    # steps at 0, 1/3, ..., 7/3 s are due by the IDLE (t_7 = 2.333 s <= 2.5 s)
+    t1 = s1[-1] + 5 * NS_PER_S
+    s2 = [t1 + i * hz for i in range(60)]
+    # episode 3: cut off by the end of the stream after 1.03 s (steps at 0, 1/3, 2/3, 1 s)
+    t2 = t1 + 10 * NS_PER_S
+    s3 = [t2 + i * hz for i in range(32)]
+    stamps = [t0 - NS_PER_S] + s1 + [s1[-1] + hz] + s2 + [t1 + 5 * NS_PER_S // 2] + s3
+    phases = [0] + [1] * len(s1) + [0] + [3] * len(s2) + [0] + [2] * len(s3)
+    assert steps_per_episode(stamps, phases) == [99, 8, 4]
+    assert steps_per_episode(stamps, phases, num_steps=50) == [50, 8, 4]
+    assert steps_per_episode([t0, t0 + NS_PER_S], [0, 0]) == []      # never leaves IDLE

@@ -20,6 +20,10 @@ def test_default_config_is_valid():
     assert names == ["superquadric_node", "mask_projector_node", "tactile_restructurer_node", "filter_node"]
     assert doc["parameters"]["/**"]["ros__parameters"]["use_sim_time"] is True
     assert doc["pipeline"]["record"]["topics"] == ["/object_properties"]
+    # the default run stops 1 s after the filter published every step of the bag
+    _, settings = pl.build_processes(doc, None, opts())
+    assert settings["flush_complete_topic"] == "/object_properties" and settings["flush_settle"] == 1.0
+    assert settings["flush_complete_bag"] == doc["pipeline"]["replay"]["bag"]
 
 
 def test_build_processes(tmp_path, monkeypatch):
@@ -65,6 +69,7 @@ def test_build_processes(tmp_path, monkeypatch):
     ("pipeline:\n  replay: {}\n", "replay.bag is required"),
     ("pipeline:\n  replay: {bag: b}\n  record: {enabled: true}\n", "record.output"),
     ("pipeline: {nodes: [{name: a, package: no_such_pkg_xyz, executable: e}], replay: {bag: b}}\n", "not found"),
+    ("pipeline:\n  replay: {bag: b}\n  flush: {topics: [/a], complete_topic: /b}\n", "complete_topic '/b' is not one of"),
 ])
 def test_config_errors(tmp_path, text, msg):
     f = tmp_path / "c.yaml"

@@ -54,12 +54,14 @@ def setup(tmp_path_factory):
     return d, written
 
 
-def make_config(d: Path, *, die_after=-1, record=True, rate=2.0, grace=1.5, bag=None, flush=None) -> Path:
+def make_config(d: Path, *, die_after=-1, record=True, rate=2.0, grace=1.5, bag=None, flush=None,
+                replay_args=(), name="") -> Path:
     cfg = {
         "pipeline": {
             "grace_period": grace, "shutdown_timeout": 3.0, "startup_delay": 0.5, "flush": flush,
             "replay": {"bag": str(bag or d / "bag"), "rate": rate,
-                       "wait_for_subscribers": ["/gripper/action"], "args": ["--wait-timeout", "20"]},
+                       "wait_for_subscribers": ["/gripper/action"],
+                       "args": ["--wait-timeout", "20", *replay_args]},
             "record": {"enabled": record, "output": str(d / "out"), "topics": ["/object_properties"],
                        "overwrite": True},
             "nodes": [{"name": "fake_filter", "node_name": "fake_filter",
@@ -72,7 +74,7 @@ def make_config(d: Path, *, die_after=-1, record=True, rate=2.0, grace=1.5, bag=
     }
     # the stand-in node gets the params file like a real node
     cfg["pipeline"]["nodes"][0]["command"] += ["--ros-args", "--params-file", "{params_file}"]
-    path = d / f"pipeline_{die_after}_{record}.yaml"
+    path = d / f"pipeline_{die_after}_{record}{name}.yaml"
     path.write_text(yaml.safe_dump(cfg))
     return path
 
@@ -118,6 +120,34 @@ def test_replay_node_record_roundtrip(setup):
     with f.open("rb") as fh:
         dec = [m for _, _, _, m in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
     assert [m.step for m in dec] == list(range(n)) and dec[-1].properties[0].name == "mass"
+
+
+def test_stops_once_every_step_of_the_bag_is_out(setup):
+    """With flush.complete_topic, the pipeline counts the bag's steps from its actions (3 in the
+    1 s test bag) and stops after `settle` s of quiet once the topic had that many messages,
+    instead of waiting `idle` s; a partial replay (--playback-duration) falls back to idle."""
+    d, written = setup
+    flush = {"topics": ["/object_properties"], "idle": 30.0, "complete_topic": "/object_properties",
+             "settle": 0.5}
+    t0 = time.monotonic()
+    res = run_pipeline(make_config(d, grace=60.0, flush=flush, name="_complete"))
+    took = time.monotonic() - t0
+    out = res.stdout
+    assert res.returncode == 0, out + res.stderr
+    assert "/object_properties has all 3 steps of the bag" in out, out
+    assert "quiet for 0.5 s" in out and "every step of the bag" in out, out
+    assert took < 28, (took, out)          # not the 30 s idle
+    n = len(written["/gripper/action"])
+    assert f"fake_filter: published {n}" in out
+    from cmlf_ros.bagio.reader import BagReader
+    with BagReader(d / "out") as b:
+        assert b.topics["/object_properties"].count == n   # nothing cut off
+    # a partial replay plays fewer steps than the bag has: no count, the idle rule applies
+    flush["idle"] = 1.0
+    res = run_pipeline(make_config(d, grace=60.0, flush=flush, replay_args=["--playback-duration", "0.5"],
+                                   name="_partial"))
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "steps of the bag" not in res.stdout and "quiet for 1 s" in res.stdout, res.stdout
 
 
 def test_node_dying_fails_the_pipeline(setup):

@@ -9,6 +9,10 @@ pipeline:
     topics: [/object_properties]
     idle: 10.0             # s of silence that ends the run (the replay has finished)
     min_messages: 1        # ... counted only once the filter has published something
+    # ... or sooner: once /object_properties has one belief per step of the bag (counted from
+    # its /gripper/action with the nodes' step-grid rule), 1 s of quiet is enough
+    complete_topic: /object_properties
+    settle: 1.0
   shutdown_timeout: 5.0    # s per escalation step: SIGINT -> SIGTERM -> SIGKILL
   startup_timeout: 30.0    # s to wait for every node to be in the ROS graph (and the recorder
                            # to have subscribed) before the replay starts anyway

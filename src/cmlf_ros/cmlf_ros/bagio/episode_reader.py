@@ -81,6 +81,22 @@ def match_object(props: dict[str, float]) -> ObjectSpec | None:
     return None
 
 
+def read_action_phases(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """/gripper/action of a bag in recorded order: header stamps (n,) int64 ns and phases
+    (n,) int64. Only that topic is decoded. EpisodeBagError if the bag has none."""
+    store = typestore()
+    with BagReader(path) as bag:
+        info = bag.topics.get("/gripper/action")
+        if info is None:
+            raise EpisodeBagError(f"{path}: no /gripper/action topic")
+        stamps, phases = [], []
+        for _, _, raw in bag.messages(topics=["/gripper/action"]):
+            msg = store.deserialize_cdr(raw, info.msgtype)
+            stamps.append(_stamp(msg.header))
+            phases.append(int(msg.phase))
+    return np.asarray(stamps, np.int64), np.asarray(phases, np.int64)
+
+
 def read_episode(path: str | Path) -> tuple[Episode, dict[str, float]]:
     """Decode an episode bag into an ``Episode`` plus its ground-truth properties.
 

@@ -85,3 +85,23 @@ class EpisodeTracker:
             out.append((self.next_k, t_k))
             self.next_k += 1
         return out
+
+
+def steps_per_episode(stamps_ns, phases, num_steps: int = NUM_STEPS) -> list[int]:
+    """Number of filter steps each episode of an action stream makes due, in order.
+
+    `stamps_ns` (n,) and `phases` (n,) of /gripper/action in arrival order. The rule is the
+    front end's: a step k is due once an action stamped at or after t_k arrived, or the IDLE
+    action that ends its episode did; at most `num_steps` per episode. An episode the
+    stream cuts short counts the steps its last action reached."""
+    tracker = EpisodeTracker(num_steps)
+    counts: list[int] = []
+    for stamp, phase in zip(stamps_ns, phases):
+        stamp, phase = int(stamp), int(phase)
+        if phase == EpisodeTracker.IDLE and tracker.active:
+            counts[-1] += len(tracker.due_steps(stamp))
+        if tracker.update(stamp, phase) == "start":
+            counts.append(0)
+        if tracker.active:
+            counts[-1] += len(tracker.due_steps(stamp))
+    return counts

@@ -14,6 +14,9 @@ source tree) has two top-level sections::
                                  #   {topics: [...], idle: S, min_messages: N (default 1)}
         topics: [/object_properties]
         idle: 2.0                # s without a message (counted from the replay's end)
+        complete_topic: /object_properties   # optional: once this topic has had one message per
+        settle: 1.0              # filter step of the bag (counted from its /gripper/action), s of
+                                 # quiet that are enough (the default: idle, i.e. off)
       shutdown_timeout: 5.0      # s per step of SIGINT -> SIGTERM -> SIGKILL
       startup_timeout: 30.0      # s to wait for every node to appear in the ROS graph (and the
                                  # recorder to subscribe) before the replay starts anyway
@@ -57,7 +60,8 @@ source tree through the console_scripts of ``src/<package>/setup.py``.
 
 Every line a child prints is prefixed with ``[name]``. Exit codes: 0 the replay
 finished and every node shut down after the grace period (or after the flush topics
-were quiet for ``flush.idle`` s); 1 a required process (or
+were quiet for ``flush.idle`` s, or ``flush.settle`` s once ``flush.complete_topic`` had
+every step of the bag); 1 a required process (or
 the replay) died or failed; 2 configuration error; 130 stopped by SIGINT (Ctrl-C),
 143 by SIGTERM - in both cases all children are stopped first (SIGINT to each child's
 process group, then SIGTERM, then SIGKILL, ``shutdown_timeout`` apart).
@@ -236,6 +240,11 @@ def build_processes(doc: dict, params_file: str | None, opts) -> tuple[list[Proc
     # quiet only counts once this many messages were seen (a fast replay can end before
     # the nodes have published anything: that silence is not "flushed")
     settings["flush_min_messages"] = int(flush.get("min_messages", 1))
+    settings["flush_complete_topic"] = flush.get("complete_topic")
+    settings["flush_settle"] = float(flush.get("settle", settings["flush_idle"]))
+    if settings["flush_complete_topic"] is not None and settings["flush_complete_topic"] not in settings["flush_topics"]:
+        raise ConfigError(f"pipeline.flush.complete_topic {settings['flush_complete_topic']!r} is not one of "
+                          f"pipeline.flush.topics {settings['flush_topics']}")
     ros_params = ["--params-file", params_file] if params_file else []
     procs: list[ProcSpec] = []
     names = set()
@@ -304,8 +313,13 @@ def build_processes(doc: dict, params_file: str | None, opts) -> tuple[list[Proc
             cmd += ["--wait-for-subscribers", *wait_for]
         if rp.get("qos_overrides"):
             cmd += ["--qos-profile-overrides-path", str(rp["qos_overrides"])]
-        cmd += _as_list(rp.get("args"), "replay.args") + ["--ros-args", *ros_params]
+        replay_args = _as_list(rp.get("args"), "replay.args")
+        cmd += replay_args + ["--ros-args", *ros_params]
         procs.append(ProcSpec("replay", cmd, True, 0, "replay"))
+        # steps of the bag: only when the whole bag is played once, as recorded
+        partial = {"--loop", "--start-offset", "--playback-duration", "--topics", "--exclude-topics"}
+        if settings["flush_complete_topic"] and not partial.intersection(a.split("=")[0] for a in replay_args):
+            settings["flush_complete_bag"] = str(rp["bag"])
     if not procs:
         raise ConfigError("nothing to start")
     return procs, settings
@@ -370,6 +384,7 @@ class GraphWatcher:
 
         self.topics = list(topics)
         self.count = 0
+        self.counts = {t: 0 for t in self.topics}
         self.last = time.monotonic()
         self._stop = False
         self._ctx = rclpy.Context()
@@ -382,8 +397,9 @@ class GraphWatcher:
         self._thread = threading.Thread(target=self._run, name="graph-watch", daemon=True)
         self._thread.start()
 
-    def _cb(self, _raw) -> None:
+    def _cb(self, topic: str) -> None:
         self.count += 1
+        self.counts[topic] += 1
         self.last = time.monotonic()
 
     def _discover(self) -> None:
@@ -396,7 +412,8 @@ class GraphWatcher:
                     cls = import_msg_class(types[t][0])
                 except Exception:  # noqa: BLE001
                     continue
-                self._subs[t] = self._node.create_subscription(cls, t, self._cb, self._qos, raw=True)
+                self._subs[t] = self._node.create_subscription(cls, t, lambda _raw, t=t: self._cb(t), self._qos,
+                                                               raw=True)
 
     def missing(self, procs: list[ProcSpec]) -> list[str]:
         """Processes not ready yet: their node is not in the graph, or (the recorder) it has not
@@ -471,6 +488,27 @@ def stop_all(children: list[Child], timeout: float) -> None:
         c.thread.join(timeout=2)
 
 
+class BagStepCount:
+    """The number of filter steps a bag's /gripper/action defines (core.step_grid's rule),
+    counted in a background thread while the nodes start. ``value`` is None until it is
+    known, and stays None if the bag cannot be read (``error`` says why)."""
+
+    def __init__(self, bag: str):
+        self.value: int | None = None
+        self.error: str | None = None
+        self._thread = threading.Thread(target=self._run, args=(bag,), name="bag-steps", daemon=True)
+        self._thread.start()
+
+    def _run(self, bag: str) -> None:
+        try:
+            from cmlf_ros.bagio.episode_reader import read_action_phases
+            from cmlf_ros.core.step_grid import steps_per_episode
+
+            self.value = sum(steps_per_episode(*read_action_phases(bag)))
+        except Exception as exc:  # noqa: BLE001 - then the pipeline stops on flush.idle only
+            self.error = f"{type(exc).__name__}: {exc}"
+
+
 def run(procs: list[ProcSpec], settings: dict) -> int:
     stop = {"signal": None}
 
@@ -483,6 +521,8 @@ def run(procs: list[ProcSpec], settings: dict) -> int:
     children: list[Child] = []
     rc = EXIT_OK
     watcher = None
+    steps = BagStepCount(settings["flush_complete_bag"]) if settings.get("flush_complete_bag") else None
+    complete_said = False
     try:
         if any(p.kind == "replay" for p in procs):
             try:
@@ -560,10 +600,23 @@ def run(procs: list[ProcSpec], settings: dict) -> int:
                     if watcher is not None and watcher.topics:
                         say(f"grace period over ({watcher.count} messages seen on the flush topics)")
                     break
+                quiet = now - max(watcher.last, replay_end) if watcher is not None else 0.0
+                if steps is not None and steps.value is not None and watcher is not None \
+                        and watcher.counts.get(settings["flush_complete_topic"], 0) >= steps.value:
+                    if not complete_said:
+                        say(f"{settings['flush_complete_topic']} has all {steps.value} steps of the bag; "
+                            f"stopping after {settings['flush_settle']:g} s of quiet")
+                        complete_said = True
+                    if quiet >= settings["flush_settle"]:
+                        say(f"flushed: {', '.join(watcher.topics)} quiet for {settings['flush_settle']:g} s "
+                            f"({watcher.count} messages seen, every step of the bag)")
+                        break
                 if watcher is not None and watcher.topics and watcher.count >= settings["flush_min_messages"] \
-                        and now - max(watcher.last, replay_end) >= settings["flush_idle"]:
+                        and quiet >= settings["flush_idle"]:
                     say(f"flushed: {', '.join(watcher.topics)} quiet for {settings['flush_idle']:g} s "
                         f"({watcher.count} messages seen)")
+                    if steps is not None and steps.error:
+                        say(f"(could not count the bag's steps: {steps.error})")
                     break
             time.sleep(0.05)
     finally:
