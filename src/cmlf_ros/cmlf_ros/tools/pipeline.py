@@ -588,8 +588,10 @@ def run(procs: list[ProcSpec], settings: dict) -> int:
                 replay_end = time.monotonic()
                 finish_at = replay_end + settings["grace_period"]
                 if watcher is not None and watcher.topics:
+                    sooner = (f"; {settings['flush_settle']:g} s once {settings['flush_complete_topic']} has every "
+                              f"step of the bag" if steps is not None else "")
                     say(f"replay finished; waiting until {', '.join(watcher.topics)} is quiet for "
-                        f"{settings['flush_idle']:g} s (at most {settings['grace_period']:g} s)")
+                        f"{settings['flush_idle']:g} s{sooner} (at most {settings['grace_period']:g} s)")
                 else:
                     say(f"replay finished; {settings['grace_period']:g} s grace period for the nodes to flush")
             if replay is None and all(c.poll() is not None for c in children):
