@@ -480,12 +480,16 @@ def _play(args, argv, bag: BagReader) -> int:
                 wanted[topic] = max(wanted.get(topic, 1), int(count))
             else:
                 log.warning(f"--wait-for-subscribers {spec}: not a played topic, ignored")
-        deadline = time.monotonic_ns() + int(args.wait_timeout * 1e9)
+        t_wait = time.monotonic_ns()
+        deadline = t_wait + int(args.wait_timeout * 1e9)
         idle(deadline, lambda: all(waitable[t].get_subscription_count() >= n for t, n in wanted.items()))
         missing = [f"{t} ({waitable[t].get_subscription_count()} of {n})" for t, n in wanted.items()
                    if waitable[t].get_subscription_count() < n]
         if missing:
             log.warning(f"too few subscribers after {args.wait_timeout:g} s on {missing}; playing anyway")
+        elif wanted:
+            log.info(f"subscribers matched after {(time.monotonic_ns() - t_wait) / 1e9:.2f} s "
+                     f"({len(wanted)} topics)")
     if args.delay > 0:
         idle(time.monotonic_ns() + int(args.delay * 1e9))
 
