@@ -18,7 +18,6 @@ same numbers:
 """
 from __future__ import annotations
 
-import bisect
 from dataclasses import dataclass
 from typing import Callable
 
@@ -27,6 +26,7 @@ import numpy as np
 from .geometry import matrix_to_pose, pose_to_matrix
 from .inhand_pose import FingerGeometry, SlipCorrection, SlipRefineConfig, drop_finger_pixels, refine_slip, slip_points
 from .mask_projection import ObjectPoseTracker, object_mask
+from .stamped_buffer import StampedBuffer
 from .step_grid import NS_PER_S
 from .superquadric import SuperquadricFit, fit_superquadric
 from .visual_preproc import CropSpec, VisualObs, crop_for_episode, invalid_observation, make_visual_observation
@@ -50,9 +50,9 @@ class VisualObserverConfig:
     refine_slip: bool = True           # correct the attached pose for in-grasp slip from depth
     drop_finger_pixels: bool = True    # drop mask pixels whose depth puts them on a finger
     finger_margin_m: float = 0.002     # margin of the finger footprint test (m)
-    finger_half_width_x_m: float = 0.011   # finger footprint in the tool frame (FingerGeometry, m)
-    finger_z_min_m: float = -0.042
-    finger_z_max_m: float = 0.018
+    finger_half_width_x_m: float = FingerGeometry.half_width_x   # finger footprint in the tool frame (m)
+    finger_z_min_m: float = FingerGeometry.z_min
+    finger_z_max_m: float = FingerGeometry.z_max
     table_z_m: float = 0.0             # support plane height (world z, m)
 
 
@@ -160,19 +160,17 @@ class EpisodeVisualObserver:
         self.slip = SlipCorrection()
         self.slip_rms_m = float("nan")           # residual of the last slip update (m)
         self._frozen: np.ndarray | None = None   # slip-corrected pose left at the release
-        self._action_ns: list[int] = []
-        self._width: list[float] = []
+        self._widths = StampedBuffer(1 << 20)   # the episode's commanded finger openings (m)
 
     def on_action(self, stamp_ns: int, phase: int, gripper_width: float) -> None:
         """Every /gripper/action of the episode, in stamp order (see EpisodeObjectPose)."""
         self.pose_track.on_action(stamp_ns, phase, gripper_width)
-        self._action_ns.append(int(stamp_ns))
-        self._width.append(float(gripper_width))
+        self._widths.add(int(stamp_ns), float(gripper_width))
 
     def gripper_width(self, t_ns: int) -> float | None:
         """Commanded finger opening (m) of the latest action at or before t_ns."""
-        i = bisect.bisect_right(self._action_ns, int(t_ns)) - 1
-        return self._width[i] if i >= 0 else None
+        got = self._widths.at_or_before(t_ns)
+        return None if got is None else got[1]
 
     def held(self, t_ns: int) -> bool:
         """Between grasp onset and release (EpisodeObjectPose.held)."""

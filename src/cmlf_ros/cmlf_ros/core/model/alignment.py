@@ -127,9 +127,9 @@ class _KRR:
         weights are kept as tensors after the first call (the filter calls this every step).
 
         The kernel is evaluated in float32 and the weighted sum accumulated in float64. The dual
-        weights are large and of both signs (small ridge): a float32 *sum* loses ~1e-3 of the
-        property range, a float32 *kernel* only ~1e-5 (at most 2e-4 for the shipped models,
-        measured on perturbed support points). The float32 support set (3000 x 64) is 0.77 MB
+        weights are large and of both signs (small ridge): a float32 *sum* loses up to 4e-3 of the
+        property range, a float32 *kernel* at most 5e-5 for the shipped models (measured on 200
+        perturbed support points per model against float64). The float32 support set (3000 x 64) is 0.77 MB
         instead of 1.5 MB, and float32 exp() is cheaper; inside the filter loop this alone took
         the read-out from 0.26 to 0.24 ms per step (the rest of the saving is call overhead).
         Node and offline inference share this path, so they agree."""
@@ -238,8 +238,7 @@ class PropertyAlignment:
         return out
 
     def to_si(self, norm: np.ndarray) -> np.ndarray:
-        lo, hi = self.ranges[:, 0], self.ranges[:, 1]
-        return lo + np.asarray(norm) * (hi - lo)
+        return self.ranges[:, 0] + np.asarray(norm) * self._span
 
     def predict_properties_norm(self, latent_mean, latent_var, step: int | None = None, validate: bool = True
                                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -286,7 +285,7 @@ class PropertyAlignment:
         """Latent Gaussian (D,), (D,) at step index `step` -> property mean (6,), std (6,) in SI units
         (`validate`: see :meth:`predict_properties_norm`)."""
         mean_n, std_n = self.predict_properties_norm(latent_mean, latent_var, step, validate)
-        return self.ranges[:, 0] + mean_n * self._span, std_n * self._span
+        return self.to_si(mean_n), std_n * self._span
 
     # ------------------------------------------------------------- I/O
     def save(self, path: str | Path) -> None:
