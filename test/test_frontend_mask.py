@@ -132,6 +132,75 @@ def test_mask_follows_attachment_and_release():
     assert np.allclose(ra.object_pose(tool0), np.eye(4))
 
 
+def _cylinder_scene():
+    from cmlf_ros.core.superquadric import SuperquadricFit
+
+    fit = SuperquadricFit(scale=np.array([0.03, 0.03, 0.06]), epsilon=np.array([0.1, 1.0]),
+                          T_world_obj=np.eye(4), rmse=0.0, num_points=0, shape_class="cylinder")
+    K = np.array([[300.0, 0, 320], [0, 300, 120], [0, 0, 1]])
+    Twc = np.eye(4)
+    Twc[:3, 3] = [0, 0, -0.6]
+    return fit, K, Twc
+
+
+def _reference_zbuffer(fit, T, K, Twc, W, H):
+    """The z-buffer by its definition, on the whole image: nearest splat per pixel, then a
+    3 x 3 min filter over the image with no surface outside it."""
+    import cv2
+
+    from cmlf_ros.core.geometry import transform_points
+    from cmlf_ros.core.mask_projection import surface_samples
+
+    uv, z = project_points(transform_points(T, surface_samples(fit, 12000)), K, Twc)
+    u, v = np.round(np.nan_to_num(uv, nan=-1.0)).astype(np.int64).T
+    ok = (z > 1e-3) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    zb = np.full((H, W), np.inf, np.float32)
+    for uu, vv, zz in zip(u[ok], v[ok], z[ok].astype(np.float32)):
+        zb[vv, uu] = min(zb[vv, uu], zz)
+    return cv2.erode(zb, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
+
+
+@pytest.mark.parametrize("shift", [(0.0, 0.0, 0.0), (0.62, 0.0, 0.0), (-0.66, 0.05, 0.0), (0.0, 0.0, -1.0)],
+                         ids=["centre", "past the right edge", "past the left edge", "behind the camera"])
+def test_rendered_depth_is_the_nearest_surface_and_inf_elsewhere(shift):
+    from cmlf_ros.core.mask_projection import render_depth
+
+    fit, K, Twc = _cylinder_scene()
+    T = np.eye(4)
+    T[:3, 3] = shift
+    zb = render_depth(fit, T, K, Twc, 640, 240)
+    ref = _reference_zbuffer(fit, T, K, Twc, 640, 240)
+    assert zb.shape == (240, 640) and zb.dtype == np.float32
+    assert np.array_equal(zb, ref)
+    # no surface: inf, also on the image border (a finite value there would count as a surface)
+    assert np.isinf(zb[:, 0]).all() or shift[0] < 0
+    if shift == (0.0, 0.0, 0.0):
+        assert np.isinf(zb[0]).all() and np.isinf(zb[-1]).all() and np.isinf(zb[:, -1]).all()
+        near = zb[np.isfinite(zb)]
+        assert abs(near.min() - 0.54) < 2e-3   # the near cap, 6 cm in front of the centre at 0.6 m
+
+
+def test_depth_refinement_keeps_an_object_cut_by_the_image_edge():
+    """Mask pixels in the image's first column whose depth matches the rendered surface stay:
+    the refinement removes occluders and background, not the object where the frame cuts it."""
+    from cmlf_ros.core.mask_projection import refine_mask_with_rendered_depth, render_depth
+
+    fit, K, Twc = _cylinder_scene()
+    T = np.eye(4)
+    T[:3, 3] = [-0.64, 0.0, 0.0]   # centre 20 px left of the image: the silhouette crosses column 0
+    mask = project_mask(fit, T, K, Twc, 640, 240, dilate_px=0)
+    zb = render_depth(fit, T, K, Twc, 640, 240)
+    depth = np.where(np.isfinite(zb), zb, np.float32(2.0)).astype(np.float32)  # the object, table behind
+    assert mask[:, 0].sum() > 10
+    out = refine_mask_with_rendered_depth(mask, depth, fit, T, K, Twc)
+    assert out[:, 0].sum() >= mask[:, 0].sum() - 2      # kept (but for pixels outside the splats)
+    # and a finger 10 cm in front of the object inside the silhouette is removed
+    occluded = depth.copy()
+    occluded[100:110, :] = 0.44
+    out2 = refine_mask_with_rendered_depth(mask, occluded, fit, T, K, Twc)
+    assert not out2[100:110].any() and out2[:100].sum() == out[:100].sum()
+
+
 def test_visual_observation():
     H, W = 240, 640
     rng = np.random.default_rng(0)

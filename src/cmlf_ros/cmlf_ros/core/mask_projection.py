@@ -107,21 +107,49 @@ class RigidAttachment:
         return np.asarray(T_world_tool_now, float) @ self.T_tool_obj
 
 
+def _render_depth_roi(fit: SuperquadricFit, T_world_obj: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray,
+                      width: int, height: int, num_surface_points: int = 12000
+                      ) -> tuple[np.ndarray, int, int] | None:
+    """:func:`render_depth` restricted to the box around the splats: (zb, v0, u0), zb the
+    z-buffer of rows v0.. and columns u0.. of the image (float32 m), every pixel outside the
+    box is inf; None if nothing projects. The box is the splats' bounding box grown by the
+    3 × 3 min filter's reach (clipped to the image), so its values are the full image's."""
+    K = np.asarray(K, dtype=np.float64).reshape(3, 3)
+    P = transform_points(np.asarray(T_world_obj, float), surface_samples(fit, num_surface_points))
+    uv, z = project_points(P, K, T_world_cam)
+    if np.isfinite(uv).all():
+        u = np.round(uv[:, 0]).astype(np.int64)
+        v = np.round(uv[:, 1]).astype(np.int64)
+    else:  # points behind the camera project to NaN: off-image (-1)
+        u = np.round(np.nan_to_num(uv[:, 0], nan=-1)).astype(np.int64)
+        v = np.round(np.nan_to_num(uv[:, 1], nan=-1)).astype(np.int64)
+    ok = (z > 1e-3) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    if not ok.any():
+        return None
+    u, v, zf = u[ok], v[ok], z[ok].astype(np.float32)
+    u0, v0 = max(int(u.min()) - 1, 0), max(int(v.min()) - 1, 0)
+    u1, v1 = min(int(u.max()) + 2, int(width)), min(int(v.max()) + 2, int(height))
+    w = u1 - u0
+    zb = np.full((v1 - v0) * w, np.inf, dtype=np.float32)
+    # the nearest splat per pixel; ufunc.at on one flat index is ~6x faster than on (row, col)
+    np.minimum.at(zb, (v - v0) * w + (u - u0), zf)
+    # min filter closes splat holes; outside the image and the box everything is inf, so the
+    # constant border (the "+inf" of erosion) gives the full image's result
+    zb = cv2.erode(zb.reshape(v1 - v0, w), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                   borderValue=np.inf)
+    return zb, v0, u0
+
+
 def render_depth(fit: SuperquadricFit, T_world_obj: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray,
                  width: int, height: int, num_surface_points: int = 12000) -> np.ndarray:
     """(H, W) float32 z-buffer of the superquadric (camera z of its nearest surface, inf where
     it does not project): dense surface splats, holes closed by a 3 × 3 min filter."""
-    K = np.asarray(K, dtype=np.float64).reshape(3, 3)
-    P = transform_points(np.asarray(T_world_obj, float), surface_samples(fit, num_surface_points))
-    uv, z = project_points(P, K, T_world_cam)
-    u = np.round(uv[:, 0]).astype(np.int64, copy=False) if np.isfinite(uv).all() else np.round(
-        np.nan_to_num(uv[:, 0], nan=-1)).astype(np.int64)
-    v = np.round(np.nan_to_num(uv[:, 1], nan=-1)).astype(np.int64)
-    ok = (z > 1e-3) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
-    zb = np.full((int(height), int(width)), np.inf, dtype=np.float32)
-    np.minimum.at(zb, (v[ok], u[ok]), z[ok].astype(np.float32))
-    zb = cv2.erode(zb, np.ones((3, 3), np.uint8))  # min filter closes splat holes
-    return zb
+    full = np.full((int(height), int(width)), np.inf, dtype=np.float32)
+    got = _render_depth_roi(fit, T_world_obj, K, T_world_cam, width, height, num_surface_points)
+    if got is not None:
+        zb, v0, u0 = got
+        full[v0:v0 + zb.shape[0], u0:u0 + zb.shape[1]] = zb
+    return full
 
 
 def refine_mask_with_rendered_depth(mask: np.ndarray, depth_m: np.ndarray, fit: SuperquadricFit,
@@ -135,13 +163,19 @@ def refine_mask_with_rendered_depth(mask: np.ndarray, depth_m: np.ndarray, fit: 
     silhouette: dilation, fit error). NaN depth and pixels without a rendered surface are kept.
     """
     H, W = mask.shape
-    zb = render_depth(fit, T_world_obj, K, T_world_cam, W, H)
-    d = np.asarray(depth_m)
+    out = np.array(mask, dtype=bool)
+    got = _render_depth_roi(fit, T_world_obj, K, T_world_cam, W, H)
+    if got is None:   # no rendered surface anywhere: nothing to compare with
+        return out
+    zb, v0, u0 = got
+    box = (slice(v0, v0 + zb.shape[0]), slice(u0, u0 + zb.shape[1]))
+    d = np.asarray(depth_m)[box]
     fin = np.isfinite(d) & np.isfinite(zb)
     bad = fin & (d < zb - margin_front)
     if margin_back is not None:
         bad |= fin & (d > zb + margin_back)
-    return mask & ~bad
+    out[box] &= ~bad
+    return out
 
 
 class ObjectPoseTracker:
