@@ -88,12 +88,14 @@ def make_visual_observation(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray
     x, y, s = int(crop.x), int(crop.y), int(crop.size)
     x0, y0, x1, y1 = max(x, 0), max(y, 0), min(x + s, W), min(y + s, H)
     m = np.asarray(mask, dtype=bool)
-    g = rgb_to_gray(rgb[y0:y1, x0:x1])
-    d = np.nan_to_num(np.asarray(depth[y0:y1, x0:x1], dtype=np.float32), nan=0.0, posinf=0.0, neginf=0.0)
-    d = np.clip(d, 0.0, 1.0)
+    g = rgb_to_gray(rgb[y0:y1, x0:x1])   # a new array: masked in place below
+    d = np.array(depth[y0:y1, x0:x1], dtype=np.float32)
+    np.nan_to_num(d, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+    np.clip(d, 0.0, 1.0, out=d)
     mc = m[y0:y1, x0:x1]
-    g = np.where(mc, g, 0.0).astype(np.float32)
-    d = np.where(mc, d, 0.0).astype(np.float32)
+    outside = ~mc
+    g[outside] = 0.0
+    d[outside] = 0.0
     if (x0, y0, x1, y1) != (x, y, x + s, y + s):  # crop partly outside: pad with zeros
         gp = np.zeros((s, s), np.float32)
         dp = np.zeros((s, s), np.float32)
@@ -103,7 +105,9 @@ def make_visual_observation(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray
     cov = float(np.count_nonzero(mc)) / float(s * s)
     g128 = cv2.resize(g, (OBS_SIZE, OBS_SIZE), interpolation=cv2.INTER_AREA)
     d128 = cv2.resize(d, (OBS_SIZE, OBS_SIZE), interpolation=cv2.INTER_AREA)
-    return VisualObs(gray=np.clip(g128, 0.0, 1.0).astype(np.float32), depth=np.clip(d128, 0.0, 1.0).astype(np.float32),
+    np.clip(g128, 0.0, 1.0, out=g128)
+    np.clip(d128, 0.0, 1.0, out=d128)
+    return VisualObs(gray=g128, depth=d128,
                      roi=(x, y, s, s), mask_coverage=cov, valid=bool(cov >= min_coverage))
 
 
