@@ -60,6 +60,18 @@ def test_episode_tracker():
     assert tr.update(5_000_000_000, 2) == "start" and tr.next_k == 0
 
 
+def test_an_ending_idle_releases_the_steps_up_to_its_stamp():
+    tr = c.EpisodeTracker(num_steps=10)
+    assert tr.on_action(100, 0) == (None, [])                      # IDLE before any episode
+    assert tr.on_action(1_000_000_000, 1) == ("start", [])
+    assert tr.due_steps(1_400_000_000) == [(0, 1_000_000_000), (1, 1_333_333_333)]
+    # the last sensor stamp seen was 1.4 s; the episode ends at 2.1 s: steps 2..3 (t_k <= 2.1 s) are due
+    assert tr.on_action(2_100_000_000, 0) == ("end", [(2, 1_666_666_666), (3, 2_000_000_000)])
+    assert tr.on_action(2_200_000_000, 0) == (None, [])            # a second IDLE releases nothing
+    assert tr.due_steps(10**12) == []                               # nor does anything after the end
+    assert tr.on_action(3_000_000_000, 2) == ("start", []) and tr.next_k == 0
+
+
 def test_params_and_diagnostics():
     import rclpy
     from rclpy.node import Node

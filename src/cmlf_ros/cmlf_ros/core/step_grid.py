@@ -70,6 +70,13 @@ class EpisodeTracker:
             return "end"
         return None
 
+    def on_action(self, stamp_ns: int, phase: int) -> tuple[str | None, list[tuple[int, int]]]:
+        """:meth:`update` for one /gripper/action, and the steps its IDLE released: an IDLE that
+        ends the episode makes every step up to its stamp due (no later stamp of the episode
+        will come). Returns (event, [(k, t_k), ...])."""
+        ended = self.due_steps(stamp_ns) if int(phase) == self.IDLE and self.active else []
+        return self.update(stamp_ns, phase), ended
+
     def step_time(self, k: int) -> int:
         assert self.t0_ns is not None
         return self._step_time_ns(self.t0_ns, k)
@@ -97,10 +104,11 @@ def steps_per_episode(stamps_ns, phases, num_steps: int = NUM_STEPS) -> list[int
     tracker = EpisodeTracker(num_steps)
     counts: list[int] = []
     for stamp, phase in zip(stamps_ns, phases):
-        stamp, phase = int(stamp), int(phase)
-        if phase == EpisodeTracker.IDLE and tracker.active:
-            counts[-1] += len(tracker.due_steps(stamp))
-        if tracker.update(stamp, phase) == "start":
+        stamp = int(stamp)
+        event, ended = tracker.on_action(stamp, int(phase))
+        if ended:
+            counts[-1] += len(ended)
+        if event == "start":
             counts.append(0)
         if tracker.active:
             counts[-1] += len(tracker.due_steps(stamp))

@@ -247,9 +247,8 @@ class MaskProjectorNode(Node):
         stamp = c.stamp_to_ns(msg.header.stamp)
         phase = int(msg.phase)
         self._arrived("action", stamp)
-        if phase == InteractionAction.IDLE and self.tracker.active:
-            self._enqueue(self.tracker.due_steps(stamp))
-        ev = self.tracker.update(stamp, phase)
+        ev, ended = self.tracker.on_action(stamp, phase)
+        self._enqueue(ended)
         if ev == "end":
             self.prev_episode_end_ns = stamp
         if ev == "start":

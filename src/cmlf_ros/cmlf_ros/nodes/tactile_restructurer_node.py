@@ -284,9 +284,8 @@ class TactileRestructurerNode(Node):
 
     def on_action(self, msg: InteractionAction) -> None:
         stamp = c.stamp_to_ns(msg.header.stamp)
-        if msg.phase == InteractionAction.IDLE and self.tracker.active:
-            self._enqueue(self.tracker.due_steps(stamp))
-        ev = self.tracker.update(stamp, int(msg.phase))
+        ev, ended = self.tracker.on_action(stamp, int(msg.phase))
+        self._enqueue(ended)
         if ev == "start":
             self.get_logger().info(f"episode {self.tracker.episode}: t0 = {stamp} ns")
         self._emit_ready()
