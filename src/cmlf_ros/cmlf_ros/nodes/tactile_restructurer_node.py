@@ -288,7 +288,10 @@ class TactileRestructurerNode(Node):
         self._enqueue(ended)
         if ev == "start":
             self.get_logger().info(f"episode {self.tracker.episode}: t0 = {stamp} ns")
-        self._emit_ready()
+        # An action within an episode changes no window: flushing the stage here (30 Hz, between
+        # the samples at max-rate replay) would cut the decode batches to ~20 samples.
+        if ev is not None or min(self.newest) >= self._need_ns:
+            self._emit_ready()
 
     def on_timer(self) -> None:
         self._emit_ready()
