@@ -127,6 +127,8 @@ def main(argv=None) -> int:
     ap.add_argument("--warmup", type=float, default=3.0, help="seconds excluded from the CPU window")
     ap.add_argument("--realtime", type=int, default=0, metavar="PRIO",
                     help="run the node with realtime_priority PRIO (SCHED_RR; 0 = normal scheduling)")
+    ap.add_argument("--node-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="extra parameter of the node (repeatable), e.g. poll_period_s:=0.0 for per-sample callbacks")
     ap.add_argument("--out", default=str(REPO / "bench" / "results" / "tactile_restructurer.json"))
     a = ap.parse_args(argv)
     env = dict(os.environ)
@@ -168,7 +170,8 @@ def main(argv=None) -> int:
     th.start()
 
     node = subprocess.Popen([sys.executable, "-m", "cmlf_ros.nodes.tactile_restructurer_node", "--ros-args",
-                             "-p", "num_steps:=100000", "-p", f"realtime_priority:={a.realtime}"], env=env, stdout=open(tmp / "node.log", "w"),
+                             "-p", "num_steps:=100000", "-p", f"realtime_priority:={a.realtime}",
+                             *[x for kv in a.node_param for x in ("-p", kv)]], env=env, stdout=open(tmp / "node.log", "w"),
                             stderr=subprocess.STDOUT)
     bare = {k: subprocess.Popen([sys.executable, "-c", BARE, k, str(tmp / f"bare_{k}.json")], env=env)
             for k in ("typed", "raw")}
@@ -214,6 +217,7 @@ def main(argv=None) -> int:
     res = {
         "benchmark": "tactile_restructurer", "machine": info, "seconds": a.seconds, "cpu_window_s": wall,
         "node_realtime_priority": a.realtime,
+        "node_params": list(a.node_param),
         "published_per_sensor": int(len(stamps)), "rate_hz_per_sensor": float(len(stamps) / a.seconds),
         "cpu_percent_of_core": cpu,
         "node_over_bare_typed": cpu["node"] / cpu["bare_typed"] if cpu["bare_typed"] > 0 else None,
