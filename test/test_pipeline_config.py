@@ -70,6 +70,8 @@ def test_build_processes(tmp_path, monkeypatch):
     ("pipeline:\n  replay: {bag: b}\n  record: {enabled: true}\n", "record.output"),
     ("pipeline: {nodes: [{name: a, package: no_such_pkg_xyz, executable: e}], replay: {bag: b}}\n", "not found"),
     ("pipeline:\n  replay: {bag: b}\n  flush: {topics: [/a], complete_topic: /b}\n", "complete_topic '/b' is not one of"),
+    ("pipeline:\n  replay: {bag: b}\n  env: [A=1]\n", "pipeline.env: expected a mapping"),
+    ("pipeline:\n  replay: {bag: b}\n  env: {A: [1, 2], B: x}\n", "pipeline.env: A: expected a string or number"),
 ])
 def test_config_errors(tmp_path, text, msg):
     f = tmp_path / "c.yaml"
@@ -92,3 +94,21 @@ def test_params_file_written_is_a_ros_params_file(tmp_path, capsys):
     assert pl.main(["--config", str(cfg), "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "--params-file" in out and "replay:" in out
+
+
+def test_env_is_exported_to_the_children_unless_set(tmp_path, monkeypatch):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("pipeline:\n  replay: {bag: b}\n  env: {CMLF_T_A: 67108864, CMLF_T_B: keep}\n")
+    monkeypatch.delenv("CMLF_T_A", raising=False)
+    monkeypatch.setenv("CMLF_T_B", "mine")
+    doc = pl.load_config(cfg)
+    assert doc["pipeline"]["env"] == {"CMLF_T_A": "67108864", "CMLF_T_B": "keep"}
+    import os
+    try:
+        assert pl.apply_env(doc) == {"CMLF_T_A": "67108864"}
+        assert os.environ["CMLF_T_A"] == "67108864" and os.environ["CMLF_T_B"] == "mine"   # the user's value wins
+    finally:
+        os.environ.pop("CMLF_T_A", None)
+    # the shipped config sets glibc's malloc thresholds
+    shipped = pl.load_config(pl.REPO / "src" / "cmlf_ros" / "config" / "pipeline.yaml")
+    assert shipped["pipeline"]["env"]["MALLOC_TRIM_THRESHOLD_"] == "1073741824"

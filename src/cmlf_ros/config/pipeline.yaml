@@ -20,6 +20,16 @@ pipeline:
   # Fast DDS transport settings for max-rate replay (bigger shared-memory queues, 50 ms
   # heartbeats: see that file); exported as FASTRTPS_DEFAULT_PROFILES_FILE unless set
   dds_profile: fastdds_lossless_replay.xml
+  # Environment of every child process, unless already set. glibc malloc keeps the memory it
+  # frees (no trimming; blocks up to 64 MiB from the heap instead of a fresh mmap each): the
+  # replay's decompressed chunks and 300 kB images were otherwise mapped and unmapped over and
+  # over, and on a VM the first touch of fresh memory is slow (200 MB: 1.37 s fresh, 0.04 s
+  # reused, measured on the 2-core dev machine). Replay alone, 4 interleaved runs each:
+  # 48.0-51.5 k -> 48.6-55.0 k msg/s, 46-58 k -> 31 k page faults.
+  env:
+    MALLOC_MMAP_THRESHOLD_: 67108864
+    MALLOC_TRIM_THRESHOLD_: 1073741824
+    MALLOC_TOP_PAD_: 67108864
 
   replay:
     bag: bags/hexagonal_prism_h175_t4__c05__r0  # rosbag2 directory, .mcap or .db3 (override: --bag)

@@ -183,6 +183,13 @@ def load_config(path: Path) -> dict:
     # files shipped next to the pipeline YAML: relative to the YAML, not to the cwd
     _resolve_file(path, doc["pipeline"].get("replay") or {}, "qos_overrides", "pipeline.replay.qos_overrides")
     _resolve_file(path, doc["pipeline"], "dds_profile", "pipeline.dds_profile")
+    env = doc["pipeline"].get("env") or {}
+    if not isinstance(env, dict) or not all(isinstance(k, str) and k and "=" not in k for k in env):
+        raise ConfigError(f"{path}: pipeline.env: expected a mapping of environment variable names to values")
+    bad = [k for k, v in env.items() if not isinstance(v, (str, int, float)) or isinstance(v, bool)]
+    if bad:
+        raise ConfigError(f"{path}: pipeline.env: {', '.join(bad)}: expected a string or number")
+    doc["pipeline"]["env"] = {k: str(v) for k, v in env.items()}
     return doc
 
 
@@ -199,6 +206,20 @@ def _resolve_file(yaml_path: Path, section: dict, key: str, what: str) -> None:
 
 
 DDS_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"  # Fast DDS 2.x (ROS 2 Jazzy)
+
+
+def apply_env(doc: dict) -> dict[str, str]:
+    """Export pipeline.env for the children; a variable the user already set wins. Returns what
+    was exported."""
+    out = {}
+    for k, v in (doc["pipeline"].get("env") or {}).items():
+        if k in os.environ:
+            say(f"{k} already set ({os.environ[k]}): pipeline.env value {v} not used")
+            continue
+        os.environ[k] = out[k] = str(v)
+    if out:
+        say("environment: " + " ".join(f"{k}={v}" for k, v in out.items()))
+    return out
 
 
 def apply_dds_profile(doc: dict) -> str | None:
@@ -680,6 +701,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{p.name}: {shlex.join(p.command)}")
             return EXIT_OK
         apply_dds_profile(doc)
+        apply_env(doc)
         return run(procs, settings)
     finally:
         if tmp is not None:
