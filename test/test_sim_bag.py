@@ -225,3 +225,30 @@ def test_overwrite(tmp_path, bags):
     bw.write_episode_bag(e, p, overwrite=True)
     assert not (p / "stale").exists() and (p / "metadata.yaml").is_file()
     assert sorted(x.name for x in tmp_path.iterdir()) == ["ep"]
+
+
+def test_episode_frames_are_stacked_outside_huge_pages():
+    """read_episode's frame stacks (~1.1 GB per bag) live in 4 kB pages: on the dev VMs a fresh
+    transparent huge page costs ~7 ms to fault in (bagio.episode_reader.stack_small_pages)."""
+    from cmlf_ros.bagio.episode_reader import stack_small_pages
+
+    small = [np.full((4, 5), i, np.float32) for i in range(3)]
+    assert np.array_equal(stack_small_pages(small), np.stack(small))
+    frames = [np.full((240, 640, 3), i, np.uint8) for i in range(160)]   # 74 MB: the mmap path
+    out = stack_small_pages(frames)
+    assert out.shape == (160, 240, 640, 3) and out.dtype == np.uint8 and out.flags.writeable
+    assert np.array_equal(out, np.stack(frames)) and not np.shares_memory(out, frames[0])
+    smaps = Path("/proc/self/smaps")
+    if not smaps.exists():
+        return
+    addr = out.ctypes.data + out.nbytes // 2   # the middle: the data pointer's page can be a VMA of its own
+    flags = None
+    for line in smaps.read_text().splitlines():
+        head = line.split()[0]
+        if "-" in head and all(c in "0123456789abcdef-" for c in head):
+            lo, hi = (int(x, 16) for x in head.split("-"))
+            inside = lo <= addr < hi
+        elif inside and line.startswith("THPeligible:"):
+            flags = line.split()[1]
+            break
+    assert flags == "0"   # the kernel will not back this mapping with huge pages

@@ -13,6 +13,7 @@ Topics read (DESIGN.md section 3): /camera/color/image_raw (rgb8/bgr8/mono8) or
 """
 from __future__ import annotations
 
+import mmap
 from pathlib import Path
 
 import cv2
@@ -39,6 +40,28 @@ def _stamp(header) -> int:
 def _pose7(p) -> np.ndarray:
     return np.array([p.position.x, p.position.y, p.position.z,
                      p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w])
+
+
+def stack_small_pages(arrays: list[np.ndarray]) -> np.ndarray:
+    """np.stack(arrays) into memory that is not backed by transparent huge pages.
+
+    Why: an episode's frames are ~1.1 GB. On VMs that hand free memory back to the host (the
+    2-core dev machines: virtio-balloon free page reporting), a fresh 2 MB huge page costs ~7 ms
+    to fault in; the same bytes in 4 kB pages are cheap. Measured there: stacking 1051 color +
+    1051 depth frames took 10-13 s (9-11 s of it system time) and 0.6 s with huge pages off;
+    read_episode of a bundled bag 20.9 -> 8.6 s. Elsewhere it costs nothing measurable."""
+    if not arrays:
+        return np.stack(arrays)
+    first = np.asarray(arrays[0])
+    shape = (len(arrays), *first.shape)
+    nbytes = int(np.prod(shape)) * first.dtype.itemsize
+    if nbytes < (64 << 20) or not hasattr(mmap, "MADV_NOHUGEPAGE"):
+        return np.stack(arrays)
+    buf = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)   # private: copy-on-write in forks
+    buf.madvise(mmap.MADV_NOHUGEPAGE)
+    out = np.frombuffer(buf, dtype=first.dtype).reshape(shape)   # keeps `buf` alive as its base
+    np.stack(arrays, out=out)
+    return out
 
 
 def decode_color(msg, msgtype: str) -> np.ndarray:
@@ -191,8 +214,8 @@ def read_episode(path: str | Path) -> tuple[Episode, dict[str, float]]:
         t0_ns=int(np.asarray(act_t, np.int64)[active[0]]),
         camera=CameraModel(width=width, height=height, K=K, T_world_cam=T_world_cam, frame_id=cam_frame),
         frame_stamps_ns=np.asarray(stamps, np.int64),
-        color=np.stack([frames[t]["color"] for t in stamps]),
-        depth=np.stack([frames[t]["depth"] for t in stamps]),
+        color=stack_small_pages([frames[t]["color"] for t in stamps]),
+        depth=stack_small_pages([frames[t]["depth"] for t in stamps]),
         true_mask=np.zeros((len(stamps), 0, 0), bool),
         clouds=clouds,
         gripper_stamps_ns=np.asarray(grip_t, np.int64), gripper_pose=np.asarray(grip, np.float64).reshape(-1, 7),
