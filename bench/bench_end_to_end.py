@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -221,13 +222,17 @@ def main(argv=None) -> int:
         runs.append(pipeline(bag, args.model))
         runs[-1]["cpu"] = machine_info.cpu_delta(c0, machine_info.cpu_seconds())
     res["pipeline"] = runs[0] if len(runs) == 1 else runs
-    valid = sorted(x["rtf_processing"] for x in runs if x["complete"])
+    valid = [x["rtf_processing"] for x in runs if x["complete"]]
+    floor = res["transport_floor"]["rtf"]
+    # the floor moves with the machine's speed (no code of ours in it): the ratio is what the
+    # pipeline's own work costs, comparable across invocations
     res["pipeline_rtf"] = {"runs": [x["rtf_processing"] for x in runs], "complete": [x["complete"] for x in runs],
-                           "median_complete": valid[len(valid) // 2] if valid else None}
+                           "median_complete": statistics.median(valid) if valid else None,
+                           "over_transport_floor": [x["rtf_processing"] / floor for x in runs]}
     res["machine"]["loadavg_end"] = list(os.getloadavg())
     r, a, f = res["raw_read"], res["replay_alone"], res["transport_floor"]
     print(f"end-to-end benchmark on {bag.name} ({res['machine']['cores']} cores, load {res['machine']['loadavg_start'][0]:.1f})")
-    print(f"{'':36s} {'wall s':>8s} {'RTF':>7s}  {'CPU s':>6s} {'steal s':>7s}")
+    print(f"{'':36s} {'wall s':>8s} {'RTF':>7s}  {'CPU s':>6s} {'steal s':>7s} {'/ floor':>7s}")
     print(f"{'raw read (rosbags, no ROS)':36s} {r['wall_s']:8.2f} {r['rtf']:7.1f}")
     print(f"{'replay alone, max rate':36s} {a['play_s']:8.2f} {a['rtf']:7.1f}")
     print(f"{'transport floor (empty callbacks)':36s} {f['play_s']:8.2f} {f['rtf']:7.1f}"
@@ -236,7 +241,7 @@ def main(argv=None) -> int:
         tag = f" #{i + 1}" if len(runs) > 1 else ""
         print(f"{'pipeline' + tag + ': first message..last step':36s} {p['processing_span_s']:8.2f} "
               f"{p['rtf_processing']:7.1f}  {p['cpu'].get('busy_s', float('nan')):6.1f} "
-              f"{p['cpu'].get('steal_s', float('nan')):7.2f}"
+              f"{p['cpu'].get('steal_s', float('nan')):7.2f} {p['rtf_processing'] / f['rtf']:7.2f}"
               f"{'' if p['complete'] else '  INCOMPLETE (RTF not valid)'}")
     p = runs[0]
     print(f"{'pipeline: whole run incl. start-up':36s} {p['process_wall_s']:8.2f} {p['rtf_whole_run']:7.1f}")
