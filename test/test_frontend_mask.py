@@ -91,7 +91,8 @@ def test_projection_of_a_known_point():
     assert np.allclose(uv, [[350.0, 105.0]]) and np.allclose(z, 1.0)
 
 
-def test_mask_follows_attachment_and_release():
+def _cylinder_scene():
+    """A 6 cm x 12 cm cylinder at the origin, seen end-on from 0.6 m (fx = fy = 300)."""
     from cmlf_ros.core.superquadric import SuperquadricFit
 
     fit = SuperquadricFit(scale=np.array([0.03, 0.03, 0.06]), epsilon=np.array([0.1, 1.0]),
@@ -99,6 +100,11 @@ def test_mask_follows_attachment_and_release():
     K = np.array([[300.0, 0, 320], [0, 300, 120], [0, 0, 1]])
     Twc = np.eye(4)
     Twc[:3, 3] = [0, 0, -0.6]
+    return fit, K, Twc
+
+
+def test_mask_follows_attachment_and_release():
+    fit, K, Twc = _cylinder_scene()
     tool0 = np.eye(4)
     tool0[:3, 3] = [0, 0, 0.1]
     moved, far = tool0.copy(), tool0.copy()
@@ -130,17 +136,6 @@ def test_mask_follows_attachment_and_release():
     assert d.sum() > m0.sum() and (d | m0).sum() == d.sum()
     ra = RigidAttachment.capture(tool0, np.eye(4))
     assert np.allclose(ra.object_pose(tool0), np.eye(4))
-
-
-def _cylinder_scene():
-    from cmlf_ros.core.superquadric import SuperquadricFit
-
-    fit = SuperquadricFit(scale=np.array([0.03, 0.03, 0.06]), epsilon=np.array([0.1, 1.0]),
-                          T_world_obj=np.eye(4), rmse=0.0, num_points=0, shape_class="cylinder")
-    K = np.array([[300.0, 0, 320], [0, 300, 120], [0, 0, 1]])
-    Twc = np.eye(4)
-    Twc[:3, 3] = [0, 0, -0.6]
-    return fit, K, Twc
 
 
 def _reference_zbuffer(fit, T, K, Twc, W, H):
