@@ -126,3 +126,82 @@ def test_process_prefetch_same_messages(bags, tmp_path):
     p.prime()
     assert list(p) == [] and "bag not found" in str(p.error)
     p.close()
+
+
+def _rosbags_messages(path, topics=None, start=None, stop=None):
+    """What rosbags' own reader yields: [(stamp, topic, bytes)]."""
+    from rosbags.rosbag2 import Reader
+
+    with Reader(Path(path)) as r:
+        conns = [c for c in r.connections if topics is None or c.topic in topics]
+        return [(t, c.topic, bytes(raw)) for c, t, raw in r.messages(conns, start=start, stop=stop)]
+
+
+@pytest.mark.parametrize("which", ["bundled_dir", "bundled_file", "test_dir"])
+def test_chunk_reader_yields_what_rosbags_yields(bags, which):
+    """An indexed MCAP is read chunk by chunk (bagio.mcap_chunks): the same messages, bytes and
+    order as rosbags, for every topic, a topic subset and a time window."""
+    from test_replay_util import REPO
+
+    bundled = REPO / "bags" / "cylinder_h120_t0__c05__r0"
+    path = {"bundled_dir": bundled, "bundled_file": single_file(bundled), "test_dir": bags[0] / "m"}[which]
+    with BagReader(path) as r:
+        assert r._sources[0]._chunks is not None          # the chunk reader is what runs
+        got = [(t, tp, bytes(raw)) for tp, t, raw in r.messages()]
+        ref = _rosbags_messages(path)
+        assert got == ref and len(got) == r.message_count
+        lo, hi = ref[len(ref) // 5][0], ref[len(ref) // 2][0]
+        sel = ["/tactile/left/state", "/gripper/action"]
+        got = [(t, tp, bytes(raw)) for tp, t, raw in r.messages(topics=sel, start_ns=lo, stop_ns=hi)]
+        assert got == _rosbags_messages(path, set(sel), lo, hi) and got
+
+
+def test_overlapping_chunks_are_read_by_rosbags(tmp_path):
+    """Chunks that overlap in time (a writer that wrote one topic ahead of another) need a
+    merge: the chunk reader declines and rosbags reads the file, in time order."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from cmlf_ros.bagio.mcap_chunks import chunk_plan
+    from cmlf_ros.bagio.typestore import typestore
+
+    ts = typestore()
+    String = ts.types["std_msgs/msg/String"]
+    path = tmp_path / "overlap"
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        a = w.add_connection("/a", String.__msgtype__, typestore=ts)
+        b = w.add_connection("/b", String.__msgtype__, typestore=ts)
+        big = "x" * 300_000   # > 1 MB of /a first: several chunks
+        for i in range(8):
+            w.write(a, T0 + i * 10**8, ts.serialize_cdr(String(big), String.__msgtype__))
+        for i in range(8):   # then /b over the same seconds
+            w.write(b, T0 + 5 * 10**7 + i * 10**8, ts.serialize_cdr(String(f"b{i}"), String.__msgtype__))
+    assert chunk_plan(single_file(path)) is None
+    with BagReader(path) as r:
+        assert r._sources[0]._chunks is None
+        got = [(t, tp) for tp, t, _ in r.messages()]
+    assert got == sorted(got) and len(got) == 16
+    assert got == [(t, tp) for t, tp, _ in _rosbags_messages(path)]
+
+
+def test_damaged_chunk_plays_the_chunks_before_it(tmp_path):
+    """A damaged chunk record (here its header; the summary is intact) ends the read there:
+    the chunks before it play, and BagReader.skipped says where it stopped. (The test bag's
+    chunks are uncompressed and, as rosbags writes them, without a checksum, so damage inside
+    a message's bytes would go unnoticed, by rosbags too.)"""
+    from cmlf_ros.bagio.mcap_chunks import chunk_plan
+
+    full = write_test_bag(tmp_path / "big", seconds=6.0)   # several 1 MB chunks
+    f = single_file(tmp_path / "big")
+    plan = chunk_plan(f)
+    assert plan is not None and len(plan.chunks) >= 3
+    third = plan.chunks[2]
+    data = bytearray(f.read_bytes())
+    data[third.offset] = 0x00   # the chunk's opcode
+    f.write_bytes(bytes(data))
+    r, got = _read(f)
+    n = sum(map(len, got.values()))
+    assert 0 < n < sum(map(len, full.values()))
+    for topic, msgs in got.items():   # a correct prefix of every topic
+        assert msgs == full[topic][: len(msgs)]
+    assert len(r.skipped) == 1 and "read error after" in r.skipped[0].reason
+    assert f"byte {third.offset}" in r.skipped[0].reason

@@ -4,6 +4,11 @@ Accepted inputs: a rosbag2 directory (``metadata.yaml`` + storage files), a sing
 ``.mcap`` file or a single ``.db3`` file. Messages are yielded as
 ``(topic, stamp_ns, raw_cdr_bytes)``; the bytes go to ``Publisher.publish`` unchanged.
 
+A bag in one indexed MCAP file (what rosbag2 and rosbags write) is read chunk by chunk by
+:mod:`.mcap_chunks`: the same messages in the same order as rosbags, for about half the CPU
+(the replay's reader thread competes with the nodes for the cores). Everything else, and
+every bag when ``CMLF_MCAP_READER=rosbags`` is set, is read by rosbags.
+
 Errors are specific (all derive from :class:`BagError`):
 
 * :class:`BagNotFoundError` - the path does not exist (also a ``FileNotFoundError``);
@@ -24,6 +29,7 @@ from __future__ import annotations
 import fnmatch
 import heapq
 import logging
+import os
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +38,8 @@ from typing import Any
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.rosbag2.metadata import parse_qos
+
+from .mcap_chunks import ChunkPlan, chunk_plan, iter_messages
 
 LOG = logging.getLogger(__name__)
 
@@ -226,13 +234,46 @@ def select_topics(
 
 
 # --------------------------------------------------------------------------- sources
+def _single_mcap_file(path: Path, reader: Reader) -> Path | None:
+    """The one .mcap file holding the bag at `path` (a .mcap file, or a rosbag2 directory
+    whose metadata names one .mcap file and no per-message or per-file compression)."""
+    if path.is_file():
+        return path if path.suffix == ".mcap" else None
+    try:
+        if reader.compression_mode or reader.compression_format:
+            return None
+        import yaml
+
+        info = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        files = info.get("relative_file_paths") or []
+        if info.get("storage_identifier") != "mcap" or len(files) != 1 or not str(files[0]).endswith(".mcap"):
+            return None
+        f = path / Path(str(files[0])).name
+        return f if f.is_file() else None
+    except Exception:  # noqa: BLE001 - rosbags already read it; this is only the fast path's check
+        return None
+
+
+# CMLF_MCAP_READER=rosbags reads every MCAP through rosbags (for comparison, or if you suspect
+# the chunk reader): same messages, same order, about twice the CPU.
+_CHUNK_READER = os.environ.get("CMLF_MCAP_READER", "chunks") != "rosbags"
+
+
 class _RosbagsSource:
-    """A rosbags Reader over a directory, a .mcap or a .db3."""
+    """A rosbags Reader over a directory, a .mcap or a .db3. A bag in one indexed MCAP file is
+    read chunk by chunk (bagio.mcap_chunks: the same messages in the same order, about half
+    the CPU); rosbags reads everything else."""
 
     def __init__(self, path: Path):
         self.path = path
         self.reader = Reader(path)
         self.reader.open()
+        self._chunks: tuple[Path, ChunkPlan] | None = None
+        if _CHUNK_READER:
+            f = _single_mcap_file(path, self.reader)
+            plan = chunk_plan(f) if f is not None else None
+            if plan is not None:
+                self._chunks = (f, plan)
         self.topics: dict[str, TopicInfo] = {}
         for c in self.reader.connections:
             qos = QosProfile.parse(getattr(c.ext, "offered_qos_profiles", None))
@@ -252,6 +293,13 @@ class _RosbagsSource:
             return
         n, last = 0, None
         try:
+            if self._chunks is not None:
+                f, plan = self._chunks
+                for t, topic, raw in iter_messages(f, plan, {c.topic for c in conns}, start, stop):
+                    n += 1
+                    last = t
+                    yield t, topic, raw
+                return
             for c, t, raw in self.reader.messages(conns, start=start, stop=stop):
                 n += 1
                 last = t
