@@ -107,7 +107,7 @@ def read_chunk(f, ref: ChunkRef) -> bytes:
     (rlen,) = _U64.unpack_from(rec, pos)
     pos += 8
     try:
-        raw = _decompress(rec[pos:pos + rlen], compression, size)
+        raw = _decompress(memoryview(rec)[pos:pos + rlen], compression, size)
     except Exception as exc:  # noqa: BLE001 - zstd/lz4 raise their own types
         raise ChunkError(f"chunk at byte {ref.offset}: {compression} data does not decompress ({exc})") from exc
     if len(raw) != size:
@@ -151,4 +151,10 @@ def iter_messages(path: str | Path, plan: ChunkPlan, topics: set[str], start_ns:
         for ref in plan.chunks:
             if ref.end_ns < lo or ref.start_ns >= hi or (ref.channels is not None and not ref.channels & wanted.keys()):
                 continue
-            yield from chunk_messages(read_chunk(f, ref), wanted, lo, hi)
+            # Both names are rebound only once the next chunk is in memory: freeing a chunk's
+            # buffer before its messages made glibc hand the heap top back and fault it in
+            # again for every chunk (206 k page faults per bundled bag instead of 22 k, 0.5 s
+            # of system time).
+            raw = read_chunk(f, ref)
+            msgs = chunk_messages(raw, wanted, lo, hi)
+            yield from msgs
