@@ -1,6 +1,7 @@
 """Replay benchmark (DESIGN.md §9): messages/s and real-time factor of the replay node at
 max rate against a raw read of the same bag (rosbags Reader iteration only) in the same
-run, and publish timing error (publish wall time - scheduled wall time) p50/p99 at 1x.
+run (also shown: the same read with cmlf's own bagio reader, which the replay uses, and the
+ratios against it in the JSON), and publish timing error (publish wall time - scheduled wall time) p50/p99 at 1x.
 
     python bench/bench_replay.py [--bag BAG] [--seconds S] [--timing-seconds S]
 
@@ -145,6 +146,22 @@ def raw_read(bag: Path) -> dict:
             "bag_seconds": dur}
 
 
+def bagio_read(bag: Path) -> dict:
+    """The same read with cmlf's own reader (bagio.BagReader: the chunk reader for an indexed
+    MCAP), which is what the replay reads with."""
+    from cmlf_ros.bagio.reader import BagReader
+
+    n = nbytes = 0
+    with BagReader(bag) as r:
+        t = time.perf_counter()
+        for _tp, _t, raw in r.messages():
+            n += 1
+            nbytes += len(raw)
+        el = time.perf_counter() - t
+        dur = r.duration_ns / 1e9
+    return {"messages": n, "bytes": nbytes, "elapsed_s": el, "msgs_per_s": n / el, "real_time_factor": dur / el}
+
+
 def run_replay(bag: Path, args: list[str], subscriber_topics: dict | None, tmp: Path, tag: str) -> dict:
     stats = tmp / f"stats_{tag}.json"
     sub = None
@@ -213,6 +230,7 @@ def main() -> int:
             count = r.message_count
         raw_read(bag)  # warm the page cache
         ref = raw_read(bag)
+        own = bagio_read(bag)
         max_nosub = run_replay(bag, ["--max-rate"], None, tmp, "max_nosub")
         max_sub = run_replay(bag, ["--max-rate"], topics, tmp, "max_sub")
         ref2 = raw_read(bag)  # again, after the replays: the reference under the same conditions
@@ -228,6 +246,9 @@ def main() -> int:
         "timing_1x_realtime": timing_rt, "load_avg_1m_at_end": load_end,
         "ratio_vs_raw_read": {"no_subscriber": max_nosub["msgs_per_s"] / ref_rate,
                               "with_subscriber": max_sub["msgs_per_s"] / ref_rate},
+        "bagio_read": own,
+        "ratio_vs_bagio_read": {"no_subscriber": max_nosub["msgs_per_s"] / own["msgs_per_s"],
+                                "with_subscriber": max_sub["msgs_per_s"] / own["msgs_per_s"]},
         "targets": {"ratio_vs_raw_read_min": 0.5, "timing_p99_ms_max": 2.0},
     }
     result["pass"] = {"ratio": result["ratio_vs_raw_read"]["with_subscriber"] >= 0.5,
@@ -235,6 +256,8 @@ def main() -> int:
                       "timing_p99_realtime": timing_rt["timing_error_ms"]["p99"] <= 2.0}
     rows = [
         ("raw read (rosbags Reader iteration)", ref_rate, ref["real_time_factor"], "", ""),
+        ("read with bagio.BagReader (the replay's)", own["msgs_per_s"], own["real_time_factor"],
+         f"{own['msgs_per_s'] / ref_rate:.2f}x", ""),
         ("replay --max-rate, no subscriber", max_nosub["msgs_per_s"], max_nosub["real_time_factor"],
          f"{max_nosub['msgs_per_s'] / ref_rate:.2f}x", ""),
         ("replay --max-rate, raw subscriber", max_sub["msgs_per_s"], max_sub["real_time_factor"],
