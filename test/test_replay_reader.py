@@ -147,7 +147,9 @@ def test_chunk_reader_yields_what_rosbags_yields(bags, which):
     path = {"bundled_dir": bundled, "bundled_file": single_file(bundled), "test_dir": bags[0] / "m"}[which]
     with BagReader(path) as r:
         assert r._sources[0]._chunks is not None          # the chunk reader is what runs
-        got = [(t, tp, bytes(raw)) for tp, t, raw in r.messages()]
+        got = list(r.messages())
+        assert all(type(raw) is bytes for *_, raw in got)   # what Publisher.publish takes (not a memoryview)
+        got = [(t, tp, raw) for tp, t, raw in got]
         ref = _rosbags_messages(path)
         assert got == ref and len(got) == r.message_count
         lo, hi = ref[len(ref) // 5][0], ref[len(ref) // 2][0]

@@ -78,9 +78,11 @@ def chunk_plan(path: str | Path) -> ChunkPlan | None:
     return ChunkPlan(chunks, {int(k): ch.topic for k, ch in summary.channels.items()})
 
 
-def _decompress(data: bytes, compression: str, size: int) -> bytes:
+def _decompress(data: memoryview, compression: str, size: int) -> bytes:
+    """bytes, never a memoryview: message payloads are sliced from it and handed to
+    Publisher.publish, which takes bytes only."""
     if compression == "":
-        return data
+        return bytes(data)
     if compression == "zstd":
         from backports import zstd
 
