@@ -3,7 +3,7 @@
 Reports the real-time factor of the whole pipeline (bag seconds / wall seconds from
 the first replayed message to the last published belief), counted only when every
 step was published and no tactile sample was dropped or gap-filled, next to the
-references measured in the same run: a raw read of the same bag (rosbags iteration,
+references measured in the same run: a raw read of the same bag (bagio.BagReader iteration,
 no ROS), the replay alone at max rate with no subscriber, and the transport floor: the
 replay into four processes that make the nodes' subscriptions (same topics, same QoS, raw,
 EventsExecutor) and do nothing with the messages - what DDS delivery alone costs here.
@@ -233,7 +233,7 @@ def main(argv=None) -> int:
     r, a, f = res["raw_read"], res["replay_alone"], res["transport_floor"]
     print(f"end-to-end benchmark on {bag.name} ({res['machine']['cores']} cores, load {res['machine']['loadavg_start'][0]:.1f})")
     print(f"{'':36s} {'wall s':>8s} {'RTF':>7s}  {'CPU s':>6s} {'steal s':>7s} {'/ floor':>7s}")
-    print(f"{'raw read (rosbags, no ROS)':36s} {r['wall_s']:8.2f} {r['rtf']:7.1f}")
+    print(f"{'raw read (bagio.BagReader, no ROS)':36s} {r['wall_s']:8.2f} {r['rtf']:7.1f}")
     print(f"{'replay alone, max rate':36s} {a['play_s']:8.2f} {a['rtf']:7.1f}")
     print(f"{'transport floor (empty callbacks)':36s} {f['play_s']:8.2f} {f['rtf']:7.1f}"
           f"{'' if f['lossless'] else '  (messages lost: ' + str(f['received']) + ')'}")

@@ -131,19 +131,23 @@ def simulated_bag(path: Path) -> Path:
     return write_episode_bag(ep, path)
 
 
+def _timed_read(payloads, bag_seconds: float) -> dict:
+    """Iterate raw message bytes, counting them: the read's messages/s and real-time factor."""
+    n = nbytes = 0
+    t = time.perf_counter()
+    for raw in payloads:
+        n += 1
+        nbytes += len(raw)
+    el = time.perf_counter() - t
+    return {"messages": n, "bytes": nbytes, "elapsed_s": el, "msgs_per_s": n / el,
+            "real_time_factor": bag_seconds / el, "bag_seconds": bag_seconds}
+
+
 def raw_read(bag: Path) -> dict:
     from rosbags.rosbag2 import Reader
 
-    n = nbytes = 0
     with Reader(bag) as r:  # opening is not timed (the replay's msgs/s does not count it either)
-        t = time.perf_counter()
-        for _c, _t, raw in r.messages():
-            n += 1
-            nbytes += len(raw)
-        el = time.perf_counter() - t
-        dur = (r.end_time - r.start_time) / 1e9
-    return {"messages": n, "bytes": nbytes, "elapsed_s": el, "msgs_per_s": n / el, "real_time_factor": dur / el,
-            "bag_seconds": dur}
+        return _timed_read((raw for _c, _t, raw in r.messages()), (r.end_time - r.start_time) / 1e9)
 
 
 def bagio_read(bag: Path) -> dict:
@@ -151,15 +155,8 @@ def bagio_read(bag: Path) -> dict:
     MCAP), which is what the replay reads with."""
     from cmlf_ros.bagio.reader import BagReader
 
-    n = nbytes = 0
     with BagReader(bag) as r:
-        t = time.perf_counter()
-        for _tp, _t, raw in r.messages():
-            n += 1
-            nbytes += len(raw)
-        el = time.perf_counter() - t
-        dur = r.duration_ns / 1e9
-    return {"messages": n, "bytes": nbytes, "elapsed_s": el, "msgs_per_s": n / el, "real_time_factor": dur / el}
+        return _timed_read((raw for _tp, _t, raw in r.messages()), r.duration_ns / 1e9)
 
 
 def run_replay(bag: Path, args: list[str], subscriber_topics: dict | None, tmp: Path, tag: str) -> dict:

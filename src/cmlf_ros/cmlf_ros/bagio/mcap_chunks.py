@@ -78,7 +78,7 @@ def chunk_plan(path: str | Path) -> ChunkPlan | None:
     return ChunkPlan(chunks, {int(k): ch.topic for k, ch in summary.channels.items()})
 
 
-def _decompress(data: memoryview, compression: str, size: int) -> bytes:
+def _decompress(data: memoryview, compression: str) -> bytes:
     """bytes, never a memoryview: message payloads are sliced from it and handed to
     Publisher.publish, which takes bytes only."""
     if compression == "":
@@ -98,7 +98,7 @@ def read_chunk(f, ref: ChunkRef) -> bytes:
     rec = f.read(ref.length)
     if len(rec) != ref.length:
         raise ChunkError(f"chunk at byte {ref.offset}: file ends after {len(rec)} of {ref.length} bytes")
-    op, body_len = _RECORD.unpack_from(rec, 0)
+    op, _ = _RECORD.unpack_from(rec, 0)
     if op != _OP_CHUNK:
         raise ChunkError(f"chunk at byte {ref.offset}: opcode {op:#04x}, expected {_OP_CHUNK:#04x}")
     _, _, size, crc = _CHUNK_HEAD.unpack_from(rec, 9)
@@ -109,7 +109,7 @@ def read_chunk(f, ref: ChunkRef) -> bytes:
     (rlen,) = _U64.unpack_from(rec, pos)
     pos += 8
     try:
-        raw = _decompress(memoryview(rec)[pos:pos + rlen], compression, size)
+        raw = _decompress(memoryview(rec)[pos:pos + rlen], compression)
     except Exception as exc:  # noqa: BLE001 - zstd/lz4 raise their own types
         raise ChunkError(f"chunk at byte {ref.offset}: {compression} data does not decompress ({exc})") from exc
     if len(raw) != size:

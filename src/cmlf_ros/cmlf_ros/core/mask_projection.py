@@ -117,12 +117,9 @@ def _render_depth_roi(fit: SuperquadricFit, T_world_obj: np.ndarray, K: np.ndarr
     K = np.asarray(K, dtype=np.float64).reshape(3, 3)
     P = transform_points(np.asarray(T_world_obj, float), surface_samples(fit, num_surface_points))
     uv, z = project_points(P, K, T_world_cam)
-    if np.isfinite(uv).all():
-        u = np.round(uv[:, 0]).astype(np.int64)
-        v = np.round(uv[:, 1]).astype(np.int64)
-    else:  # points behind the camera project to NaN: off-image (-1)
-        u = np.round(np.nan_to_num(uv[:, 0], nan=-1)).astype(np.int64)
-        v = np.round(np.nan_to_num(uv[:, 1], nan=-1)).astype(np.int64)
+    # points behind the camera project to NaN: off-image (-1)
+    uvi = np.round(uv if np.isfinite(uv).all() else np.nan_to_num(uv, nan=-1.0)).astype(np.int64)
+    u, v = uvi[:, 0], uvi[:, 1]
     ok = (z > 1e-3) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
     if not ok.any():
         return None

@@ -23,6 +23,7 @@ source tree) has two top-level sections::
       startup_delay: 0.5         # s between that and starting the replay
       dds_profile: fastdds.xml   # optional Fast DDS XML profile (relative to this YAML), exported
                                  # to every child as FASTRTPS_DEFAULT_PROFILES_FILE unless set
+      env: {MALLOC_TRIM_THRESHOLD_: 1073741824}   # optional: exported to every child unless set
       replay:
         bag: bags/episode_000    # relative paths are relative to the current directory
         rate: 1.0                # 0 = max rate
