@@ -74,9 +74,19 @@ def test_shapes_and_online_equals_batched(variant):
         assert o.step == t and o.visual_observed == bool(mv[0, t]) and o.tactile_observed == bool(mt[0, t])
         np.testing.assert_allclose(o.feature_mean, res["feat_mu"][0, t].numpy(), atol=1e-5)
         np.testing.assert_allclose(o.feature_var, res["feat_var"][0, t].numpy(), atol=1e-5)
-        for s in m.streams:
-            np.testing.assert_allclose(o.latents[f"z{s}"][0], res[f"z{s}_mu"][0, t].numpy(), atol=1e-5)
+        names = [n for s in m.streams for n in ((f"z{s}", f"y{s}") if m.cfg.hierarchical else (f"z{s}",))]
+        assert sorted(o.latents) == sorted(names)
+        for n in names:
+            np.testing.assert_allclose(o.latents[n][0], res[f"{n}_mu"][0, t].numpy(), atol=1e-5)
+            np.testing.assert_allclose(o.latents[n][1], res[f"{n}_var"][0, t].numpy(), atol=1e-5)
+        for side, mean, var in (("V", o.visual_latent_mean, o.visual_latent_var),
+                                ("T", o.tactile_latent_mean, o.tactile_latent_var)):
+            s = side if side in m.streams else "S"
+            ns = [f"z{s}"] + ([f"y{s}"] if m.cfg.hierarchical else [])
+            np.testing.assert_allclose(mean, torch.cat([res[f"{n}_mu"][0, t] for n in ns]).numpy(), atol=1e-5)
+            np.testing.assert_allclose(var, torch.cat([res[f"{n}_var"][0, t] for n in ns]).numpy(), atol=1e-5)
         np.testing.assert_allclose(o.t2v_prior_weight, float(res["t2v_weight"][0, t]), atol=1e-5)
+        np.testing.assert_allclose(o.v2t_prior_weight, float(res["v2t_weight"][0, t]), atol=1e-5)
     if variant == "w-cm":
         assert 0.0 < o.t2v_prior_weight < 1.0 and 0.0 < o.v2t_prior_weight < 1.0
     else:
@@ -221,8 +231,18 @@ def test_nan_and_shape_inputs_rejected():
     tac = np.zeros((80, 80), np.float32)
     vis_nan = vis.copy()
     vis_nan[0, 5, 5] = np.nan
-    with pytest.raises(ObservationError, match="visual_obs.*NaN"):
+    with pytest.raises(ObservationError, match="visual_obs: contains 1 NaN/inf"):
         f.step(vis_nan, tac, np.zeros(3))
+    # the step tests the pooled inputs: every kind of non-finite value must still get through
+    # pooling, including +inf and -inf in one pooling cell (their mean is NaN)
+    for where, bad in (("visual_obs", {(0, 0, 0): np.inf}), ("visual_obs", {(1, 127, 127): -np.inf}),
+                       ("visual_obs", {(0, 4, 4): np.inf, (0, 4, 5): -np.inf}),
+                       ("tactile_obs", {(0, 0): np.nan}), ("tactile_obs", {(79, 79): np.inf, (79, 78): -np.inf, (3, 3): np.nan})):
+        v, t = vis.copy(), tac.copy()
+        for idx, val in bad.items():
+            (v if where == "visual_obs" else t)[idx] = val
+        with pytest.raises(ObservationError, match=f"{where}: contains {len(bad)} NaN/inf"):
+            f.step(v, t, np.zeros(3))
     with pytest.raises(ObservationError, match="tactile_obs.*shape"):
         f.step(vis, np.zeros((80, 66)), np.zeros(3))
     with pytest.raises(ObservationError, match="action"):

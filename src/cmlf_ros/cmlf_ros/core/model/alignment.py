@@ -128,22 +128,27 @@ class _KRR:
 
         The kernel is evaluated in float32 and the weighted sum accumulated in float64. The dual
         weights are large and of both signs (small ridge): a float32 *sum* loses up to 4e-3 of the
-        property range, a float32 *kernel* at most 5e-5 for the shipped models (measured on 200
-        perturbed support points per model against float64). The float32 support set (3000 x 64) is 0.77 MB
+        property range, a float32 *kernel* at most 6e-5 for the shipped models (200 support points
+        per model perturbed by N(0, 0.3^2) in standardised units, against float64: w-cm 9e-6,
+        wo-cm 6e-5, joint 1.4e-5). The float32 support set (3000 x 64) is 0.77 MB
         instead of 1.5 MB, and float32 exp() is cheaper; inside the filter loop this alone took
         the read-out from 0.26 to 0.24 ms per step (the rest of the saving is call overhead).
         Node and offline inference share this path, so they agree."""
         import torch
         if getattr(self, "_cache", None) is None:
             xt = torch.from_numpy(np.ascontiguousarray(self.x_train, np.float64))
-            # -gamma |x - x_i|^2 = 2 gamma x.x_i - gamma |x_i|^2 - gamma |x|^2: one addmm per call
-            self._cache = (xt.T.contiguous().float(), (-self.gamma * (xt * xt).sum(1)).float(),
+            # -gamma |x - x_i|^2 = 2 gamma (x.x_i - |x|^2 / 2) - gamma |x_i|^2: one addmm per call, with
+            # a row of ones under the support set that carries the query's own -|x|^2 / 2
+            self._cache = (torch.cat([xt.T, torch.ones(1, len(xt), dtype=xt.dtype)]).contiguous().float(),
+                           (-self.gamma * (xt * xt).sum(1)).float(),
                            torch.from_numpy(np.ascontiguousarray(self.alpha, np.float64)),
                            np.asarray(self.x_mean, np.float64), 1.0 / np.asarray(self.x_std, np.float64))
         xtT, bias, alpha, x_mean, inv_std = self._cache
         xs = (np.asarray(x, np.float64) - x_mean) * inv_std                     # (n, d) standardised
-        arg = torch.addmm(bias, torch.from_numpy(xs.astype(np.float32)), xtT, alpha=2.0 * self.gamma)
-        arg -= torch.from_numpy(self.gamma * np.einsum("ij,ij->i", xs, xs)[:, None])
+        xa = np.empty((xs.shape[0], xs.shape[1] + 1), np.float32)
+        xa[:, :-1] = xs
+        xa[:, -1] = -0.5 * (xs * xs).sum(1)
+        arg = torch.addmm(bias, torch.from_numpy(xa), xtT, alpha=2.0 * self.gamma)
         # clamp: rounding can make a squared distance negative; -80 keeps exp() out of float32's
         # subnormal range (slow on x86), which far-off latents would otherwise hit (weight < 2e-35)
         K = arg.clamp_(-80.0, 0.0).exp_()
@@ -250,8 +255,11 @@ class PropertyAlignment:
         the calibrated horizon use its last row; None uses step 0, the widest).
         ``validate=False`` skips the shape and finiteness checks: for callers whose latents are
         the float64 (D,) arrays of a network pass they made (CMLFFilter, every step)."""
-        if not validate and self.residual_std is not None:
-            return self.predict_norm(latent_mean[None])[0], self.calibrated_std(step)
+        if not validate and self.residual_std is not None:        # the filter's per-step call
+            mean = np.empty(6)
+            for f, (_, p), m in zip(self._feature_index, self.groups, self.models):
+                mean[p] = m.predict(latent_mean[None, f])[0]
+            return mean, self.calibrated_std(step)
         mu = np.asarray(latent_mean, np.float64).reshape(-1)
         var = np.asarray(latent_var, np.float64).reshape(-1)
         if mu.shape != (self.feature_dim,) or var.shape != (self.feature_dim,):

@@ -46,18 +46,25 @@ class StepOutput:
     property_units: tuple[str, ...] = ()
 
 
-def check_array(x, shape: tuple[int, ...], name: str) -> np.ndarray:
+def check_array(x, shape: tuple[int, ...], name: str, finite: bool = True) -> np.ndarray:
     """`x` as a float32 array of `shape` that torch may wrap (writable), or ObservationError.
-    A writable float32 array is used as is: the filter only reads it."""
+    A writable float32 array is used as is: the filter only reads it. ``finite=False`` leaves the
+    NaN/inf test to the caller (:meth:`CMLFFilter.step` tests the much smaller pooled inputs)."""
     a = np.asarray(x, dtype=np.float32)
     if not a.flags.writeable:
         a = a.copy()
     if a.shape != tuple(shape):
         raise ObservationError(f"{name}: expected shape {tuple(shape)}, got {a.shape}")
-    # one pass: a float64 sum of float32 values is non-finite only if a value is
-    if not np.isfinite(a.sum(dtype=np.float64)):
-        raise ObservationError(f"{name}: contains {int((~np.isfinite(a)).sum())} NaN/inf values")
+    if finite:
+        check_finite(a, name)
     return a
+
+
+def check_finite(a: np.ndarray, name: str) -> None:
+    """ObservationError naming `name` and the count if `a` holds NaN or inf values."""
+    if not np.isfinite(a).all():
+        bad = int((~np.isfinite(a)).sum())
+        raise ObservationError(f"{name}: contains {bad} NaN/inf values")
 
 
 class CMLFFilter:
@@ -73,6 +80,7 @@ class CMLFFilter:
         self.alignment = alignment
         self.cm_gate = None if cross_modal else 0.0
         self.compute_properties = compute_properties and alignment is not None
+        self._layout_cache: tuple | None = None
         # the four observed/missing combinations, built once (two tensor constructions per step)
         self._masks = {(v, t): {"V": torch.tensor([v]), "T": torch.tensor([t])}
                        for v in (False, True) for t in (False, True)}
@@ -103,11 +111,19 @@ class CMLFFilter:
     def step(self, visual_obs, tactile_obs, action) -> StepOutput:
         cfg = self.model.cfg
         a = check_array(action, (cfg.action_dim,), "action")
-        vis = None if visual_obs is None else check_array(visual_obs, cfg.visual_shape, "visual_obs")
-        tac = None if tactile_obs is None else check_array(tactile_obs, cfg.tactile_shape, "tactile_obs")
+        vis = None if visual_obs is None else check_array(visual_obs, cfg.visual_shape, "visual_obs", finite=False)
+        tac = None if tactile_obs is None else check_array(tactile_obs, cfg.tactile_shape, "tactile_obs", finite=False)
         vt = torch.from_numpy(vis if vis is not None else np.zeros(cfg.visual_shape, np.float32))[None]
         tt = torch.from_numpy(tac if tac is not None else np.zeros(cfg.tactile_shape, np.float32))[None]
         vp, tp = self.model.prepare(vt, tt)
+        # NaN/inf survive the affine normalisation and the average pooling, so the pooled inputs
+        # (16x fewer values for the visual one) tell whether an observation has any; only then is
+        # the observation itself searched, for the count. A finite observation that overflows in
+        # normalisation passes, as it did when the observation itself was tested.
+        if vis is not None and not np.isfinite(vp.numpy()).all():
+            check_finite(vis, "visual_obs")
+        if tac is not None and not np.isfinite(tp.numpy()).all():
+            check_finite(tac, "tactile_obs")
         enc = self.model.encode(vp, tp)
         mask = self._masks[vis is not None, tac is not None]
         self.state, o = self.model.step(self.state, enc, mask, torch.from_numpy(a)[None], False, self.cm_gate)
@@ -115,27 +131,43 @@ class CMLFFilter:
         self.k += 1
         return out
 
-    def _pack(self, o, v_obs: bool, t_obs: bool) -> StepOutput:
+    def _layout(self, o) -> tuple:
+        """Where each output lands in the one float64 buffer `_pack` makes per step, worked out
+        on the first step (sizes come from the network's outputs). The means of one modality's
+        latents sit next to each other, and so do their variances, so that the visual and the
+        tactile [z, y] vectors are views of the buffer, not concatenations."""
         streams = self.model.streams
         hier = self.model.cfg.hierarchical
-        names = [n for s in streams for n in ((f"z{s}", f"y{s}") if hier else (f"z{s}",))]
-        keys = [k for n in names for k in (f"{n}_mu", f"{n}_var")] + ["feat_mu", "feat_var"]
+        sides = [("V" if "V" in streams else "S"), ("T" if "T" in streams else "S")]
+        keys: list[str] = []
+        side_slices = []
+        for s in dict.fromkeys(sides):               # "S" once for the shared variants
+            ns = [f"z{s}"] + ([f"y{s}"] if hier else [])
+            for kind in ("mu", "var"):
+                a = sum(o[k].shape[1] for k in keys)
+                keys += [f"{n}_{kind}" for n in ns]
+                side_slices.append((s, kind, slice(a, sum(o[k].shape[1] for k in keys))))
+        keys += ["feat_mu", "feat_var"]                # (1, n) each; the two weights are (1,)
+        slices, i = {}, 0
+        for k in keys + ["v2t_weight", "t2v_weight"]:
+            n = o[k].shape[1] if o[k].dim() == 2 else 1
+            slices[k], i = slice(i, i + n), i + n
+        names = [n for s in dict.fromkeys(sides) for n in ((f"z{s}", f"y{s}") if hier else (f"z{s}",))]
+        side = {(s, kind): sl for s, kind, sl in side_slices}
+        return keys, slices, names, [side[sides[0], "mu"], side[sides[0], "var"],
+                                     side[sides[1], "mu"], side[sides[1], "var"]], sides[0] == sides[1]
+
+    def _pack(self, o, v_obs: bool, t_obs: bool) -> StepOutput:
+        if self._layout_cache is None:
+            self._layout_cache = self._layout(o)
+        keys, sl, names, (vm, vv, tm, tv), shared = self._layout_cache
         # one concatenation and one float64 conversion instead of one per latent (step latency)
         flat = torch.cat([o[k][0] for k in keys] + [o["v2t_weight"], o["t2v_weight"]]).numpy().astype(np.float64)
-        parts, i = {}, 0
-        for k in keys:
-            n = o[k].shape[1]
-            parts[k], i = flat[i:i + n], i + n
-        lat = {n: (parts[f"{n}_mu"], parts[f"{n}_var"]) for n in names}
-
-        def cat(s):
-            ns = [f"z{s}"] + ([f"y{s}"] if hier else [])
-            return np.concatenate([lat[n][0] for n in ns]), np.concatenate([lat[n][1] for n in ns])
-
-        vm, vv = cat("V" if "V" in streams else "S")
-        tm, tv = cat("T" if "T" in streams else "S")
-        out = StepOutput(self.k, v_obs, t_obs, lat, vm, vv, tm, tv, parts["feat_mu"], parts["feat_var"],
-                         float(flat[i]), float(flat[i + 1]))
+        lat = {n: (flat[sl[f"{n}_mu"]], flat[sl[f"{n}_var"]]) for n in names}
+        t_mean, t_var = (flat[tm].copy(), flat[tv].copy()) if shared else (flat[tm], flat[tv])
+        out = StepOutput(self.k, v_obs, t_obs, lat, flat[vm], flat[vv], t_mean, t_var,
+                         flat[sl["feat_mu"]], flat[sl["feat_var"]],
+                         float(flat[sl["v2t_weight"]][0]), float(flat[sl["t2v_weight"]][0]))
         if self.compute_properties:
             out.property_mean, out.property_std = self.alignment.predict_properties(
                 out.feature_mean, out.feature_var, self.k, validate=False)
