@@ -8,7 +8,8 @@ no ROS), the replay alone at max rate with no subscriber, and the transport floo
 replay into four processes that make the nodes' subscriptions (same topics, same QoS, raw,
 EventsExecutor) and do nothing with the messages - what DDS delivery alone costs here.
 
-    python bench/bench_end_to_end.py [--bag BAG] [--model DIR] [--repeat N] [--out bench/results/end_to_end.json]
+    python bench/bench_end_to_end.py [--bag BAG] [--model DIR] [--repeat N] [--param NODE.NAME=VALUE ...]
+                                     [--out bench/results/end_to_end.json]
     python bench/bench_end_to_end.py --floor-subscriber NODE   (one floor process; internal)
 
 Each pipeline run also reports the machine-wide CPU seconds it used and the steal time during
@@ -152,7 +153,19 @@ def transport_floor(bag: Path) -> dict:
             "lossless": received == expected, "publish_s": s.get("publish_s", {})}
 
 
-def pipeline(bag: Path, model: str | None) -> dict:
+def parse_param(text: str) -> tuple[str, str, object]:
+    """``NODE.NAME=VALUE`` (VALUE read as YAML: true, 0.5, [1, 2], text) -> (node, name, value)."""
+    import yaml
+
+    key, sep, value = text.partition("=")
+    node, dot, name = key.strip().partition(".")
+    if not sep or not dot or not node or not name:
+        raise argparse.ArgumentTypeError(f"--param {text!r}: expected NODE.NAME=VALUE, e.g. "
+                                         "tactile_restructurer_node.reliable_inputs=false")
+    return node, name, yaml.safe_load(value)
+
+
+def pipeline(bag: Path, model: str | None, params: list[tuple[str, str, object]] = ()) -> dict:
     out = Path(tempfile.mkdtemp()) / "run"
     cmd = ["ros2", "run", "cmlf_ros", "pipeline", "--bag", str(bag), "--rate", "0", "--record", str(out),
            "--record-topics", "/object_properties", "/cmlf/tactile_obs"]
@@ -161,6 +174,8 @@ def pipeline(bag: Path, model: str | None) -> dict:
     doc = yaml.safe_load((REPO / "src/cmlf_ros/config/pipeline.yaml").read_text())
     if model:
         doc["parameters"]["filter_node"]["ros__parameters"]["model"] = model
+    for node, name, value in params:
+        doc["parameters"].setdefault(node, {}).setdefault("ros__parameters", {})[name] = value
     doc["pipeline"]["replay"]["qos_overrides"] = str(REPO / "src/cmlf_ros/config/replay_qos_lossless.yaml")
     if doc["pipeline"].get("dds_profile"):
         doc["pipeline"]["dds_profile"] = str(REPO / "src/cmlf_ros/config" / doc["pipeline"]["dds_profile"])
@@ -206,20 +221,24 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(REPO / "bench/results/end_to_end.json"))
     ap.add_argument("--repeat", type=int, default=1, metavar="N",
                     help="pipeline runs (the references run once); the table shows each and the median")
+    ap.add_argument("--param", type=parse_param, action="append", default=[], metavar="NODE.NAME=VALUE",
+                    help="set a node parameter in the pipeline runs (repeatable; the references are not "
+                         "changed), e.g. filter_node.cross_modal=false")
     ap.add_argument("--floor-subscriber", metavar="NODE", choices=sorted(FLOOR_SUBSCRIPTIONS), default=None,
                     help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.floor_subscriber:
         return floor_subscriber(args.floor_subscriber, Path(args.bag))
     bag = Path(args.bag)
-    res = {"benchmark": "end_to_end", "machine": machine(), "bag": bag.name}
+    res = {"benchmark": "end_to_end", "machine": machine(), "bag": bag.name,
+           "params": [f"{n}.{k}={v}" for n, k, v in args.param]}
     res["raw_read"] = raw_read(bag)
     res["replay_alone"] = replay_alone(bag)
     res["transport_floor"] = transport_floor(bag)
     runs = []
     for _ in range(max(1, args.repeat)):
         c0 = machine_info.cpu_seconds()
-        runs.append(pipeline(bag, args.model))
+        runs.append(pipeline(bag, args.model, args.param))
         runs[-1]["cpu"] = machine_info.cpu_delta(c0, machine_info.cpu_seconds())
     res["pipeline"] = runs[0] if len(runs) == 1 else runs
     valid = [x["rtf_processing"] for x in runs if x["complete"]]
@@ -242,7 +261,7 @@ def main(argv=None) -> int:
         print(f"{'pipeline' + tag + ': first message..last step':36s} {p['processing_span_s']:8.2f} "
               f"{p['rtf_processing']:7.1f}  {p['cpu'].get('busy_s', float('nan')):6.1f} "
               f"{p['cpu'].get('steal_s', float('nan')):7.2f} {p['rtf_processing'] / f['rtf']:7.2f}"
-              f"{'' if p['complete'] else '  INCOMPLETE (RTF not valid)'}")
+              f"{'' if p['complete'] else '  INCOMPLETE (RTF not valid): ' + str(p['beliefs']) + '/' + str(NUM_STEPS) + ' beliefs, ' + str(p['gap_filled_samples']) + ' gap-filled samples'}")
     p = runs[0]
     print(f"{'pipeline: whole run incl. start-up':36s} {p['process_wall_s']:8.2f} {p['rtf_whole_run']:7.1f}")
     print(f"beliefs {p['beliefs']}/{NUM_STEPS}, tactile windows {p['windows']}, gap-filled samples "
