@@ -10,6 +10,10 @@ Topics read (DESIGN.md section 3): /camera/color/image_raw (rgb8/bgr8/mono8) or
 /camera/color/camera_info, /camera/pose, /camera/points, /gripper/pose,
 /gripper/action, /tactile/{left,right}/state, /mocap/object_pose and
 /ground_truth/object_properties (matched to the catalog to name the object).
+
+The ~40 k tactile messages are decoded in bulk (:mod:`.tactile_cdr`, the layout the tactile
+restructurer node reads): 0.03 s per sensor instead of ~1 s through rosbags' message
+objects; read_episode of a bundled bag 4.7-6.1 -> 2.3-2.7 s, identical arrays.
 """
 from __future__ import annotations
 
@@ -23,10 +27,12 @@ from ..core.geometry import pose_to_matrix
 from ..sim.catalog import ObjectSpec, aligned_objects, surprise_objects
 from ..sim.episode import CameraModel, Episode, TactileStream
 from .reader import BagReader
+from .tactile_cdr import TactileCdrError, decode_tactile
 from .typestore import typestore
 
 COLOR_TOPICS = ("/camera/color/image_raw", "/camera/color/image_raw/compressed")
 DEPTH_TOPIC = "/camera/depth/image_raw"
+TACTILE_TOPICS = ("/tactile/left/state", "/tactile/right/state")
 
 
 class EpisodeBagError(ValueError):
@@ -145,15 +151,16 @@ def read_episode(path: str | Path) -> tuple[Episode, dict[str, float]]:
         grip_t, grip = [], []
         act_t, act, phase = [], [], []
         mocap_t, mocap = [], []
-        tac: dict[str, dict[str, list]] = {s: {k: [] for k in ("t", "disp", "force", "contact", "slip", "gf",
-                                                                "gt", "isc")} for s in ("left", "right")}
-        tac_frames: dict[str, str] = {}
+        tac_raw: dict[str, list[bytes]] = {"left": [], "right": []}
         K = T_world_cam = None
         width = height = 0
         cam_frame = "camera_color_optical_frame"
         props: dict[str, float] = {}
         for topic, _, raw in bag.messages():
             msgtype = types[topic]
+            if topic in TACTILE_TOPICS:            # decoded per sensor after the loop (bagio.tactile_cdr)
+                tac_raw[topic.split("/")[2]].append(raw)
+                continue
             msg = store.deserialize_cdr(raw, msgtype)
             if topic == color_topic:
                 frames.setdefault(_stamp(msg.header), {})["color"] = decode_color(msg, msgtype)
@@ -174,18 +181,6 @@ def read_episode(path: str | Path) -> tuple[Episode, dict[str, float]]:
                 act_t.append(_stamp(msg.header))
                 act.append([msg.gripper_width, msg.lift_velocity, msg.rotation_velocity])
                 phase.append(msg.phase)
-            elif topic in ("/tactile/left/state", "/tactile/right/state"):
-                side = topic.split("/")[2]
-                d = tac[side]
-                tac_frames[side] = msg.header.frame_id
-                d["t"].append(_stamp(msg.header))
-                d["disp"].append([[p.dx, p.dy, p.dz] for p in msg.pillars])
-                d["force"].append([[p.fx, p.fy, p.fz] for p in msg.pillars])
-                d["contact"].append([p.in_contact for p in msg.pillars])
-                d["slip"].append([p.slip_state for p in msg.pillars])
-                d["gf"].append([msg.gfx, msg.gfy, msg.gfz])
-                d["gt"].append([msg.gtx, msg.gty, msg.gtz])
-                d["isc"].append(msg.is_contact)
             elif topic == "/mocap/object_pose":
                 mocap_t.append(_stamp(msg.header))
                 mocap.append(_pose7(msg.pose))
@@ -200,15 +195,8 @@ def read_episode(path: str | Path) -> tuple[Episode, dict[str, float]]:
     active = np.flatnonzero(phase_a != 0)
     if active.size == 0:
         raise EpisodeBagError(f"{path}: /gripper/action never leaves IDLE, so the episode has no start (t0)")
-    streams = []
-    for sid, side in enumerate(("left", "right")):
-        d = tac[side]
-        streams.append(TactileStream(
-            sensor_id=sid, frame_id=tac_frames.get(side, f"tactile_{side}"),
-            stamps_ns=np.asarray(d["t"], np.int64), pillar_disp=np.asarray(d["disp"], np.float32),
-            pillar_force=np.asarray(d["force"], np.float32), in_contact=np.asarray(d["contact"], bool),
-            slip_state=np.asarray(d["slip"], np.int8), global_force=np.asarray(d["gf"], np.float32),
-            global_torque=np.asarray(d["gt"], np.float32), is_contact=np.asarray(d["isc"], bool)))
+    streams = [_tactile_stream(sid, side, tac_raw[side], types[f"/tactile/{side}/state"], store, path)
+               for sid, side in enumerate(("left", "right"))]
     episode = Episode(
         obj=match_object(props) if props else None, config=None, seed=-1, repetition=-1,
         t0_ns=int(np.asarray(act_t, np.int64)[active[0]]),
@@ -225,6 +213,41 @@ def read_episode(path: str | Path) -> tuple[Episode, dict[str, float]]:
         mocap_stamps_ns=np.asarray(mocap_t, np.int64), object_pose=np.asarray(mocap, np.float64).reshape(-1, 7),
     )
     return episode, props
+
+
+def _tactile_stream(sensor_id: int, side: str, raws: list[bytes], msgtype: str, store, path) -> TactileStream:
+    """One sensor's serialized messages -> TactileStream: decoded in bulk (bagio.tactile_cdr), or
+    message by message with rosbags for what the bulk decoder does not read (big-endian CDR)."""
+    try:
+        a = decode_tactile(raws)
+        return TactileStream(
+            sensor_id=sensor_id, frame_id=a.frame_id, stamps_ns=a.stamps_ns,
+            pillar_disp=a.disp, pillar_force=a.force, in_contact=a.in_contact, slip_state=a.slip_state,
+            global_force=a.global_force, global_torque=a.global_torque, is_contact=a.is_contact)
+    except TactileCdrError:
+        pass
+    d: dict[str, list] = {k: [] for k in ("t", "disp", "force", "contact", "slip", "gf", "gt", "isc")}
+    frame = f"tactile_{side}"
+    for raw in raws:
+        msg = store.deserialize_cdr(raw, msgtype)
+        frame = msg.header.frame_id
+        d["t"].append(_stamp(msg.header))
+        d["disp"].append([[p.dx, p.dy, p.dz] for p in msg.pillars])
+        d["force"].append([[p.fx, p.fy, p.fz] for p in msg.pillars])
+        d["contact"].append([p.in_contact for p in msg.pillars])
+        d["slip"].append([p.slip_state for p in msg.pillars])
+        d["gf"].append([msg.gfx, msg.gfy, msg.gfz])
+        d["gt"].append([msg.gtx, msg.gty, msg.gtz])
+        d["isc"].append(msg.is_contact)
+    try:
+        return TactileStream(
+            sensor_id=sensor_id, frame_id=frame, stamps_ns=np.asarray(d["t"], np.int64),
+            pillar_disp=np.asarray(d["disp"], np.float32), pillar_force=np.asarray(d["force"], np.float32),
+            in_contact=np.asarray(d["contact"], bool), slip_state=np.asarray(d["slip"], np.int8),
+            global_force=np.asarray(d["gf"], np.float32), global_torque=np.asarray(d["gt"], np.float32),
+            is_contact=np.asarray(d["isc"], bool))
+    except ValueError as e:   # ragged pillar lists
+        raise EpisodeBagError(f"{path}: /tactile/{side}/state messages differ in pillar count ({e})") from None
 
 
 def _cloud_xyz(msg) -> np.ndarray:

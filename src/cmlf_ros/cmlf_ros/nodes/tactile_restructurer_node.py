@@ -27,6 +27,7 @@ from rclpy.node import Node
 
 from cmlf_msgs.msg import InteractionAction, TactileObservation, TactileSensorState
 
+from ..bagio.tactile_cdr import TactileLayout, tactile_layout
 from ..core.step_grid import NUM_STEPS
 from ..core.tactile_channels import CHANNEL_NAMES, SENSOR_SAMPLE_SIZE
 from ..core.tactile_restructure import INPUT_PERIOD_NS, LOOKAHEAD_NS, TactileRestructurer
@@ -44,36 +45,30 @@ def _align(o: int, n: int) -> int:
 class TactileCdrDecoder:
     """Decode serialized cmlf_msgs/TactileSensorState (XCDR1 little endian) without rclpy.
 
-    The layout only depends on the frame_id length and the pillar count, so the float
-    offsets are computed once per (len, count) and cached; decoding is one frombuffer +
+    The layout only depends on the frame_id length and the pillar count
+    (:func:`cmlf_ros.bagio.tactile_cdr.tactile_layout`, which read_episode decodes bags with), so
+    the float offsets are computed once per (len, count) and cached; decoding is one frombuffer +
     fancy index. Returns (stamp_ns, sensor_id, sample (33,) float32 per pack_sensor_sample).
     `decode_batch` does the same for a run of messages of one layout in a few numpy calls.
     """
 
     def __init__(self):
-        self._cache: dict[tuple[int, int], tuple[np.ndarray, int]] = {}
+        self._cache: dict[tuple[int, int], tuple[np.ndarray, TactileLayout]] = {}
         # (serialized length, frame_id length) -> (float slots, sensor_id offset, pillar-count offset)
         self._by_len: dict[tuple[int, int], tuple[np.ndarray, int, int]] = {}
 
-    def _layout(self, slen: int, npil: int, seq_off: int) -> tuple[np.ndarray, int]:
-        # CDR offsets relative to the payload start (after the 4-byte encapsulation header)
-        o = seq_off + 4
-        fidx = np.empty((npil, 6), dtype=np.int64)
-        for i in range(npil):
-            o += 1  # id (uint8)
-            o = _align(o, 4)
-            fidx[i] = (o + 4 * np.arange(6)) // 4
-            o += 24 + 2  # 6 float32, in_contact, slip_state
-        o = _align(o, 4)
-        gidx = (o + 4 * np.arange(6)) // 4
-        end = o + 24 + 1
-        # sample (33,) per axis a: [gf_a, pillar fx/fy/fz (index 3 + a), gt_a]
+    @staticmethod
+    def _layout(slen: int, npil: int) -> tuple[np.ndarray, TactileLayout]:
+        """Float32 slots (absolute offset / 4) of pack_sensor_sample's 33 values, and the layout."""
+        lay = tactile_layout(slen, npil)
+        f, g = lay.pillar_floats[:9] // 4, lay.globals_at // 4
+        # sample (33,) per axis a: [gf_a, pillar fx/fy/fz (float 3 + a of each pillar), gt_a]
         idx = np.empty(SENSOR_SAMPLE_SIZE, dtype=np.int64)
         for a in range(3):
-            idx[11 * a] = gidx[a]
-            idx[11 * a + 1: 11 * a + 10] = fidx[:9, 3 + a] if npil >= 9 else 0
-            idx[11 * a + 10] = gidx[3 + a]
-        return idx + 1, end  # +1: the 4-byte encapsulation header is one float slot
+            idx[11 * a] = g + a
+            idx[11 * a + 1: 11 * a + 10] = f + 3 + a if npil >= 9 else 0
+            idx[11 * a + 10] = g + 3 + a
+        return idx, lay
 
     def decode(self, raw: bytes) -> tuple[int, int, np.ndarray]:
         if len(raw) < 16 or raw[1] != 1:  # CDR_LE encapsulation id 0x0001
@@ -89,17 +84,15 @@ class TactileCdrDecoder:
             raise ValueError(f"truncated TactileSensorState ({len(raw)} B)")
         npil = _U32.unpack_from(raw, 4 + seq_off)[0]
         key = (slen, npil)
-        lay = self._cache.get(key)
-        if lay is None:
+        got = self._cache.get(key)
+        if got is None:
             if npil != 9:
                 raise ValueError(f"expected 9 pillars, got {npil}")
-            idx, end = self._layout(slen, npil, seq_off)
-            lay = (idx, end)
-            self._cache[key] = lay
-        idx, end = lay
-        if len(raw) < 4 + end:
-            raise ValueError(f"truncated TactileSensorState ({len(raw)} B < {4 + end} B)")
-        self._by_len.setdefault((len(raw), slen), (idx, 4 + o, 4 + seq_off))
+            got = self._cache[key] = self._layout(slen, npil)
+        idx, lay = got
+        if len(raw) < lay.size:
+            raise ValueError(f"truncated TactileSensorState ({len(raw)} B < {lay.size} B)")
+        self._by_len.setdefault((len(raw), slen), (idx, lay.sensor_id, lay.n_pillars_at))
         f = np.frombuffer(raw, dtype="<f4", count=len(raw) // 4)
         return sec * 1_000_000_000 + nsec, int(sensor_id), f[idx]
 
