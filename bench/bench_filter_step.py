@@ -7,7 +7,7 @@ measured in the same run (DESIGN.md section 9).
                                       [--random-inputs] [--json bench/results/filter_step.json]
 
 Inputs are a recorded episode: the bundled cylinder bag's observations as the front end makes
-them (``training.episode_features``, the dataset builder's path; ~7 s to decode), replayed
+them (``training.episode_features``, the dataset builder's path; ~3 s to decode), replayed
 `--episodes` times with a reset in between. ``--random-inputs`` feeds uniform noise images and
 Gaussian tactile windows instead, as this bench did before: their latents lie far from every
 support point of the read-out, which is not what a filter sees.
