@@ -252,3 +252,23 @@ def test_episode_frames_are_stacked_outside_huge_pages():
             flags = line.split()[1]
             break
     assert flags == "0"   # the kernel will not back this mapping with huge pages
+
+
+def test_frame_store_decodes_into_one_array_and_takes_by_stamp():
+    """read_episode writes frames straight into one preallocated array per topic and hands it
+    out without a copy when every frame is used in recorded order."""
+    from cmlf_ros.bagio.episode_reader import EpisodeBagError, FrameStore
+
+    st = FrameStore("/camera/depth/image_raw", capacity=3)
+    for i, t in enumerate((10, 20, 30)):
+        st.add(t, np.full((4, 5), i, np.float32))
+    whole = st.take([10, 20, 30])
+    assert np.shares_memory(whole, st.frames) and [float(f[0, 0]) for f in whole] == [0.0, 1.0, 2.0]
+    sub = st.take([30, 10])                       # a subset or another order: a copy
+    assert not np.shares_memory(sub, st.frames) and [float(f[0, 0]) for f in sub] == [2.0, 0.0]
+    st.add(40, np.full((4, 5), 3, np.float32))    # past the announced count: grows, keeps the frames
+    assert [float(f[0, 0]) for f in st.take([10, 20, 30, 40])] == [0.0, 1.0, 2.0, 3.0]
+    st.add(20, np.full((4, 5), 9, np.float32))    # a repeated stamp: the later frame wins
+    assert float(st.take([20])[0][0, 0]) == 9.0
+    with pytest.raises(EpisodeBagError, match=r"/camera/depth/image_raw: frame 5 is 6x4, the first was 5x4"):
+        st.add(50, np.zeros((4, 6), np.float32))

@@ -13,7 +13,8 @@ Topics read (DESIGN.md section 3): /camera/color/image_raw (rgb8/bgr8/mono8) or
 
 The ~40 k tactile messages are decoded in bulk (:mod:`.tactile_cdr`, the layout the tactile
 restructurer node reads): 0.03 s per sensor instead of ~1 s through rosbags' message
-objects; read_episode of a bundled bag 4.7-6.1 -> 2.3-2.7 s, identical arrays.
+objects. Frames go straight into one array per image topic (:class:`FrameStore`). Together:
+read_episode of a bundled bag 4.7-6.1 -> 2.0-2.3 s, peak RSS 2.35 -> 1.26 GB, identical arrays.
 """
 from __future__ import annotations
 
@@ -48,26 +49,68 @@ def _pose7(p) -> np.ndarray:
                      p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w])
 
 
-def stack_small_pages(arrays: list[np.ndarray]) -> np.ndarray:
-    """np.stack(arrays) into memory that is not backed by transparent huge pages.
+def small_page_array(shape: tuple[int, ...], dtype) -> np.ndarray:
+    """An uninitialised array of `shape` that is not backed by transparent huge pages.
 
     Why: an episode's frames are ~1.1 GB. On VMs that hand free memory back to the host (the
     2-core dev machines: virtio-balloon free page reporting), a fresh 2 MB huge page costs ~7 ms
     to fault in; the same bytes in 4 kB pages are cheap. Measured there: stacking 1051 color +
     1051 depth frames took 10-13 s (9-11 s of it system time) and 0.6 s with huge pages off;
-    read_episode of a bundled bag 20.9 -> 8.6 s. Elsewhere it costs nothing measurable."""
+    read_episode of a bundled bag 20.9 -> 8.6 s. Elsewhere it costs nothing measurable. Pages
+    of it that are never written are never backed."""
+    dtype = np.dtype(dtype)
+    nbytes = int(np.prod(shape)) * dtype.itemsize
+    if nbytes < (64 << 20) or not hasattr(mmap, "MADV_NOHUGEPAGE"):
+        return np.empty(shape, dtype)
+    buf = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)   # private: copy-on-write in forks
+    buf.madvise(mmap.MADV_NOHUGEPAGE)
+    return np.frombuffer(buf, dtype=dtype).reshape(shape)   # keeps `buf` alive as its base
+
+
+def stack_small_pages(arrays: list[np.ndarray]) -> np.ndarray:
+    """np.stack(arrays) into :func:`small_page_array` memory."""
     if not arrays:
         return np.stack(arrays)
     first = np.asarray(arrays[0])
-    shape = (len(arrays), *first.shape)
-    nbytes = int(np.prod(shape)) * first.dtype.itemsize
-    if nbytes < (64 << 20) or not hasattr(mmap, "MADV_NOHUGEPAGE"):
-        return np.stack(arrays)
-    buf = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)   # private: copy-on-write in forks
-    buf.madvise(mmap.MADV_NOHUGEPAGE)
-    out = np.frombuffer(buf, dtype=first.dtype).reshape(shape)   # keeps `buf` alive as its base
+    out = small_page_array((len(arrays), *first.shape), first.dtype)
     np.stack(arrays, out=out)
     return out
+
+
+class FrameStore:
+    """One image topic's decoded frames, written straight into one preallocated
+    :func:`small_page_array` (room for `capacity` frames, the topic's message count), so that
+    an episode's ~1.1 GB of frames is neither held twice nor copied again when stacked."""
+
+    def __init__(self, topic: str, capacity: int):
+        self.topic, self.capacity = topic, max(int(capacity), 1)
+        self.frames: np.ndarray | None = None
+        self.row: dict[int, int] = {}            # stamp -> row (the last frame of a stamp wins)
+        self.n = 0
+
+    def add(self, stamp_ns: int, frame: np.ndarray) -> None:
+        if self.frames is None:
+            self.frames = small_page_array((self.capacity, *frame.shape), frame.dtype)
+        elif frame.shape != self.frames.shape[1:]:
+            raise EpisodeBagError(f"{self.topic}: frame {self.n} is {frame.shape[1]}x{frame.shape[0]}, "
+                                  f"the first was {self.frames.shape[2]}x{self.frames.shape[1]}")
+        if self.n == len(self.frames):                 # more frames than the bag's count said
+            grown = small_page_array((2 * len(self.frames), *self.frames.shape[1:]), self.frames.dtype)
+            grown[: self.n] = self.frames
+            self.frames = grown
+        self.frames[self.n] = frame
+        self.row[int(stamp_ns)] = self.n
+        self.n += 1
+
+    def take(self, stamps: list[int]) -> np.ndarray:
+        """The frames of `stamps` in that order: a view when they are the stored frames in
+        stored order (a recorded episode), else a copy."""
+        rows = np.fromiter((self.row[t] for t in stamps), np.int64, len(stamps))
+        if len(rows) == self.n and np.array_equal(rows, np.arange(self.n)):
+            return self.frames[: self.n]
+        out = small_page_array((len(rows), *self.frames.shape[1:]), self.frames.dtype)
+        np.take(self.frames, rows, axis=0, out=out)
+        return out
 
 
 def decode_color(msg, msgtype: str) -> np.ndarray:
@@ -88,11 +131,12 @@ def decode_color(msg, msgtype: str) -> np.ndarray:
 
 
 def decode_depth(msg) -> np.ndarray:
-    """32FC1 (m) or 16UC1 (mm, 0 = no return) -> (H, W) float32 metres, NaN = no return."""
+    """32FC1 (m) or 16UC1 (mm, 0 = no return) -> (H, W) float32 metres, NaN = no return
+    (32FC1: a read-only view of the message's bytes)."""
     h, w, enc = int(msg.height), int(msg.width), msg.encoding
     data = bytes(msg.data)
     if enc == "32FC1":
-        return np.frombuffer(data, "<f4").reshape(h, int(msg.step) // 4)[:, :w].astype(np.float32)
+        return np.frombuffer(data, "<f4").reshape(h, int(msg.step) // 4)[:, :w]
     if enc in ("16UC1", "mono16"):
         mm = np.frombuffer(data, "<u2").reshape(h, int(msg.step) // 2)[:, :w]
         out = mm.astype(np.float32) * np.float32(1e-3)
@@ -146,7 +190,8 @@ def read_episode(path: str | Path) -> tuple[Episode, dict[str, float]]:
         if missing:
             raise EpisodeBagError(f"{path}: episode bag lacks " + ", ".join(missing))
 
-        frames: dict[int, dict[str, np.ndarray]] = {}
+        colors = FrameStore(color_topic, bag.topics[color_topic].count)
+        depths = FrameStore(DEPTH_TOPIC, bag.topics[DEPTH_TOPIC].count)
         clouds: list[tuple[int, np.ndarray]] = []
         grip_t, grip = [], []
         act_t, act, phase = [], [], []
@@ -163,10 +208,10 @@ def read_episode(path: str | Path) -> tuple[Episode, dict[str, float]]:
                 continue
             msg = store.deserialize_cdr(raw, msgtype)
             if topic == color_topic:
-                frames.setdefault(_stamp(msg.header), {})["color"] = decode_color(msg, msgtype)
+                colors.add(_stamp(msg.header), decode_color(msg, msgtype))
                 cam_frame = msg.header.frame_id or cam_frame
             elif topic == DEPTH_TOPIC:
-                frames.setdefault(_stamp(msg.header), {})["depth"] = decode_depth(msg)
+                depths.add(_stamp(msg.header), decode_depth(msg))
             elif topic == "/camera/color/camera_info":
                 K = np.asarray(msg.k, dtype=np.float64).reshape(3, 3)
                 width, height = int(msg.width), int(msg.height)
@@ -188,7 +233,7 @@ def read_episode(path: str | Path) -> tuple[Episode, dict[str, float]]:
                 props = {p.name: float(p.mean) for p in msg.properties}
     if K is None or T_world_cam is None:
         raise EpisodeBagError(f"{path}: no camera_info or camera pose message")
-    stamps = sorted(t for t, f in frames.items() if "color" in f and "depth" in f)
+    stamps = sorted(set(colors.row) & set(depths.row))
     if not stamps:
         raise EpisodeBagError(f"{path}: no color frame with a depth frame of the same stamp")
     phase_a = np.asarray(phase, np.uint8)
@@ -202,8 +247,8 @@ def read_episode(path: str | Path) -> tuple[Episode, dict[str, float]]:
         t0_ns=int(np.asarray(act_t, np.int64)[active[0]]),
         camera=CameraModel(width=width, height=height, K=K, T_world_cam=T_world_cam, frame_id=cam_frame),
         frame_stamps_ns=np.asarray(stamps, np.int64),
-        color=stack_small_pages([frames[t]["color"] for t in stamps]),
-        depth=stack_small_pages([frames[t]["depth"] for t in stamps]),
+        color=colors.take(stamps),
+        depth=depths.take(stamps),
         true_mask=np.zeros((len(stamps), 0, 0), bool),
         clouds=clouds,
         gripper_stamps_ns=np.asarray(grip_t, np.int64), gripper_pose=np.asarray(grip, np.float64).reshape(-1, 7),
