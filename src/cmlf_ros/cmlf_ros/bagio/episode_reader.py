@@ -34,6 +34,7 @@ from .typestore import typestore
 COLOR_TOPICS = ("/camera/color/image_raw", "/camera/color/image_raw/compressed")
 DEPTH_TOPIC = "/camera/depth/image_raw"
 TACTILE_TOPICS = ("/tactile/left/state", "/tactile/right/state")
+GROUND_TRUTH_TOPIC = "/ground_truth/object_properties"
 
 
 class EpisodeBagError(ValueError):
@@ -154,6 +155,24 @@ def match_object(props: dict[str, float]) -> ObjectSpec | None:
     return None
 
 
+def _ground_truth(msg) -> dict[str, float]:
+    return {p.name: float(p.mean) for p in msg.properties}
+
+
+def read_ground_truth(path: str | Path) -> dict[str, float]:
+    """The bag's /ground_truth/object_properties (name -> mean, SI), the last one recorded;
+    {} if it has none. Only that topic is decoded."""
+    store = typestore()
+    props: dict[str, float] = {}
+    with BagReader(path) as bag:
+        info = bag.topics.get(GROUND_TRUTH_TOPIC)
+        if info is None:
+            return props
+        for _, _, raw in bag.messages(topics=[GROUND_TRUTH_TOPIC]):
+            props = _ground_truth(store.deserialize_cdr(raw, info.msgtype))
+    return props
+
+
 def read_action_phases(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """/gripper/action of a bag in recorded order: header stamps (n,) int64 ns and phases
     (n,) int64. Only that topic is decoded. EpisodeBagError if the bag has none."""
@@ -229,8 +248,8 @@ def read_episode(path: str | Path) -> tuple[Episode, dict[str, float]]:
             elif topic == "/mocap/object_pose":
                 mocap_t.append(_stamp(msg.header))
                 mocap.append(_pose7(msg.pose))
-            elif topic == "/ground_truth/object_properties":
-                props = {p.name: float(p.mean) for p in msg.properties}
+            elif topic == GROUND_TRUTH_TOPIC:
+                props = _ground_truth(msg)
     if K is None or T_world_cam is None:
         raise EpisodeBagError(f"{path}: no camera_info or camera pose message")
     stamps = sorted(set(colors.row) & set(depths.row))

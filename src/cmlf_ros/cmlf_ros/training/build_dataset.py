@@ -1,8 +1,18 @@
-"""Dataset builder: simulator episodes (in memory) -> the front end's core pre-processing
-(:mod:`.episode_features`) -> memory-mapped arrays on disk (:mod:`.dataset`).
+"""Dataset builder: simulator episodes (in memory) or recorded episode bags -> the front end's
+core pre-processing (:mod:`.episode_features`) -> memory-mapped arrays on disk (:mod:`.dataset`).
 
     python -m cmlf_ros.training.build_dataset --out data/cmlf_ds --configs-per-object 4 --reps 1 \
         --surprise-configs 4 --workers 2
+    python -m cmlf_ros.training.build_dataset --out data/my_ds --bags recordings/ [more bags ...]
+
+From bags (``--bags``): every PATH is an episode bag (a rosbag2 directory, or one .mcap / .db3)
+or a directory of them. A bag is decoded with :func:`bagio.episode_reader.read_episode` and goes
+through the same core functions as the nodes. Its labels are its
+``/ground_truth/object_properties`` (all six properties required). The object index that the
+hierarchical prior's embedding needs: the catalog index when the properties are a catalog
+object's, else a new index (81, 82, ...) per distinct property set; the trainer widens the
+embedding to fit. Bags of the catalog's surprise objects form the surprise split; the others
+are split 80 / 10 / 10 at random, as simulated trials are.
 
 Trials: every aligned object x ``--configs-per-object`` interaction configurations (object i
 uses configs (i*5 + j) mod 16, so all 16 configs are covered) x ``--reps`` repetitions; the
@@ -24,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .dataset import DatasetWriter, assign_splits, vision_to_uint8
+from .dataset import DatasetError, DatasetWriter, assign_splits, vision_to_uint8
 
 SPLIT_SURPRISE = 3
 
@@ -39,23 +49,38 @@ def trial_list(args) -> list[dict[str, Any]]:
         for j in range(args.configs_per_object):
             for r in range(args.reps):
                 trials.append({"object_id": o.object_id, "config_id": (o.index * 5 + j) % 16, "repetition": r,
-                               "surprise": False})
+                               "surprise": False, "shape": o.shape})
     sur = surprise_objects()[: args.max_surprise] if args.max_surprise >= 0 else surprise_objects()
     for o in sur:
         for j in range(args.surprise_configs):
             for r in range(args.reps):
                 trials.append({"object_id": o.object_id, "config_id": (o.index * 3 + j) % 16, "repetition": r,
-                               "surprise": True})
+                               "surprise": True, "shape": o.shape})
     for t in trials:
         t["seed"] = zlib.crc32(f"{args.seed}:{t['object_id']}:{t['config_id']}:{t['repetition']}".encode())
     return trials
+
+
+def episode_record(f: dict[str, Any], props: dict[str, float], obj_index: int, trial: dict[str, Any],
+                   t_start: float, t_sim: float) -> dict[str, Any]:
+    """One episode's features (:func:`.episode_features.episode_features`) and labels as the
+    writer stores them; `props` in SI, normalised with the catalog ranges."""
+    from ..sim.catalog import PROPERTY_NAMES, PROPERTY_RANGES
+    p = np.array([float(props[n]) for n in PROPERTY_NAMES])
+    lo = np.array([PROPERTY_RANGES[n][0] for n in PROPERTY_NAMES])
+    hi = np.array([PROPERTY_RANGES[n][1] for n in PROPERTY_NAMES])
+    return {"vision_u8": vision_to_uint8(f["vision"]), "tactile": f["tactile"].astype(np.float16),
+            "action": f["action"], "mask_v": f["mask_v"], "mask_t": f["mask_t"], "props": p,
+            "props_norm": (p - lo) / (hi - lo), "obj_index": int(obj_index), "config_id": trial["config_id"],
+            "repetition": trial["repetition"], "seed": trial["seed"], "sim_s": t_sim,
+            "total_s": time.time() - t_start, "shape_class": f["info"].get("shape_class", "")}
 
 
 def simulate_trial(job: tuple[int, dict[str, Any], float]) -> tuple[int, dict[str, Any]]:
     i, t, duration_scale = job
     import torch  # noqa: F401  (keep worker threads low)
     torch.set_num_threads(1)
-    from ..sim.catalog import PROPERTY_NAMES, PROPERTY_RANGES, get_object
+    from ..sim.catalog import get_object
     from ..sim.episode import simulate_episode
     from ..sim.protocol import get_config
     from .episode_features import episode_features
@@ -64,23 +89,83 @@ def simulate_trial(job: tuple[int, dict[str, Any], float]) -> tuple[int, dict[st
     ep = simulate_episode(obj, get_config(t["config_id"]), seed=t["seed"], repetition=t["repetition"],
                           frame_rate_hz=3.0, duration_scale=duration_scale)
     t_sim = time.time() - t_start
-    f = episode_features(ep)
-    props = obj.properties()
-    p = np.array([float(props[n]) for n in PROPERTY_NAMES])
-    lo = np.array([PROPERTY_RANGES[n][0] for n in PROPERTY_NAMES])
-    hi = np.array([PROPERTY_RANGES[n][1] for n in PROPERTY_NAMES])
-    rec = {"vision_u8": vision_to_uint8(f["vision"]), "tactile": f["tactile"].astype(np.float16),
-           "action": f["action"], "mask_v": f["mask_v"], "mask_t": f["mask_t"], "props": p,
-           "props_norm": (p - lo) / (hi - lo), "obj_index": obj.index, "config_id": t["config_id"],
-           "repetition": t["repetition"], "seed": t["seed"], "sim_s": t_sim, "total_s": time.time() - t_start,
-           "shape_class": f["info"].get("shape_class", "")}
-    return i, rec
+    return i, episode_record(episode_features(ep), obj.properties(), obj.index, t, t_start, t_sim)
+
+
+# ---------------------------------------------------------------------------- recorded bags
+def find_bags(paths: list[str]) -> list[Path]:
+    """Episode bags named by `paths`: each a bag (a directory with metadata.yaml, or an .mcap /
+    .db3 file) or a directory whose entries are bags. Sorted, each once; DatasetError for a
+    path that is neither."""
+    def is_bag(p: Path) -> bool:
+        return (p.is_dir() and (p / "metadata.yaml").is_file()) or (p.is_file() and p.suffix in (".mcap", ".db3"))
+
+    found: list[Path] = []
+    for text in paths:
+        p = Path(text)
+        if is_bag(p):
+            found.append(p)
+        elif p.is_dir() and (inner := sorted(q for q in p.iterdir() if is_bag(q))):
+            found.extend(inner)
+        else:
+            raise DatasetError(f"--bags {text}: not a bag (a directory with metadata.yaml, an .mcap or a .db3 "
+                               f"file) nor a directory of bags" + ("" if p.exists() else " (does not exist)"))
+    return sorted(dict.fromkeys(p.resolve() for p in found))
+
+
+def bag_trials(bags: list[Path]) -> list[dict[str, Any]]:
+    """One trial per bag from its ground truth (read before any episode is decoded, so that a bag
+    without labels stops the build before it starts). Object index: the catalog's for a catalog
+    object, else 81, 82, ... per distinct property set in bag order."""
+    from ..bagio.episode_reader import match_object, read_ground_truth
+    from ..sim.catalog import PROPERTY_NAMES, SHAPES, aligned_objects, surprise_objects
+    n_catalog = len(aligned_objects()) + len(surprise_objects())
+    trials, unlabelled, new_objects = [], [], {}
+    for b in bags:
+        props = read_ground_truth(b)
+        missing = [n for n in PROPERTY_NAMES if n not in props]
+        if missing:
+            unlabelled.append(f"{b} (no {', '.join(missing)})")
+            continue
+        obj = match_object(props)
+        if obj is not None:
+            index, object_id, surprise, shape = obj.index, obj.object_id, obj.surprise, obj.shape
+        else:
+            key = tuple(round(float(props[n]), 9) for n in PROPERTY_NAMES)
+            index = new_objects.setdefault(key, n_catalog + len(new_objects))
+            object_id, surprise = f"bag_object_{index - n_catalog}", False
+            k = int(round(props["shape"]))
+            shape = SHAPES[k] if 0 <= k < len(SHAPES) else ""
+        trials.append({"bag": str(b), "object_id": object_id, "obj_index": index, "props": props,
+                       "surprise": bool(surprise), "shape": shape, "config_id": -1, "repetition": -1, "seed": -1})
+    if unlabelled:
+        raise DatasetError(f"{len(unlabelled)} of {len(bags)} bags have no complete "
+                           f"/ground_truth/object_properties (a training episode needs all six properties of its "
+                           f"object): " + "; ".join(unlabelled))
+    return trials
+
+
+def bag_trial(job: tuple[int, dict[str, Any], float]) -> tuple[int, dict[str, Any]]:
+    i, t, _ = job
+    import torch  # noqa: F401  (keep worker threads low)
+    torch.set_num_threads(1)
+    from ..bagio.episode_reader import read_episode
+    from .episode_features import episode_features
+    t_start = time.time()
+    ep, _ = read_episode(t["bag"])
+    t_read = time.time() - t_start
+    return i, episode_record(episode_features(ep), t["props"], t["obj_index"], t, t_start, t_read)
 
 
 def build(args) -> dict[str, Any]:
     from tqdm import tqdm
     from ..sim.catalog import PROPERTY_NAMES, PROPERTY_RANGES, PROPERTY_UNITS
-    trials = trial_list(args)
+    if args.bags:
+        trials, worker = bag_trials(find_bags(args.bags)), bag_trial
+        if not trials:
+            raise DatasetError("--bags: no bags found")
+    else:
+        trials, worker = trial_list(args), simulate_trial
     aligned = [i for i, t in enumerate(trials) if not t["surprise"]]
     split = np.full(len(trials), SPLIT_SURPRISE, np.uint8)
     split[aligned] = assign_splits(len(aligned), args.seed)
@@ -89,6 +174,7 @@ def build(args) -> dict[str, Any]:
     t0 = time.time()
     sims, totals, ok_v, ok_t = [], [], [], []
     shape_hits = []
+    outside: list[int] = []     # episodes with a property outside the catalog range
 
     def consume(i, rec):
         rec = dict(rec)
@@ -99,19 +185,21 @@ def build(args) -> dict[str, Any]:
         totals.append(rec["total_s"])
         ok_v.append(float(np.mean(rec["mask_v"])))
         ok_t.append(float(np.mean(rec["mask_t"])))
-        from ..sim.catalog import get_object
-        shape_hits.append(rec["shape_class"] == get_object(trials[i]["object_id"]).shape)
+        if trials[i]["shape"]:
+            shape_hits.append(rec["shape_class"] == trials[i]["shape"])
+        if np.any((rec["props_norm"] < -1e-9) | (rec["props_norm"] > 1 + 1e-9)):
+            outside.append(i)
 
     bar = tqdm(total=len(jobs), desc="episodes", file=sys.stderr, disable=args.no_progress)
     if args.workers > 1:
         ctx = mp.get_context("spawn")
         with ctx.Pool(args.workers) as pool:
-            for i, rec in pool.imap_unordered(simulate_trial, jobs):
+            for i, rec in pool.imap_unordered(worker, jobs):
                 consume(i, rec)
                 bar.update(1)
     else:
         for job in jobs:
-            consume(*simulate_trial(job))
+            consume(*worker(job))
             bar.update(1)
     bar.close()
     seconds = time.time() - t0
@@ -121,13 +209,20 @@ def build(args) -> dict[str, Any]:
         "trials": trials,
         "build": {"args": vars(args), "seconds": round(seconds, 1), "sim_sha1": _sim_hash(), "mean_episode_s": float(np.mean(totals)),
                   "mean_sim_s": float(np.mean(sims)), "visual_valid_frac": float(np.mean(ok_v)),
-                  "tactile_valid_frac": float(np.mean(ok_t)), "shape_class_accuracy": float(np.mean(shape_hits))},
+                  "tactile_valid_frac": float(np.mean(ok_t)),
+                  "shape_class_accuracy": float(np.mean(shape_hits)) if shape_hits else None,
+                  "outside_catalog_ranges": sorted(outside)},
     })
     size = sum(f.stat().st_size for f in Path(args.out).glob("*.npy"))
-    print(f"built {len(trials)} episodes in {seconds:.0f} s ({np.mean(totals):.1f} s/episode/worker, sim "
-          f"{np.mean(sims):.1f} s); splits {meta['split_counts']}; visual valid {np.mean(ok_v):.3f}, tactile valid "
-          f"{np.mean(ok_t):.3f}, superquadric class acc {np.mean(shape_hits):.2f}; {size / 1e9:.2f} GB in {args.out}",
+    print(f"built {len(trials)} episodes in {seconds:.0f} s ({np.mean(totals):.1f} s/episode/worker, "
+          f"{'bag decode' if args.bags else 'sim'} {np.mean(sims):.1f} s); splits {meta['split_counts']}; visual valid {np.mean(ok_v):.3f}, tactile valid "
+          f"{np.mean(ok_t):.3f}, superquadric class acc "
+          f"{f'{np.mean(shape_hits):.2f}' if shape_hits else 'n/a'}; {size / 1e9:.2f} GB in {args.out}",
           file=sys.stderr)
+    if outside:
+        print(f"{len(outside)} episodes have properties outside the catalog ranges (normalised targets outside "
+              f"[0, 1]): {', '.join(str(trials[i].get('bag', trials[i]['object_id'])) for i in sorted(outside)[:10])}"
+              f"{' ...' if len(outside) > 10 else ''}", file=sys.stderr)
     return meta
 
 
@@ -143,8 +238,11 @@ def _sim_hash() -> str:
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(description="Build a CMLF training dataset from simulated episodes.")
+    p = argparse.ArgumentParser(description="Build a CMLF training dataset from simulated episodes or recorded bags.")
     p.add_argument("--out", required=True)
+    p.add_argument("--bags", nargs="+", default=None, metavar="PATH",
+                   help="build from recorded episode bags (each PATH a bag or a directory of bags; labels from "
+                        "/ground_truth/object_properties) instead of simulating; the simulator options are unused")
     p.add_argument("--configs-per-object", type=int, default=4)
     p.add_argument("--reps", type=int, default=1)
     p.add_argument("--surprise-configs", type=int, default=4)
@@ -158,7 +256,11 @@ def parse_args(argv=None):
 
 
 def main(argv=None) -> int:
-    build(parse_args(argv))
+    try:
+        build(parse_args(argv))
+    except DatasetError as e:
+        print(f"build_dataset: error: {e}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -53,6 +53,11 @@ def build_model(args, store: EpisodeStore) -> CMLF:
     if args.n_y:
         overrides["n_y"] = args.n_y
     cfg = preset(args.preset, args.variant, **overrides)
+    # objects of recorded bags that are not in the catalog have indices past it (build_dataset
+    # --bags): the prior's embedding p(y | L) gets a row for each
+    n_obj = int(np.max(store.arr["obj_index"])) + 1 if len(store.arr["obj_index"]) else 0
+    if n_obj > cfg.num_objects:
+        cfg = preset(args.preset, args.variant, **overrides, num_objects=n_obj)
     model = CMLF(cfg)
     n = store.normalisation
     model.set_normalisation(n["visual_min"], n["visual_max"], n["tactile_min"], n["tactile_max"])
