@@ -97,6 +97,20 @@ def test_mask_projector_camera_info_errors(tmp_path):
         while len(got) < 2 and time.time() - t < 10:
             time.sleep(0.05)
         assert len(got) == 2 and not got[1].valid
+        # poses that are no rigid transform: rejected with a warning, the node keeps going
+        bad_cam = c.matrix_to_pose_stamped(Twc, T, "world")
+        bad_cam.pose.orientation.x = bad_cam.pose.orientation.y = 0.0
+        bad_cam.pose.orientation.z = bad_cam.pose.orientation.w = 0.0
+        pub_cp.publish(bad_cam)
+        bad_tool = c.matrix_to_pose_stamped(np.eye(4), T + 600_000_000, "world")
+        bad_tool.pose.position.x = float("nan")
+        pub_g.publish(bad_tool)
+        time.sleep(0.5)
+        step_inputs(T + 700_000_000)  # step 2 still comes out
+        t = time.time()
+        while len(got) < 3 and time.time() - t < 10:
+            time.sleep(0.05)
+        assert len(got) == 3
         time.sleep(0.5)
         assert proc.poll() is None  # still running
     finally:
@@ -112,4 +126,6 @@ def test_mask_projector_camera_info_errors(tmp_path):
     text = (tmp_path / "node.log").read_text()
     assert "no camera_info received yet" in text
     assert "!= camera_info 32x12" in text
+    assert "/camera/pose rejected: quaternion (0.0, 0.0, 0.0, 0.0) has length 0, not a rotation" in text
+    assert "/gripper/pose stamped " + str(T + 600_000_000) + " ns rejected: non-finite value in position (nan" in text
     assert proc.returncode == 0

@@ -40,8 +40,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.spatial import cKDTree
 
 SHAPE_CLASSES: tuple[str, ...] = ("cylinder", "ellipsoid", "cube", "cuboid", "hexagonal_prism")
 
@@ -226,6 +224,8 @@ def _reject_outliers(pts: np.ndarray, table_z: float, margin: float) -> np.ndarr
     pts = pts[pts[:, 2] > table_z + margin]
     if pts.shape[0] < 20:
         return pts
+    from scipy.spatial import cKDTree   # here, not at the top: the nodes that only evaluate a fit start 0.5 s faster
+
     tree = cKDTree(pts)
     k = min(7, pts.shape[0])
     d, _ = tree.query(pts, k=k)

@@ -397,7 +397,31 @@ def read_tool_pose(raw: bytes, world_frame: str, diag: "Diagnostics", warn: "Thr
         diag.inc("rejected")
         warn.warn("gripframe", f"/gripper/pose frame_id '{frame}' != '{world_frame}'")
         return None
+    bad = pose_problem(pose)
+    if bad:
+        diag.inc("rejected")
+        warn.warn("gripvalue", f"/gripper/pose stamped {stamp} ns rejected: {bad}")
+        return None
     return stamp, pose
+
+
+def pose_problem(pose7) -> str:
+    """Why a [x y z qx qy qz qw] pose cannot be used ("" if it can): a non-finite value, or a
+    quaternion of (near) zero length, which is no rotation. A non-unit quaternion is normalised
+    where it is turned into a matrix."""
+    x, y, z, qx, qy, qz, qw = (float(v) for v in pose7)
+    if not all(math.isfinite(v) for v in (x, y, z, qx, qy, qz, qw)):
+        return f"non-finite value in position ({x}, {y}, {z}) / quaternion ({qx}, {qy}, {qz}, {qw})"
+    n = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    if n < 1e-6:
+        return f"quaternion ({qx}, {qy}, {qz}, {qw}) has length {n:.3g}, not a rotation"
+    return ""
+
+
+def pose_msg_problem(pose: Pose) -> str:
+    """pose_problem of a geometry_msgs/Pose."""
+    p, q = pose.position, pose.orientation
+    return pose_problem((p.x, p.y, p.z, q.x, q.y, q.z, q.w))
 
 
 def tool_pose_at(poses, t_ns: int):

@@ -176,6 +176,11 @@ class FilterNode(Node):
             self.warn.warn(f"drop_{modality}", f"{modality} observation stamped {stamp_ns} ns dropped: {why}")
 
     def on_superquadric(self, msg: Superquadric) -> None:
+        bad = c.pose_msg_problem(msg.pose)
+        if bad:
+            self.diag.inc("rejected")
+            self.warn.warn("sqvalue", f"/object/superquadric rejected: its pose: {bad}")
+            return
         self.sq = msg
         self.T_world_obj0 = c.pose_msg_to_matrix(msg.pose)
         self.pose_track = None   # rebuilt on this fit, with the episode's actions so far

@@ -171,12 +171,22 @@ class MaskProjectorNode(Node):
             self.warn.warn("campose", f"/camera/pose frame_id '{msg.header.frame_id}' != world_frame "
                                       f"'{self.p.world_frame}': ignored")
             return
+        bad = c.pose_msg_problem(msg.pose)
+        if bad:
+            self.diag.inc("rejected")
+            self.warn.warn("campose_value", f"/camera/pose rejected: {bad}; keeping the previous camera pose")
+            return
         self.T_world_cam = c.pose_stamped_to_matrix(msg)
 
     def on_superquadric(self, msg: Superquadric) -> None:
         if msg.header.frame_id and msg.header.frame_id != self.p.world_frame:
             self.diag.inc("rejected")
             self.warn.warn("sqframe", f"superquadric frame_id '{msg.header.frame_id}' != '{self.p.world_frame}'")
+            return
+        bad = c.pose_msg_problem(msg.pose)
+        if bad:
+            self.diag.inc("rejected")
+            self.warn.warn("sqvalue", f"superquadric rejected: its pose: {bad}")
             return
         self.fit = msg_to_fit(msg)
         self.fit_stamp = c.stamp_to_ns(msg.header.stamp)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import scipy.spatial  # noqa: F401  (the fit's outlier rejection needs it: loaded at start-up, not at the first fit)
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from geometry_msgs.msg import PoseStamped, Point
