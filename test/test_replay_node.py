@@ -226,3 +226,41 @@ def test_loop_repeats_until_sigint(tmp_path, bag):
     stats = json.loads((tmp_path / "s.json").read_text())
     assert stats["interrupted"] and stats["loops"] >= 2
 
+
+
+def test_start_on_stdin_plays_only_after_the_start_line(tmp_path, bag):
+    """What the pipeline does: start the replay with the nodes and release it later. Nothing
+    is played before the line; EOF instead of a line exits without playing."""
+    path, written = bag
+    out = tmp_path / "go.json"
+    probe = popen_probe(out, {"/chatter": TYPES["/chatter"]}, seconds=25.0, until=len(written["/chatter"]))
+    rp = None
+    try:
+        wait_ready(probe)
+        stats = tmp_path / "stats.json"
+        rp = popen_module(MOD, str(path), "--start-on-stdin", "-q", "--topics", "/chatter", "--wait-for-subscribers",
+                          "/chatter", "--stats-json", str(stats), stdin=subprocess.PIPE)
+        time.sleep(3.0)                       # matched and waiting: nothing may arrive yet
+        t_go = time.time()
+        rp.stdin.write("go\n")
+        rp.stdin.close()
+        err = rp.stderr.read()
+        rp.wait(timeout=30)
+        probe.wait(timeout=30)
+    finally:
+        for p in (probe, rp):
+            if p is not None and p.poll() is None:
+                p.kill()
+    assert rp.returncode == 0, err
+    got = json.loads(out.read_text())["/chatter"]
+    assert len(got) == len(written["/chatter"]) and min(w for w, _ in got) >= t_go
+    assert "start line received after" in err
+    assert json.loads(stats.read_text())["messages"] == len(written["/chatter"])
+    # stdin closed without a line (its parent went away): no playback, exit 130
+    rp = popen_module(MOD, str(path), "--start-on-stdin", "-q", "--stats-json", str(tmp_path / "eof.json"),
+                      stdin=subprocess.PIPE)
+    rp.stdin.close()
+    err = rp.stderr.read()
+    rp.wait(timeout=30)
+    assert rp.returncode == 130 and "stdin closed before a start line; not playing" in err
+    assert json.loads((tmp_path / "eof.json").read_text())["messages"] == 0

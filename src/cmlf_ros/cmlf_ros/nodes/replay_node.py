@@ -107,6 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-p", "--start-paused", action="store_true", help="start paused; ~/resume starts")
     p.add_argument("-d", "--delay", type=float, default=0.0, metavar="S",
                    help="wall seconds to wait after creating the publishers (discovery) before playing")
+    p.add_argument("--start-on-stdin", action="store_true",
+                   help="after the subscriber wait and --delay, play only once a line arrives on stdin (EOF: "
+                        "exit without playing); how `pipeline` starts the replay along with the nodes and "
+                        "releases it when they are up")
     p.add_argument("--clock-rate", type=float, default=100.0, metavar="HZ",
                    help="publish /clock at HZ Hz of wall time (default 100; 0 = no /clock)")
     p.add_argument("--min-depth", type=int, default=100,
@@ -492,6 +496,24 @@ def _play(args, argv, bag: BagReader) -> int:
                      f"({len(wanted)} topics)")
     if args.delay > 0:
         idle(time.monotonic_ns() + int(args.delay * 1e9))
+    if args.start_on_stdin and not state["stop"]:
+        go, eof = threading.Event(), []
+
+        def read_go() -> None:
+            try:
+                eof.append(not sys.stdin.readline())
+            except (OSError, ValueError):
+                eof.append(True)
+            go.set()
+
+        threading.Thread(target=read_go, name="start-on-stdin", daemon=True).start()
+        t_go = time.monotonic_ns()
+        idle(None, go.is_set)
+        if eof and eof[0] and not state["stop"]:
+            log.error("--start-on-stdin: stdin closed before a start line; not playing")
+            state["stop"] = True
+        elif go.is_set():
+            log.info(f"start line received after {(time.monotonic_ns() - t_go) / 1e9:.2f} s")
 
     if args.realtime is not None:
         if clock.max_rate:

@@ -360,13 +360,14 @@ def _die_with_parent() -> None:
 
 
 class Child:
-    def __init__(self, spec: ProcSpec, width: int):
+    def __init__(self, spec: ProcSpec, width: int, stdin_pipe: bool = False):
         self.spec = spec
         self.label = f"[{spec.name}]".ljust(width + 2)
         env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="0")
         env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
         self.proc = subprocess.Popen(spec.command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, start_new_session=True, env=env,
+                                     stdin=subprocess.PIPE if stdin_pipe else subprocess.DEVNULL,
+                                     start_new_session=True, env=env,
                                      preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
         self.thread = threading.Thread(target=self._pump, daemon=True)
         self.thread.start()
@@ -383,6 +384,15 @@ class Child:
 
     def poll(self):
         return self.proc.poll()
+
+    def release(self) -> None:
+        """The start line of a child started with ``--start-on-stdin`` (then EOF)."""
+        if self.proc.stdin is not None:
+            try:
+                self.proc.stdin.write(b"go\n")
+                self.proc.stdin.close()
+            except (BrokenPipeError, OSError):
+                pass   # it is gone: the main loop reports that
 
     def signal(self, sig: int) -> None:
         if self.proc.poll() is None:
@@ -487,6 +497,12 @@ def describe_rc(rc: int) -> str:
     return f"exit code {rc}"
 
 
+def _insert_before_ros_args(cmd: list[str], extra: list[str]) -> list[str]:
+    """`cmd` with `extra` before its ``--ros-args`` (or at the end)."""
+    i = cmd.index("--ros-args") if "--ros-args" in cmd else len(cmd)
+    return cmd[:i] + extra + cmd[i:]
+
+
 def stop_all(children: list[Child], timeout: float) -> None:
     """SIGINT -> SIGTERM -> SIGKILL, by stop_order group (the recorder last)."""
     for order in sorted({c.spec.stop_order for c in children}):
@@ -556,6 +572,14 @@ def run(procs: list[ProcSpec], settings: dict) -> int:
         for spec in others:
             say(f"starting {spec.name}: {shlex.join(spec.command)}")
             children.append(Child(spec, width))
+        # The replay starts with the nodes and is released once they are up: its own start-up and
+        # DDS discovery (1-3 s here) then overlap theirs instead of following them.
+        early = bool(replay_spec and others and watcher is not None)
+        if early:
+            for spec in replay_spec:
+                spec.command = _insert_before_ros_args(spec.command, ["--start-on-stdin"])
+                say(f"starting {spec.name} (released when the nodes are up): {shlex.join(spec.command)}")
+                children.append(Child(spec, width, stdin_pipe=True))
         if replay_spec and watcher is not None:
             # the replay starts once every node is in the graph (and the recorder subscribed)
             deadline = time.monotonic() + settings["startup_timeout"]
@@ -574,9 +598,15 @@ def run(procs: list[ProcSpec], settings: dict) -> int:
         while time.monotonic() < end and stop["signal"] is None:
             time.sleep(0.05)
         if stop["signal"] is None:
-            for spec in replay_spec:
-                say(f"starting {spec.name}: {shlex.join(spec.command)}")
-                children.append(Child(spec, width))
+            if early:
+                for c in children:
+                    if c.spec.kind == "replay":
+                        say(f"releasing {c.spec.name}")
+                        c.release()
+            else:
+                for spec in replay_spec:
+                    say(f"starting {spec.name}: {shlex.join(spec.command)}")
+                    children.append(Child(spec, width))
         replay = next((c for c in children if c.spec.kind == "replay"), None)
         finish_at = None
         replay_end = None
