@@ -30,7 +30,7 @@ def project_points(points_world: np.ndarray, K: np.ndarray, T_world_cam: np.ndar
     zs = np.where(z > 1e-6, z, np.nan)
     u = K[0, 0] * pc[:, 0] / zs + K[0, 1] * pc[:, 1] / zs + K[0, 2]
     v = K[1, 1] * pc[:, 1] / zs + K[1, 2]
-    return np.c_[u, v], z
+    return np.stack([u, v], axis=1), z
 
 
 def surface_samples(fit: SuperquadricFit, n: int) -> np.ndarray:
