@@ -16,7 +16,7 @@ def quat_to_rotation(q: np.ndarray) -> np.ndarray:
     and one call costs ~3 us here against ~60 us."""
     x, y, z, w = (float(v) for v in np.asarray(q, np.float64).reshape(4))
     n = (x * x + y * y + z * z + w * w) ** 0.5
-    if not n > 0.0 or n != n or n == float("inf"):
+    if not 0.0 < n < float("inf"):   # NaN fails both comparisons
         raise ValueError(f"quaternion {[x, y, z, w]} has no rotation (norm {n})")
     x, y, z, w = x / n, y / n, z / n, w / n
     x2, y2, z2, w2 = x * x, y * y, z * z, w * w

@@ -27,7 +27,7 @@ from rclpy.node import Node
 
 from cmlf_msgs.msg import InteractionAction, TactileObservation, TactileSensorState
 
-from ..bagio.tactile_cdr import TactileLayout, tactile_layout
+from ..bagio.tactile_cdr import TactileLayout, read_prefix, tactile_layout
 from ..core.step_grid import NUM_STEPS
 from ..core.tactile_channels import CHANNEL_NAMES, SENSOR_SAMPLE_SIZE
 from ..core.tactile_restructure import INPUT_PERIOD_NS, LOOKAHEAD_NS, TactileRestructurer
@@ -36,10 +36,6 @@ from . import common as c
 
 _U32 = struct.Struct("<I")
 _I32U32 = struct.Struct("<iI")
-
-
-def _align(o: int, n: int) -> int:
-    return (o + n - 1) // n * n
 
 
 class TactileCdrDecoder:
@@ -71,18 +67,7 @@ class TactileCdrDecoder:
         return idx, lay
 
     def decode(self, raw: bytes) -> tuple[int, int, np.ndarray]:
-        if len(raw) < 16 or raw[1] != 1:  # CDR_LE encapsulation id 0x0001
-            raise ValueError("not a little-endian CDR TactileSensorState")
-        sec, nsec = _I32U32.unpack_from(raw, 4)
-        slen = _U32.unpack_from(raw, 12)[0]
-        o = 12 + 4 + slen - 4  # payload-relative offset after the string
-        if 4 + o >= len(raw):
-            raise ValueError(f"truncated TactileSensorState (frame_id of {slen} B in {len(raw)} B)")
-        sensor_id = raw[4 + o]
-        seq_off = _align(o + 1, 4)
-        if 8 + seq_off > len(raw):
-            raise ValueError(f"truncated TactileSensorState ({len(raw)} B)")
-        npil = _U32.unpack_from(raw, 4 + seq_off)[0]
+        stamp, slen, npil = read_prefix(raw)   # TactileCdrError (a ValueError) says what is wrong
         key = (slen, npil)
         got = self._cache.get(key)
         if got is None:
@@ -94,7 +79,7 @@ class TactileCdrDecoder:
             raise ValueError(f"truncated TactileSensorState ({len(raw)} B < {lay.size} B)")
         self._by_len.setdefault((len(raw), slen), (idx, lay.sensor_id, lay.n_pillars_at))
         f = np.frombuffer(raw, dtype="<f4", count=len(raw) // 4)
-        return sec * 1_000_000_000 + nsec, int(sensor_id), f[idx]
+        return stamp, int(raw[lay.sensor_id]), f[idx]
 
     def decode_batch(self, raws: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """decode() of every message, for messages of one known layout (same serialized length,

@@ -581,7 +581,8 @@ def run(procs: list[ProcSpec], settings: dict) -> int:
                 say(f"starting {spec.name} (released when the nodes are up): {shlex.join(spec.command)}")
                 children.append(Child(spec, width, stdin_pipe=True))
         if replay_spec and watcher is not None:
-            # the replay starts once every node is in the graph (and the recorder subscribed)
+            # the replay starts (or, started early, is released) once every node is in the graph
+            # (and the recorder subscribed)
             deadline = time.monotonic() + settings["startup_timeout"]
             waiting = watcher.missing(others)
             while waiting and time.monotonic() < deadline and stop["signal"] is None:

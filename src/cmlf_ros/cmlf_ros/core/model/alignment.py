@@ -232,11 +232,15 @@ class PropertyAlignment:
         models = [_KRR.fit(features[:, f], props_norm[:, p], reg) for f, p in groups]
         return cls(groups, models, ranges, names, units)
 
-    def predict_norm(self, features: np.ndarray) -> np.ndarray:
-        """(n, D) latent means -> (n, 6) normalised property predictions."""
-        x = np.atleast_2d(np.asarray(features, np.float64))
-        if x.shape[1] != self.feature_dim:
-            raise AlignmentError(f"alignment expects latent dim {self.feature_dim}, got {x.shape[1]}")
+    def predict_norm(self, features: np.ndarray, validate: bool = True) -> np.ndarray:
+        """(n, D) latent means -> (n, 6) normalised property predictions (``validate=False``: `features`
+        is already a float64 (n, D) array, as in :meth:`predict_properties_norm`)."""
+        if validate:
+            x = np.atleast_2d(np.asarray(features, np.float64))
+            if x.shape[1] != self.feature_dim:
+                raise AlignmentError(f"alignment expects latent dim {self.feature_dim}, got {x.shape[1]}")
+        else:
+            x = features
         out = np.zeros((x.shape[0], 6))
         for f, (_, p), m in zip(self._feature_index, self.groups, self.models):
             out[:, p] = m.predict(x[:, f])
@@ -256,10 +260,7 @@ class PropertyAlignment:
         ``validate=False`` skips the shape and finiteness checks: for callers whose latents are
         the float64 (D,) arrays of a network pass they made (CMLFFilter, every step)."""
         if not validate and self.residual_std is not None:        # the filter's per-step call
-            mean = np.empty(6)
-            for f, (_, p), m in zip(self._feature_index, self.groups, self.models):
-                mean[p] = m.predict(latent_mean[None, f])[0]
-            return mean, self.calibrated_std(step)
+            return self.predict_norm(latent_mean[None], validate=False)[0], self.calibrated_std(step)
         mu = np.asarray(latent_mean, np.float64).reshape(-1)
         var = np.asarray(latent_var, np.float64).reshape(-1)
         if mu.shape != (self.feature_dim,) or var.shape != (self.feature_dim,):
