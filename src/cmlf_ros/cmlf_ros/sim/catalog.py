@@ -10,6 +10,11 @@ aligned set the intrinsic properties follow the extrinsic ones:
 
 Six surprise objects (index 75..80) break one of these links each.
 
+Decorrelated objects (`random_objects(n, seed)`, ids ``random<seed>_<i>``) take shape, height and
+texture from the catalogue but draw stiffness, mass and friction independently and uniformly
+within the aligned ranges: inner weights, foam and skin are exchangeable, so the look says
+nothing about the physics. Object i of a seed is the same whatever n is.
+
 Geometry (outer surface incl. the 15 mm foam cover; object frame at the centre,
 z up, the grasp axis is object y):
 
@@ -25,7 +30,10 @@ z up, the grasp axis is object y):
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
+
+import numpy as np
 
 SHAPES: tuple[str, ...] = ("cylinder", "ellipsoid", "cube", "cuboid", "hexagonal_prism")
 HEIGHTS: tuple[float, ...] = (0.12, 0.15, 0.175)
@@ -154,11 +162,38 @@ def all_objects() -> list[ObjectSpec]:
     return list(_ALIGNED + _SURPRISE)
 
 
+FIRST_RANDOM_INDEX = 81   # object indices of decorrelated objects start after the catalogue
+_RANDOM_ID = re.compile(r"random(\d+)_(\d+)")
+
+
+def random_object(seed: int, i: int) -> ObjectSpec:
+    """Decorrelated object i of `seed` (see module doc): catalogue look, independent physics."""
+    if seed < 0 or i < 0:
+        raise ValueError(f"random object needs seed >= 0 and i >= 0, got seed {seed}, i {i}")
+    rng = np.random.default_rng([0xDEC0, int(seed), int(i)])
+    s, h, t = int(rng.integers(len(SHAPES))), int(rng.integers(len(HEIGHTS))), int(rng.integers(NUM_TEXTURES))
+    k = float(rng.uniform(min(STIFFNESS_BY_SHAPE), max(STIFFNESS_BY_SHAPE)))
+    m = float(rng.uniform(min(MASS_BY_HEIGHT), max(MASS_BY_HEIGHT)))
+    mu = float(rng.uniform(min(FRICTION_BY_TEXTURE), max(FRICTION_BY_TEXTURE)))
+    return ObjectSpec(object_id=f"random{seed}_{i}", index=FIRST_RANDOM_INDEX + i, shape=SHAPES[s],
+                      height=HEIGHTS[h], texture=t, brightness=BRIGHTNESS_BY_TEXTURE[t], stiffness=round(k, 1),
+                      mass=round(m, 4), friction=round(mu, 4), surprise=False)
+
+
+def random_objects(n: int, seed: int) -> list[ObjectSpec]:
+    """The first `n` decorrelated objects of `seed`."""
+    return [random_object(seed, i) for i in range(int(n))]
+
+
 def get_object(object_id: str) -> ObjectSpec:
+    """Catalogue, surprise or decorrelated (``random<seed>_<i>``) object by id."""
+    if (m := _RANDOM_ID.fullmatch(object_id)) is not None:
+        return random_object(int(m.group(1)), int(m.group(2)))
     try:
         return _BY_ID[object_id]
     except KeyError:
-        raise ValueError(f"unknown object id {object_id!r}; valid ids: {', '.join(_BY_ID)}") from None
+        raise ValueError(f"unknown object id {object_id!r}; valid ids: {', '.join(_BY_ID)}, "
+                         f"or random<seed>_<i> for a decorrelated object") from None
 
 
 def _ranges() -> dict[str, tuple[float, float]]:

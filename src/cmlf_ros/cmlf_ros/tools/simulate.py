@@ -1,6 +1,7 @@
 """simulate: generate simulated interaction episodes as rosbag2/MCAP bags.
 
   simulate --objects cube_h150_t2 surprise_0 --configs 0 5 --repetitions 2 --out bags/gen --workers 2
+  simulate --random-objects 40 --seed 7 --configs all --out bags/decorrelated
   simulate --list-objects
 
 One bag directory per (object, configuration, repetition), named
@@ -15,7 +16,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-from ..sim.catalog import all_objects, aligned_objects, get_object, surprise_objects
+from ..sim.catalog import all_objects, aligned_objects, get_object, random_objects, surprise_objects
 from ..sim.protocol import configurations, get_config
 
 
@@ -37,6 +38,9 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="simulate", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--objects", nargs="+", default=None,
                    help="object ids, or 'aligned' / 'surprise' / 'all' (default: cube_h150_t2)")
+    p.add_argument("--random-objects", type=int, default=0, metavar="N",
+                   help="add N decorrelated objects of --seed (catalogue look, stiffness / mass / friction drawn "
+                        "independently); with 'all' configs, object i uses configuration i mod 16")
     p.add_argument("--configs", nargs="+", default=["0"], help="configuration ids 0..15 or 'all' (default 0)")
     p.add_argument("--repetitions", type=int, default=1, help="repetitions per object and configuration (default 1)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0); episodes differ by object/config/repetition")
@@ -63,7 +67,14 @@ def main(argv=None) -> int:
         return 0
     # objects
     ids: list[str] = []
-    for tok in args.objects or ["cube_h150_t2"]:
+    if args.random_objects < 0:
+        print("simulate: error: --random-objects must be >= 0", file=sys.stderr)
+        return 2
+    if args.random_objects and args.seed < 0:
+        print("simulate: error: --random-objects needs --seed >= 0", file=sys.stderr)
+        return 2
+    random_ids = [o.object_id for o in random_objects(args.random_objects, args.seed)]
+    for tok in args.objects or ([] if random_ids else ["cube_h150_t2"]):
         if tok == "aligned":
             ids += [o.object_id for o in aligned_objects()]
         elif tok == "surprise":
@@ -100,8 +111,10 @@ def main(argv=None) -> int:
         print("simulate: error: --out DIR is required", file=sys.stderr)
         return 2
     jobs = []
-    for oid in ids:
-        for c in cfgs:
+    all_cfgs = "all" in args.configs
+    for oid in ids + random_ids:
+        # a decorrelated object meets one configuration each under 'all', so N objects cover them all
+        for c in ([int(oid.rsplit("_", 1)[1]) % 16] if all_cfgs and oid in random_ids else cfgs):
             for r in range(args.repetitions):
                 path = args.out / episode_name(oid, c, r)
                 jobs.append((oid, c, r, args.seed, path, args.overwrite, args.duration_scale))

@@ -40,7 +40,7 @@ SPLIT_SURPRISE = 3
 
 
 def trial_list(args) -> list[dict[str, Any]]:
-    from ..sim.catalog import aligned_objects, surprise_objects
+    from ..sim.catalog import FIRST_RANDOM_INDEX, aligned_objects, random_objects, surprise_objects
     objs = aligned_objects()
     if args.max_objects:
         objs = objs[: args.max_objects]
@@ -50,6 +50,11 @@ def trial_list(args) -> list[dict[str, Any]]:
             for r in range(args.reps):
                 trials.append({"object_id": o.object_id, "config_id": (o.index * 5 + j) % 16, "repetition": r,
                                "surprise": False, "shape": o.shape})
+    for o in random_objects(args.random_objects, args.random_seed):
+        i = o.index - FIRST_RANDOM_INDEX
+        for r in range(args.reps):
+            trials.append({"object_id": o.object_id, "config_id": (i * 5) % 16, "repetition": r,
+                           "surprise": False, "shape": o.shape})
     sur = surprise_objects()[: args.max_surprise] if args.max_surprise >= 0 else surprise_objects()
     for o in sur:
         for j in range(args.surprise_configs):
@@ -70,7 +75,7 @@ def episode_record(f: dict[str, Any], props: dict[str, float], obj_index: int, t
     lo = np.array([PROPERTY_RANGES[n][0] for n in PROPERTY_NAMES])
     hi = np.array([PROPERTY_RANGES[n][1] for n in PROPERTY_NAMES])
     return {"vision_u8": vision_to_uint8(f["vision"]), "tactile": f["tactile"].astype(np.float16),
-            "action": f["action"], "mask_v": f["mask_v"], "mask_t": f["mask_t"], "props": p,
+            "action": f["action"], "phase": f["phase"], "sq": f["info"]["superquadric"], "mask_v": f["mask_v"], "mask_t": f["mask_t"], "props": p,
             "props_norm": (p - lo) / (hi - lo), "obj_index": int(obj_index), "config_id": trial["config_id"],
             "repetition": trial["repetition"], "seed": trial["seed"], "sim_s": t_sim,
             "total_s": time.time() - t_start, "shape_class": f["info"].get("shape_class", "")}
@@ -248,6 +253,10 @@ def parse_args(argv=None):
     p.add_argument("--surprise-configs", type=int, default=4)
     p.add_argument("--max-objects", type=int, default=0, help="use only the first N aligned objects (0 = all 75)")
     p.add_argument("--max-surprise", type=int, default=-1, help="use only the first N surprise objects (-1 = all)")
+    p.add_argument("--random-objects", type=int, default=0, metavar="N",
+                   help="add N decorrelated objects (catalogue look, independent stiffness / mass / friction) "
+                        "of --random-seed, split 80/10/10 with the aligned trials")
+    p.add_argument("--random-seed", type=int, default=1, help="seed of the decorrelated objects (default 1)")
     p.add_argument("--duration-scale", type=float, default=1.0)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)

@@ -7,9 +7,11 @@ Directory layout (all arrays have the episode as first axis, T = 99 steps):
     action.npy    (N, T, 3)           float32  a_t = (d, v_z, v_beta), the action at or before t_k
     mask_v.npy    (N, T)              bool     visual observation valid
     mask_t.npy    (N, T)              bool     tactile window present
+    phase.npy     (N, T)              uint8    InteractionAction phase at or before t_k
+    sq.npy        (N, 7)              float64  superquadric [a1, a2, a3, eps1, eps2, rmse, class] (NaN: no fit)
     props.npy     (N, 6)              float64  ground-truth properties, SI
     props_norm.npy(N, 6)              float64  normalised to [0,1] with the catalog ranges
-    obj_index.npy (N,)                int64    object index 0..80
+    obj_index.npy (N,)                int64    object index: 0..80 catalogue, 81+ decorrelated / bag objects
     config_id.npy, repetition.npy, seed.npy (N,) int64
     split.npy     (N,)                uint8    0 train, 1 val, 2 test, 3 surprise
     meta.json     property names/units/ranges, normalisation (training split only), build info
@@ -97,7 +99,8 @@ class DatasetWriter:
         self.small = {k: np.zeros(s, d) for k, s, d in (
             ("props", (n, 6), np.float64), ("props_norm", (n, 6), np.float64), ("obj_index", (n,), np.int64),
             ("config_id", (n,), np.int64), ("repetition", (n,), np.int64), ("seed", (n,), np.int64),
-            ("split", (n,), np.uint8))}
+            ("split", (n,), np.uint8), ("phase", (n, t), np.uint8), ("sq", (n, 7), np.float64))}
+        self.small["sq"][:] = np.nan
         self.n, self.t = n, t
 
     def put(self, i: int, rec: dict[str, Any]) -> None:
@@ -111,8 +114,11 @@ class DatasetWriter:
         self.arr["mask_t"][i, :k] = rec["mask_t"][:k]
         if k < T:  # shorter episode: pad with missing steps, last action held
             self.arr["action"][i, k:] = rec["action"][k - 1]
-        for key in ("props", "props_norm", "obj_index", "config_id", "repetition", "seed", "split"):
+        for key in ("props", "props_norm", "obj_index", "config_id", "repetition", "seed", "split", "sq"):
             self.small[key][i] = rec[key]
+        self.small["phase"][i, :k] = rec["phase"][:k]
+        if k < T:
+            self.small["phase"][i, k:] = rec["phase"][k - 1]
 
     def finish(self, meta: dict[str, Any]) -> dict[str, Any]:
         for a in self.arr.values():
@@ -156,6 +162,9 @@ class EpisodeStore:
             arr[k] = np.load(f, mmap_mode="r", allow_pickle=False)
         for k in ("props", "props_norm", "obj_index", "config_id", "repetition", "seed", "split"):
             arr[k] = np.load(root / f"{k}.npy", allow_pickle=False)
+        for k in ("phase", "sq"):   # the belief's evidence; datasets built before it lack them
+            if (root / f"{k}.npy").is_file():
+                arr[k] = np.load(root / f"{k}.npy", allow_pickle=False)
         return cls(root, meta, arr)
 
     def indices(self, split: str) -> np.ndarray:

@@ -4,6 +4,8 @@
     vision (T, 2, 128, 128) float32 [gray, depth m], mask_v (T,) bool (VisualObs.valid)
     tactile (T, 80, 80) float32 SI,                   mask_t (T,) bool (some samples in the window)
     action (T, 3) float32 (the InteractionAction at or before t_k), t_k (T,) int64 ns
+    phase (T,) uint8 (that action's phase), info["superquadric"] (7,) float64
+    [a1, a2, a3 (m), eps1, eps2, fit rmse (m), shape class index] (NaN without a fit)
 
 The choices are the nodes' own, because the same core code makes them:
 * t0 = stamp of the first non-IDLE action; t_k = step_grid.step_time_ns(t0, k), k < 99.
@@ -21,6 +23,7 @@ import numpy as np
 
 from ..core.geometry import pose_to_matrix
 from ..core.step_grid import NUM_STEPS, step_times_ns
+from ..core.superquadric import SHAPE_CLASSES
 from ..core.tactile_channels import pack_sensor_sample
 from ..core.tactile_restructure import WINDOW_INPUT_SAMPLES, restructure_window
 from ..core.visual_observer import EpisodeVisualObserver, VisualObserverConfig, fit_exploration_clouds
@@ -49,10 +52,12 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS,
     T = len(tks)
     # --- actions
     action = np.zeros((T, 3), np.float32)
+    phase = np.zeros(T, np.uint8)
     for k, tk in enumerate(tks):
         j = _latest(a_st, int(tk))
         if j >= 0:
             action[k] = ep.action[j]
+            phase[k] = ep.phase[j]
     # --- touch
     left, right = ep.tactile
     sl = pack_sensor_sample(left.pillar_force, left.global_force, left.global_torque)
@@ -67,7 +72,7 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS,
     cam = ep.camera
     vision = np.zeros((T, 2, 128, 128), np.float32)
     mask_v = np.zeros(T, bool)
-    info: dict[str, Any] = {"t0_ns": t0}
+    info: dict[str, Any] = {"t0_ns": t0, "superquadric": np.full(7, np.nan)}
     try:
         fit = fit_exploration_clouds([np.asarray(p) for _, p in ep.clouds])
     except ValueError:
@@ -91,6 +96,12 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS,
             obs, _, _ = obs_v.observe(int(tk), frame, depth, tool_pose)
             vision[k, 0], vision[k, 1] = obs.gray, obs.depth
             mask_v[k] = obs.valid
-        info.update(shape_class=fit.shape_class, fit_height=fit.height)
-    return {"vision": vision, "tactile": tactile, "action": action, "mask_v": mask_v, "mask_t": mask_t,
-            "t_k": tks, "info": info}
+        info.update(shape_class=fit.shape_class, fit_height=fit.height, superquadric=superquadric_vector(fit))
+    return {"vision": vision, "tactile": tactile, "action": action, "phase": phase, "mask_v": mask_v,
+            "mask_t": mask_t, "t_k": tks, "info": info}
+
+
+def superquadric_vector(fit: Any) -> np.ndarray:
+    """(7,) [a1, a2, a3, eps1, eps2, rmse, class index] of a SuperquadricFit, the belief's shape evidence."""
+    return np.array([*np.asarray(fit.scale, float), *np.asarray(fit.epsilon, float), float(fit.rmse),
+                     float(SHAPE_CLASSES.index(fit.shape_class))])
