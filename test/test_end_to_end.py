@@ -2,12 +2,11 @@
 
 Checks one /object_properties per step, no dropped tactile sample, values equal to
 offline batch inference on the same bag (no train/serve skew), the published object pose
-against the bag's motion capture, and final estimates within the tolerance the shipped
-model's card states (models/<id>/acceptance.json).
+against the bag's motion capture, and final estimates within fixed physical tolerances
+(core/belief/acceptance.py) on every bundled bag, the surprise object's included.
 """
 from __future__ import annotations
 
-import json
 import subprocess
 import warnings
 from pathlib import Path
@@ -16,6 +15,7 @@ import numpy as np
 import pytest
 
 from cmlf_ros.bagio.episode_reader import read_episode
+from cmlf_ros.core.belief.acceptance import acceptance_failures
 from cmlf_ros.core.step_grid import NUM_STEPS
 from cmlf_ros.tools.belief_report import read_belief, read_properties
 from cmlf_ros.tools.infer_bag import infer_bag
@@ -130,19 +130,13 @@ def pose_errors_mm(run: Path, bag: Path) -> tuple[np.ndarray, np.ndarray]:
     return np.array(err), np.array(std)
 
 
-def _final_errors(bag: Path) -> tuple[dict, dict]:
+@pytest.mark.parametrize("bag", BAGS, ids=[b.name for b in BAGS])
+def test_final_estimate_within_physical_tolerances(bag):
+    # The node publishes exactly the offline numbers (test above), so the offline final step is
+    # checked: shape class right, size +-5 mm, texture +-0.1, stiffness +-2.5 kPa, mass +-0.05 kg,
+    # friction +-0.1 where the grasp slipped, and every error within 2 published std.
     belief, truth, loaded = infer_bag(bag)
-    names = list(loaded.alignment.names)
-    return {n: abs(belief.property_mean[-1, names.index(n)] - truth[n]) for n in names}, truth
-
-
-ALIGNED_BAGS = [b for b in BAGS if not b.name.startswith("surprise")]
-
-
-@pytest.mark.parametrize("bag", ALIGNED_BAGS, ids=[b.name for b in ALIGNED_BAGS])
-def test_final_estimate_within_model_card_tolerance(bag):
-    # The node publishes exactly the offline numbers (test above), so the offline final step is checked.
-    acceptance = json.loads((MODEL / "acceptance.json").read_text())
-    errors, truth = _final_errors(bag)
-    too_far = {n: (round(errors[n], 6), tol) for n, tol in acceptance["final_abs_error"].items() if errors[n] > tol}
-    assert not too_far, f"{bag.name}: final error > model card tolerance: {too_far}"
+    assert belief.readout_mean is not None, "the shipped model publishes the sensing belief (belief.npz)"
+    failures = acceptance_failures(belief.property_mean[-1], belief.property_std[-1], truth,
+                                   bool(belief.slip_observed[-1]))
+    assert not failures, f"{bag.name}: final estimate not accepted: {failures}"

@@ -8,7 +8,10 @@ Publishes   /object_properties (cmlf_msgs/ObjectProperties, reliable, keep-last 
 Services    ~/reset (std_srvs/Trigger)
 
 All estimation lives in core: observations are paired per step by
-``core.step_sync.StepSynchronizer`` and fused by ``core.model.CMLFFilter``; the
+``core.step_sync.StepSynchronizer`` and fused by ``core.model.CMLFFilter``; with
+``belief:=sensing`` (the default, for a model with ``belief.npz``) the published properties are
+``core.belief.BeliefTracker``'s posterior (superquadric and touch evidence, the CMLF read-out as a
+gated prior), with ``belief:=paper`` the CMLF read-out itself; the
 object pose follows the superquadric, rigidly attached to the gripper from grasp
 onset and left where the gripper released it (``core.visual_observer.EpisodeObjectPose``,
 the rule of the mask projector and the dataset builder).
@@ -31,11 +34,13 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
+from ..core.belief import BeliefTracker, superquadric_vector
 from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
 from ..core.stamped_buffer import StampedBuffer
 from ..core.step_grid import step_time_ns
 from ..core.step_sync import StepSynchronizer
+from ..core.superquadric import SHAPE_CLASSES
 from ..core.tactile_restructure import WINDOW_INPUT_SAMPLES
 from ..core.visual_observer import EpisodeObjectPose
 from . import common as c
@@ -60,12 +65,21 @@ class FilterNode(Node):
             "num_steps": c.Param(99, "filter steps per episode (3 Hz)", min=1, max=10000),
             "frame_id": c.Param("world", "frame of the published belief and pose", read_only=True),
             "reliable_inputs": c.RELIABLE_INPUTS_PARAM,
+            "belief": c.Param("sensing", "published belief: 'sensing' (evidence with the CMLF read-out as a "
+                                         "gated prior; needs the model's belief.npz) or 'paper' (the CMLF "
+                                         "read-out alone, as in the paper)", read_only=True),
             "release_open_margin_m": c.Param(0.003, "finger opening in PLACE that releases the object (m); "
                                                     "as the mask projector's", min=0.0, max=0.1),
         })
         model_path = self.p.model or None
         loaded = load_model(model_path, threads=int(self.p.threads))
         self.filter = CMLFFilter(loaded, cross_modal=bool(self.p.cross_modal))
+        mode = str(self.p.belief)
+        if mode not in ("sensing", "paper"):
+            raise ValueError(f"parameter belief: expected 'sensing' or 'paper', got {mode!r}")
+        if mode == "sensing" and loaded.belief is None:
+            self.get_logger().warning(f"model '{loaded.model_id}' has no belief.npz: publishing the paper read-out")
+        self.belief = BeliefTracker(loaded.belief) if mode == "sensing" and loaded.belief is not None else None
         warm_s = self.filter.warm_up()
         self.model_id = loaded.model_id
         self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
@@ -183,6 +197,10 @@ class FilterNode(Node):
             return
         self.sq = msg
         self.T_world_obj0 = c.pose_msg_to_matrix(msg.pose)
+        if self.belief is not None:
+            cls = SHAPE_CLASSES.index(msg.shape_class) if msg.shape_class in SHAPE_CLASSES else float("nan")
+            self.belief.set_superquadric(superquadric_vector((msg.a1, msg.a2, msg.a3), (msg.epsilon1, msg.epsilon2),
+                                                             msg.fit_rmse, cls))
         self.pose_track = None   # rebuilt on this fit, with the episode's actions so far
 
     def on_gripper_pose(self, raw: bytes) -> None:
@@ -199,6 +217,8 @@ class FilterNode(Node):
     def reset_belief(self) -> None:
         """Back to the model's prior (the object pose estimate is kept)."""
         self.filter.reset()
+        if self.belief is not None:
+            self.belief.reset()
 
     # ------------------------------------------------------------------ stepping
     def tick(self) -> None:
@@ -227,6 +247,11 @@ class FilterNode(Node):
             self.warn.warn("obs_invalid", f"step {inputs.k}: {e}; stepping predict-only for that modality")
             bad_vis = "visual" in str(e)
             out = self.filter.step(None if bad_vis else vis, tac if bad_vis else None, inputs.action)
+        belief = None
+        if self.belief is not None:
+            belief = self.belief.step(vis if out.visual_observed else None, tac if out.tactile_observed else None,
+                                      inputs.action, self.phase_at(inputs.t_k_ns), out.property_mean,
+                                      out.property_std, out.visual_observed)
         self.latency_ms.append((time.perf_counter() - t_start) * 1e3)
         self.latency_ms = self.latency_ms[-300:]
         self.diag.inc("steps")
@@ -237,16 +262,23 @@ class FilterNode(Node):
         self.diag.set_value("step_latency_p50_ms", f"{np.percentile(self.latency_ms, 50):.2f}")
         self.diag.set_value("step_latency_max_ms", f"{max(self.latency_ms):.2f}")
         if rclpy.ok(context=self.context):  # not while shutting down (Ctrl-C mid-step)
-            self.pub.publish(self.to_msg(inputs.k, inputs.t_k_ns, out))
+            self.pub.publish(self.to_msg(inputs.k, inputs.t_k_ns, out, belief))
 
-    def to_msg(self, k: int, t_k_ns: int, out) -> ObjectProperties:
+    def phase_at(self, t_k_ns: int) -> int:
+        """Phase of this episode's latest action at or before t_k (IDLE if none)."""
+        for stamp, phase, _ in reversed(self.episode_actions):
+            if stamp <= t_k_ns:
+                return phase
+        return 0
+
+    def to_msg(self, k: int, t_k_ns: int, out, belief=None) -> ObjectProperties:
         msg = ObjectProperties()
         msg.header.stamp = c.ns_to_stamp(t_k_ns)
         msg.header.frame_id = self.p.frame_id
         msg.step = int(k)
         msg.model_id = self.model_id
-        for name, unit, mean, std in zip(out.property_names, out.property_units, out.property_mean,
-                                         out.property_std):
+        means, stds = (out.property_mean, out.property_std) if belief is None else (belief.mean, belief.std)
+        for name, unit, mean, std in zip(out.property_names, out.property_units, means, stds):
             msg.properties.append(PropertyEstimate(name=name, unit=unit, mean=float(mean), std=float(std)))
         msg.pose = self.pose_estimate(t_k_ns)
         msg.visual_latent_mean = out.visual_latent_mean.astype(np.float32).tolist()
@@ -255,8 +287,10 @@ class FilterNode(Node):
         msg.tactile_latent_var = out.tactile_latent_var.astype(np.float32).tolist()
         msg.visual_observed = bool(out.visual_observed)
         msg.tactile_observed = bool(out.tactile_observed)
-        msg.v2t_prior_weight = float(out.v2t_prior_weight)
-        msg.t2v_prior_weight = float(out.t2v_prior_weight)
+        # the published belief's prior weights say how much the look's prior still counts
+        src = out if belief is None else belief
+        msg.v2t_prior_weight = float(src.v2t_prior_weight)
+        msg.t2v_prior_weight = float(src.t2v_prior_weight)
         return msg
 
     def pose_estimate(self, t_k_ns: int):

@@ -17,6 +17,8 @@ import numpy as np
 
 from ..bagio.reader import BagReader
 from ..bagio.typestore import typestore
+from ..core.belief.acceptance import TOLERANCE, acceptance_failures
+from ..core.belief.readout import PROPERTY_NAMES
 
 BELIEF_TOPIC = "/object_properties"
 TRUTH_TOPIC = "/ground_truth/object_properties"
@@ -100,9 +102,11 @@ def format_table(trace: BeliefTrace, every: int = 1) -> str:
     return "\n".join(lines)
 
 
-def format_final(trace: BeliefTrace, truth: dict[str, float]) -> str:
-    """Final estimate vs ground truth, one line per property."""
-    lines = [f"{'property':24s} {'estimate':>22s} {'truth':>10s} {'error/std':>10s}"]
+def format_final(trace: BeliefTrace, truth: dict[str, float], slip_observed: bool | None = None) -> str:
+    """Final estimate vs ground truth, one line per property, then the acceptance verdict
+    (``core.belief.acceptance``: fixed physical tolerances and |error| <= 2 std; friction only
+    within 2 std when `slip_observed` is False, the strict rule when it is unknown)."""
+    lines = [f"{'property':24s} {'estimate':>22s} {'truth':>10s} {'error/std':>10s} {'tolerance':>11s}"]
     for j, (name, unit) in enumerate(zip(trace.names, trace.units)):
         m, s = trace.mean[-1, j], trace.std[-1, j]
         est = f"{_fmt(m, unit)} ± {_fmt(s, unit)}"
@@ -111,9 +115,15 @@ def format_final(trace: BeliefTrace, truth: dict[str, float]) -> str:
             z = abs(m - t) / s if s > 0 else float("inf")
             extra = f"  ({SHAPE_NAMES[int(round(t))]} vs estimated {SHAPE_NAMES[int(np.clip(round(m), 0, 4))]})" \
                 if name == "shape" else ""
-            lines.append(f"{_head(name, unit):24s} {est:>22s} {_fmt(t, unit):>10s} {z:10.2f}{extra}")
+            tol = "class" if name == "shape" else f"+-{_fmt(TOLERANCE[name], unit)}" if name in TOLERANCE else ""
+            lines.append(f"{_head(name, unit):24s} {est:>22s} {_fmt(t, unit):>10s} {z:10.2f} {tol:>11s}{extra}")
         else:
             lines.append(f"{_head(name, unit):24s} {est:>22s} {'?':>10s}")
+    if all(n in truth for n in PROPERTY_NAMES) and tuple(trace.names) == PROPERTY_NAMES:
+        bad = acceptance_failures(trace.mean[-1], trace.std[-1], truth, slip_observed is not False)
+        note = " (no slip: friction bounded, checked within 2 std)" if slip_observed is False else ""
+        lines.append(f"acceptance: every property within its tolerance and 2 std{note}" if not bad else
+                     "acceptance: FAILED: " + "; ".join(f"{n}: {w}" for n, w in bad.items()) + note)
     return "\n".join(lines)
 
 

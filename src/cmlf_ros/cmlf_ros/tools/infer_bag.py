@@ -26,13 +26,15 @@ from ..training.episode_features import episode_features
 from .belief_report import BeliefTrace, format_final, format_table, plot_belief
 
 
-def infer_bag(bag: str | Path, model_dir: str | Path | None = None, cross_modal: bool = True
-              ) -> tuple[EpisodeBelief, dict[str, float], object]:
-    """(belief per step, ground-truth properties, loaded model) for one episode bag."""
+def infer_bag(bag: str | Path, model_dir: str | Path | None = None, cross_modal: bool = True,
+              mode: str = "sensing") -> tuple[EpisodeBelief, dict[str, float], object]:
+    """(belief per step, ground-truth properties, loaded model) for one episode bag; `mode` is
+    the filter node's ``belief`` parameter ("sensing" or "paper")."""
     loaded = load_model(model_dir)
     episode, truth = read_episode(bag)
     f = episode_features(episode)
-    belief = infer_episode(loaded, f["vision"], f["tactile"], f["action"], f["mask_v"], f["mask_t"], cross_modal)
+    belief = infer_episode(loaded, f["vision"], f["tactile"], f["action"], f["mask_v"], f["mask_t"], cross_modal,
+                           f["phase"], f["info"]["superquadric"], mode)
     return belief, truth, loaded
 
 
@@ -49,13 +51,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("bag", help="episode bag (rosbag2 directory, .mcap or .db3)")
     ap.add_argument("--model", help="model directory (default: the shipped default model)")
     ap.add_argument("--no-cross-modal", action="store_true", help="switch the cross-modal connections off")
+    ap.add_argument("--belief", choices=("sensing", "paper"), default="sensing",
+                    help="published belief: sensing (evidence + gated CMLF prior, default) or paper (CMLF read-out)")
     ap.add_argument("--every", type=int, default=1, help="print every N-th step")
     ap.add_argument("--png", help="write the belief plot here")
     ap.add_argument("--json", help="write the per-step belief here (JSON)")
     args = ap.parse_args(argv)
     t = time.perf_counter()
     try:
-        belief, truth, loaded = infer_bag(args.bag, args.model, not args.no_cross_modal)
+        belief, truth, loaded = infer_bag(args.bag, args.model, not args.no_cross_modal, args.belief)
     except (OSError, ValueError, RuntimeError) as e:
         print(f"infer_bag: error: {e}", file=sys.stderr)
         return 1
@@ -63,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     trace = as_trace(belief, 0, a.names, a.units, loaded.model_id)
     print(format_table(trace, every=max(1, args.every)))
     print(f"\nfinal belief after step {trace.steps[-1]} (offline batch inference, {time.perf_counter() - t:.1f} s):")
-    print(format_final(trace, truth))
+    slip = None if belief.slip_observed is None else bool(belief.slip_observed[-1])
+    print(format_final(trace, truth, slip))
     if args.png:
         print(f"\nplot: {plot_belief(trace, truth, args.png)}")
     if args.json:

@@ -114,11 +114,15 @@ class DatasetWriter:
         self.arr["mask_t"][i, :k] = rec["mask_t"][:k]
         if k < T:  # shorter episode: pad with missing steps, last action held
             self.arr["action"][i, k:] = rec["action"][k - 1]
-        for key in ("props", "props_norm", "obj_index", "config_id", "repetition", "seed", "split", "sq"):
+        for key in ("props", "props_norm", "obj_index", "config_id", "repetition", "seed", "split"):
             self.small[key][i] = rec[key]
-        self.small["phase"][i, :k] = rec["phase"][:k]
-        if k < T:
-            self.small["phase"][i, k:] = rec["phase"][k - 1]
+        # the belief's evidence; records without it (no phase / no superquadric) keep IDLE / NaN
+        if "sq" in rec:
+            self.small["sq"][i] = rec["sq"]
+        if "phase" in rec:
+            self.small["phase"][i, :k] = rec["phase"][:k]
+            if k < T:
+                self.small["phase"][i, k:] = rec["phase"][k - 1]
 
     def finish(self, meta: dict[str, Any]) -> dict[str, Any]:
         for a in self.arr.values():

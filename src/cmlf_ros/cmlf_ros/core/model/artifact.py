@@ -5,7 +5,9 @@
                       property names / units / ranges and training metadata;
 * ``weights.pt``    - the torch state_dict (loaded with ``torch.load(weights_only=True)``,
                       so nothing is unpickled beyond tensors);
-* ``alignment.npz`` - the property alignment arrays (optional; ``allow_pickle=False``).
+* ``alignment.npz`` - the property alignment arrays (optional; ``allow_pickle=False``);
+* ``belief.npz``    - the evidence read-out of the published belief (optional,
+                      :class:`..belief.readout.EvidenceReadout`; ``allow_pickle=False``).
 
 Every failure (missing file, bad JSON, corrupt weights, shape mismatch) raises
 :class:`ModelArtifactError` naming the file and the field.
@@ -22,12 +24,14 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..belief.readout import EvidenceReadout
 from .alignment import AlignmentError, PropertyAlignment
 from .cmlf import CMLF
 from .config import ModelConfig, ModelConfigError
 
 FORMAT = "cmlf-model/1"
 CONFIG_FILE, WEIGHTS_FILE, ALIGNMENT_FILE = "config.json", "weights.pt", "alignment.npz"
+BELIEF_FILE = "belief.npz"
 DEFAULT_MODEL_NAME = "cmlf_w-cm"
 
 
@@ -42,6 +46,7 @@ class LoadedModel:
     model_id: str
     path: Path
     meta: dict[str, Any] = field(default_factory=dict)
+    belief: EvidenceReadout | None = None     # the sensing read-out; None = paper-faithful only
 
     @property
     def config(self) -> ModelConfig:
@@ -172,7 +177,14 @@ def load_model(path: str | Path | None = None, with_alignment: bool = True, thre
         if alignment.feature_dim != cfg.latent_dim:
             raise ModelArtifactError(f"alignment {afile}: latent dim {alignment.feature_dim} does not match config "
                                      f"{cfile} (features.dim {cfg.latent_dim})")
-    return LoadedModel(model, alignment, str(doc.get("model_id", path.name)), path, doc.get("meta", {}))
+    belief = None
+    bfile = path / BELIEF_FILE
+    if with_alignment and bfile.exists():
+        try:
+            belief = EvidenceReadout.load(bfile)
+        except ValueError as e:
+            raise ModelArtifactError(str(e)) from None
+    return LoadedModel(model, alignment, str(doc.get("model_id", path.name)), path, doc.get("meta", {}), belief)
 
 
 def default_model_dir(name: str = DEFAULT_MODEL_NAME) -> Path:

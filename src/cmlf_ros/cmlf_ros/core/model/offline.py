@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ..belief import belief_over_episode
 from .artifact import LoadedModel
 
 
@@ -26,12 +27,21 @@ class EpisodeBelief:
     t2v_prior_weight: np.ndarray  # (T,)
     visual_observed: np.ndarray   # (T,) bool
     tactile_observed: np.ndarray  # (T,) bool
+    readout_mean: np.ndarray | None = None   # (T, 6) the CMLF read-out (the belief's prior) when
+    readout_std: np.ndarray | None = None    # property_* hold the published belief
+    slip_observed: np.ndarray | None = None  # (T,) bool, the belief's: friction read, not only bounded
 
 
 @torch.no_grad()
 def infer_episode(loaded: LoadedModel, vision: np.ndarray, tactile: np.ndarray, action: np.ndarray,
-                  mask_v: np.ndarray, mask_t: np.ndarray, cross_modal: bool = True) -> EpisodeBelief:
-    """vision (T,2,128,128) SI, tactile (T,80,80) SI, action (T,3), masks (T,) bool -> belief per step."""
+                  mask_v: np.ndarray, mask_t: np.ndarray, cross_modal: bool = True, phase: np.ndarray | None = None,
+                  superquadric: np.ndarray | None = None, belief: str = "sensing") -> EpisodeBelief:
+    """vision (T,2,128,128) SI, tactile (T,80,80) SI, action (T,3), masks (T,) bool -> belief per step.
+
+    With ``belief="sensing"``, a model with an evidence read-out (``belief.npz``) and the per-step
+    `phase` (T,), the properties are the published belief of ``core.belief`` (the filter node's
+    default) given the `superquadric` (7,) vector or None; ``belief="paper"`` keeps the CMLF
+    read-out alone, as does a model without ``belief.npz``."""
     model = loaded.model.eval()
     vis = torch.from_numpy(np.asarray(vision, np.float32))
     tac = torch.from_numpy(np.asarray(tactile, np.float32))
@@ -50,5 +60,15 @@ def infer_episode(loaded: LoadedModel, vision: np.ndarray, tactile: np.ndarray, 
     if loaded.alignment is not None:
         for t in range(len(fm)):
             mean[t], std[t] = loaded.alignment.predict_properties(fm[t], fv[t], t)
-    return EpisodeBelief(mean, std, fm, fv, res["v2t_weight"][0].numpy(), res["t2v_weight"][0].numpy(),
-                         np.asarray(mask_v, bool), np.asarray(mask_t, bool))
+    out = EpisodeBelief(mean, std, fm, fv, res["v2t_weight"][0].numpy(), res["t2v_weight"][0].numpy(),
+                        np.asarray(mask_v, bool), np.asarray(mask_t, bool))
+    if belief == "sensing" and loaded.belief is not None and phase is not None and loaded.alignment is not None:
+        steps = belief_over_episode(loaded.belief, np.asarray(vision, np.float32), np.asarray(tactile, np.float32),
+                                    np.asarray(action, np.float32), phase, mask_v, mask_t, superquadric, mean, std)
+        out.readout_mean, out.readout_std = mean, std
+        out.property_mean = np.stack([s.mean for s in steps])
+        out.property_std = np.stack([s.std for s in steps])
+        out.v2t_prior_weight = np.array([s.v2t_prior_weight for s in steps])
+        out.t2v_prior_weight = np.array([s.t2v_prior_weight for s in steps])
+        out.slip_observed = np.array([s.slip_observed for s in steps])
+    return out

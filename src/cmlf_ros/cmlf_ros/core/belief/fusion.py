@@ -1,0 +1,136 @@
+"""The published belief: a static posterior over the six properties, step by step.
+
+Two sources per property (DESIGN.md section 10):
+
+* the **prior** is the CMLF read-out (the latents through the property alignment): what the
+  look and the model's memory of similar objects predict. It is kept as a snapshot taken at
+  the last step with a visual observation, and it is frozen for a property once that
+  property's own evidence has started, so a silent modality moves nothing;
+* the **measurement** is :class:`.readout.EvidenceReadout` on the episode's accumulated
+  evidence (superquadric, texture statistics, touch physics). Its std never grows with more
+  evidence.
+
+They are combined by a two-hypothesis marginal likelihood (``gate="mixture"``, the default):
+H1 "the look predicts this property", under which prior and measurement multiply as Gaussians
+and the measurement's likelihood is ``N(z; mu_prior, s_prior^2 + s_z^2)``, against H0 "it does
+not", under which the prior is flat over the property's training span and the measurement
+stands alone. The belief is the moment-matched mixture of the two posteriors weighted by
+their evidence (prior odds ``look_prior_odds``), so a surprise or decorrelated object, whose
+touch contradicts its look, converges to what it feels like, and an ambiguous one says so in
+its std. ``gate="chi2"`` instead rejects the prior outright when the innovation
+``(z - mu_prior)^2 / (s_z^2 + s_prior^2)`` exceeds ``gate_chi2``; ``gate="off"`` always
+multiplies. The shape class is never blended: a measured class replaces the prior. The published prior weights are the
+prior's share of the belief's precision: ``v2t`` averaged over stiffness, mass and friction
+(the look's prior on touch), ``t2v`` over shape, size and texture.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .evidence import index
+from .readout import SLIP_GROWTH, EvidenceReadout
+
+LOOK = (0, 1, 2)        # shape, size, visual_texture
+CATEGORICAL = (0,)      # the shape class: a measured class replaces the prior, never a blend of classes
+TOUCH = (3, 4, 5)       # stiffness, mass, friction
+GATE_CHI2_99 = 6.63
+GATES = ("mixture", "chi2", "off")
+_I_GROWTH = index("normal_growth")
+
+
+@dataclass
+class BeliefStep:
+    """One step of the published belief; arrays (6,) in PROPERTY_NAMES order, SI."""
+    mean: np.ndarray
+    std: np.ndarray
+    prior_weight: np.ndarray     # share of the prior in each property's precision (0 = rejected or absent)
+    prior_rejected: np.ndarray   # bool: the data favour "the look does not predict it" this step
+    evidence: np.ndarray         # evidence count per property (0 = prior only)
+    v2t_prior_weight: float
+    t2v_prior_weight: float
+    slip_observed: bool = False  # the grip tightened while held: friction read, not only bounded
+
+
+class PublishedBelief:
+    """Fuses the CMLF read-out (prior) with the evidence read-out (measurement); see module doc.
+
+    ``use_prior=False`` publishes the measurement alone wherever there is one; ``gate`` is one of
+    :data:`GATES`; ``hold_prior=False`` uses the current read-out as the prior at every
+    step; ``measure`` lists the property indices that take a measurement (the others publish
+    the prior): the ablation rows of the evaluation."""
+
+    def __init__(self, readout: EvidenceReadout, gate_chi2: float = GATE_CHI2_99, use_prior: bool = True,
+                 gate: str = "mixture", hold_prior: bool = True, measure: tuple[int, ...] = (0, 1, 2, 3, 4, 5),
+                 look_prior_odds: float = 1.0) -> None:
+        if gate not in GATES:
+            raise ValueError(f"gate: expected one of {GATES}, got {gate!r}")
+        self.readout = readout
+        self.p_look = float(look_prior_odds) / (1.0 + float(look_prior_odds))
+        self.flat_density = 1.0 / np.maximum(readout.spans, 1e-12)
+        self.measure = np.isin(np.arange(6), measure)
+        self.gate_chi2 = float(gate_chi2)
+        self.use_prior = use_prior
+        self.gate = gate
+        self.hold_prior = hold_prior
+        self.reset()
+
+    def reset(self) -> None:
+        self._prior_mean: np.ndarray | None = None
+        self._prior_std: np.ndarray | None = None
+
+    def step(self, prior_mean: np.ndarray, prior_std: np.ndarray, evidence: np.ndarray,
+             visual_observed: bool) -> BeliefStep:
+        """`prior_*` (6,) the CMLF read-out of this step, `evidence` the (NUM_EVIDENCE,) vector of
+        :class:`.evidence.EpisodeEvidence`, `visual_observed` whether this step saw vision."""
+        z, sz, counts = self.readout.predict(evidence)
+        sz = np.where(self.measure, sz, np.inf)
+        pm, ps = self._prior(np.asarray(prior_mean, np.float64), np.asarray(prior_std, np.float64),
+                             visual_observed, counts)
+        mean, std = pm.copy(), ps.copy()
+        weight = np.where(np.isfinite(sz), 0.0, 1.0)
+        rejected = np.zeros(6, bool)
+        has = np.isfinite(sz)
+        if has.any():
+            if not self.use_prior:
+                mean[has], std[has] = z[has], sz[has]
+            else:
+                mean[has], std[has], weight[has], rejected[has] = self._combine(
+                    pm[has], ps[has], z[has], sz[has], np.flatnonzero(has))
+        return BeliefStep(mean, std, weight, rejected, counts, float(weight[list(TOUCH)].mean()),
+                          float(weight[list(LOOK)].mean()), bool(evidence[_I_GROWTH] > SLIP_GROWTH))
+
+    def _combine(self, pm, ps, z, sz, j):
+        """(mean, std, prior weight, rejected) of prior N(pm, ps^2) and measurement N(z, sz^2) for
+        property indices `j` (see module doc)."""
+        pv = np.maximum(ps, 1e-12) ** 2
+        zv = np.maximum(sz, 1e-12) ** 2
+        categorical = np.isin(j, CATEGORICAL)
+        prec = 1.0 / pv + 1.0 / zv
+        m1, v1 = (pm / pv + z / zv) / prec, 1.0 / prec
+        share = (1.0 / pv) / prec
+        if self.gate == "mixture":
+            l1 = np.exp(-0.5 * (z - pm) ** 2 / (pv + zv)) / np.sqrt(2 * np.pi * (pv + zv))
+            a, b = self.p_look * l1, (1 - self.p_look) * self.flat_density[j]
+            w1 = np.where(categorical, 0.0, a / np.maximum(a + b, 1e-300))
+        elif self.gate == "chi2":
+            w1 = np.where(categorical | ((z - pm) ** 2 / (pv + zv) > self.gate_chi2), 0.0, 1.0)
+        else:
+            w1 = np.where(categorical, 0.0, 1.0)
+        mean = w1 * m1 + (1 - w1) * z
+        var = w1 * (v1 + m1 * m1) + (1 - w1) * (zv + z * z) - mean * mean
+        return mean, np.sqrt(np.maximum(var, 1e-300)), w1 * share, w1 < 0.5
+
+    def _prior(self, pm: np.ndarray, ps: np.ndarray, visual_observed: bool,
+               counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if not self.hold_prior or self._prior_mean is None:
+            if self._prior_mean is None or not self.hold_prior:
+                self._prior_mean, self._prior_std = pm.copy(), ps.copy()
+            return self._prior_mean.copy(), self._prior_std.copy()
+        if visual_observed:
+            # a property's prior stops moving once its own evidence has started
+            take = counts == 0
+            self._prior_mean[take] = pm[take]
+            self._prior_std[take] = ps[take]
+        return self._prior_mean.copy(), self._prior_std.copy()

@@ -1,0 +1,351 @@
+"""Evidence vector -> per-property measurement (mean, std), learned from training episodes.
+
+Each property has a small ridge regression on a fixed physical basis of the evidence
+(:data:`BASES`), for stiffness one per superquadric shape class and number of force levels the
+loading curve has crossed (a partial curve reads differently from a whole one), in a target
+space where its
+errors are homoscedastic (log for stiffness). Its std is the cross-validated RMS error at the
+same amount of evidence ``n`` (windows of the loading curve for stiffness, held windows for
+mass and friction, frames for texture): the scale that holds 68 % of the held-out errors within
+1 std and at least 92 % within 2 std (errors have heavier tails than a Gaussian), made
+non-increasing in ``n`` by the upper envelope ``sigma[n] = max_{n' >= n} scale[n']``: more
+evidence never claims more than the data showed for any larger amount. The scale is kept per
+quartile of the predicted value (``VALUE_BINS``: a black texture is read far more precisely
+than a white one), the friction's per slip group (a slipping grasp reads the coefficient, one
+that held only bounds it) and the size's per superquadric shape class (an ellipsoid's height
+is the hardest to fit). With no evidence (``n = 0``) a property has no measurement.
+
+The shape class is the superquadric's nearest primitive; its std is that of the class index
+under the cross-validated confusion rate (Laplace-smoothed), so a wrong class is one the
+model admits it can make.
+
+Arrays live in ``belief.npz`` (``np.load(allow_pickle=False)``) next to the model's weights.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .evidence import index
+
+PROPERTY_NAMES: tuple[str, ...] = ("shape", "size", "visual_texture", "stiffness", "mass", "friction")
+NUM_SHAPES = 5
+VALUE_BINS = 4
+FORMAT = "cmlf-belief-readout/1"
+RIDGE = 1e-3
+
+
+def _col(E: np.ndarray, name: str) -> np.ndarray:
+    return E[:, index(name)]
+
+
+# name -> (evidence columns of the basis after its constant, evidence count column (None: the
+# superquadric), one regression per shape class, log target); POLY lists the properties whose
+# basis also holds each column's square and log (friction's slip statistics and texture's gray
+# levels relate to the truth non-linearly)
+POLY = ("friction", "visual_texture")
+# regressions per superquadric shape class ("shape"), per shape and force levels reached
+# ("shape_levels") or per "slip" (did the grip tighten while held, the reflex to a gross slip:
+# a slip reads the friction coefficient, no slip only bounds it); the others pool all rows
+GROUPING = {"stiffness": "shape_levels", "visual_texture": "shape", "friction": "slip"}
+# std tables per shape or per slip group; the others per quartile of the predicted value
+SIGMA_GROUPING = {"size": "shape", "friction": "slip"}
+SLIP_GROWTH = 1.05             # held normal force / its first held value beyond which the grasp slipped
+BASES: dict[str, tuple[tuple[str, ...], str | None, bool, bool]] = {
+    "size": (("sq_a3",), None, False, False),   # one regression: the bias is the same for every shape
+    "visual_texture": (("gray_median", "gray_q25", "gray_q75"), "n_frames", False, False),
+    "stiffness": (tuple(f"log_k_at_{lv}N" for lv in ("0.5", "1", "2", "3", "4")) + ("log_grasp_force",),
+                  "n_grasp", True, True),
+    "mass": (("held_load_kg",), "n_held", False, False),
+    "friction": (("ratio_p90_max", "ratio_p99_max", "ratio_max", "ratio_mean_p90", "global_ratio_max", "demand",
+                  "index_max", "index_mean_p90", "torque_ratio_max", "normal_growth"),
+                 "n_held", False, False),
+}
+_COLS = {name: np.array([index(c) for c in cols]) for name, (cols, *_) in BASES.items()}
+_I_CLASS, _I_A3, _I_LEVELS = index("sq_shape_class"), index("sq_a3"), index("levels_reached")
+NUM_LEVELS = 6          # force levels crossed: 0..5
+NUM_GROUPS = NUM_SHAPES * NUM_LEVELS
+
+
+def basis(E: np.ndarray, name: str) -> np.ndarray:
+    """(N, basis_size(name)) design matrix of property `name`: a constant and its columns (and
+    their squares and logs for the POLY properties)."""
+    X = E[:, _COLS[name]]
+    parts = [np.ones((len(E), 1)), X] + ([X * X, np.log(np.abs(X) + 1e-3)] if name in POLY else [])
+    return np.concatenate(parts, axis=1)
+
+
+def basis_size(name: str) -> int:
+    return 1 + len(BASES[name][0]) * (3 if name in POLY else 1)
+
+
+def _basis_row(e: np.ndarray, name: str) -> np.ndarray:
+    x = e[_COLS[name]]
+    return np.concatenate([x, x * x, np.log(np.abs(x) + 1e-3)]) if name in POLY else x
+
+
+def shape_group(E: np.ndarray) -> np.ndarray:
+    """(N,) regression group per row: shape class x force levels reached (shape 0 without a fit)."""
+    c = _col(E, "sq_shape_class")
+    shape = np.where(np.isfinite(c), c, 0).astype(np.int64).clip(0, NUM_SHAPES - 1)
+    return shape * NUM_LEVELS + _col(E, "levels_reached").astype(np.int64).clip(0, NUM_LEVELS - 1)
+
+
+def _groups(E: np.ndarray, kind: str | None) -> np.ndarray:
+    g = shape_group(E)
+    if kind == "shape_levels":
+        return g
+    if kind == "shape":
+        return g // NUM_LEVELS
+    if kind == "slip":
+        return (_col(E, "normal_growth") > SLIP_GROWTH).astype(np.int64)
+    return np.zeros(len(E), np.int64)
+
+
+def _num(kind: str | None) -> int:
+    return {"shape_levels": NUM_GROUPS, "shape": NUM_SHAPES, "slip": 2}.get(kind, 1)
+
+
+def group_index(E: np.ndarray, name: str) -> np.ndarray:
+    """(N,) regression group of each row for property `name` (see GROUPING)."""
+    return _groups(E, GROUPING.get(name))
+
+
+def num_groups(name: str) -> int:
+    return _num(GROUPING.get(name))
+
+
+def evidence_count(E: np.ndarray, name: str) -> np.ndarray:
+    """(N,) how much evidence row i has for property `name` (0 = none)."""
+    if name in ("shape", "size"):
+        return np.isfinite(_col(E, "sq_a3")).astype(np.int64)
+    return _col(E, BASES[name][1]).astype(np.int64)
+
+
+@dataclass
+class EvidenceReadout:
+    """Per-property regressions and their calibrated std tables (see module doc)."""
+
+    weights: dict[str, np.ndarray]            # name -> (groups, basis) coefficients
+    sigma: dict[str, np.ndarray]              # name -> (bins, n_max + 1) std in target space, [:, 0] = inf
+    edges: dict[str, np.ndarray] = field(default_factory=dict)   # name -> (VALUE_BINS - 1,) bin edges
+    shape_error_rate: float = 0.0
+    spans: np.ndarray = field(default_factory=lambda: np.ones(len(PROPERTY_NAMES)))  # (6,) training max - min, SI
+    meta: dict = field(default_factory=dict)
+
+    # ---------------------------------------------------------------- prediction
+    def predict(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(NUM_EVIDENCE,) evidence -> (mean (6,), std (6,), evidence count (6,)) SI in
+        PROPERTY_NAMES order; std = inf where a property has no evidence yet. The per-step path
+        of the filter (scalar arithmetic); :meth:`predict_rows` is the same for many rows."""
+        e = np.asarray(e, np.float64)
+        mean = np.zeros(len(PROPERTY_NAMES))
+        std = np.full(len(PROPERTY_NAMES), np.inf)
+        count = np.zeros(len(PROPERTY_NAMES), np.int64)
+        cls = e[_I_CLASS]
+        fitted = bool(np.isfinite(cls)) and bool(np.isfinite(e[_I_A3]))
+        if fitted:
+            mean[0], std[0], count[0] = cls, shape_std(self.shape_error_rate), 1
+        for j, name in enumerate(PROPERTY_NAMES[1:], start=1):
+            _, count_col, _, log = BASES[name]
+            n = int(fitted) if count_col is None else int(e[index(count_col)])
+            if n <= 0:
+                continue
+            W = self.weights[name][int(group_index(e[None], name)[0])]
+            z = float(W[0] + W[1:] @ _basis_row(e, name))
+            kind = SIGMA_GROUPING.get(name)
+            table = self.sigma[name][int(_groups(e[None], kind)[0]) if kind else
+                                     int(np.searchsorted(self.edges[name], z))]
+            sig = float(table[min(n, len(table) - 1)])
+            count[j] = n
+            if log:   # delta method: the std of E = exp(z) is E * std(z)
+                mean[j] = np.exp(z)
+                std[j] = mean[j] * sig
+            else:
+                mean[j], std[j] = z, sig
+        return mean, std, count
+
+    def predict_rows(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, NUM_EVIDENCE) -> (N, 6) means and stds."""
+        n = len(E)
+        mean = np.zeros((n, len(PROPERTY_NAMES)))
+        std = np.full((n, len(PROPERTY_NAMES)), np.inf)
+        cls = _col(E, "sq_shape_class")
+        has = np.isfinite(cls) & np.isfinite(_col(E, "sq_a3"))
+        mean[has, 0] = cls[has]
+        std[has, 0] = shape_std(self.shape_error_rate)
+        g = shape_group(E)
+        for j, name in enumerate(PROPERTY_NAMES[1:], start=1):
+            _, _, _, log = BASES[name]
+            cnt = evidence_count(E, name)
+            ok = cnt > 0
+            if not ok.any():
+                continue
+            gi = group_index(E[ok], name)
+            X = np.nan_to_num(basis(E[ok], name))
+            W = self.weights[name]
+            z = (X * W[gi]).sum(axis=1)
+            table = self.sigma[name]
+            kind = SIGMA_GROUPING.get(name)
+            row = _groups(E[ok], kind) if kind else np.searchsorted(self.edges[name], z)
+            sig = table[row, np.minimum(cnt[ok], table.shape[1] - 1)]
+            if log:   # delta method: the std of E = exp(z) is E * std(z)
+                mean[ok, j], std[ok, j] = np.exp(z), np.exp(z) * sig
+            else:
+                mean[ok, j], std[ok, j] = z, sig
+        return mean, std
+
+    # ---------------------------------------------------------------- fitting
+    @classmethod
+    def fit(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: int = 5,
+            seed: int = 0) -> "EvidenceReadout":
+        """E (N, NUM_EVIDENCE) evidence rows (every step of every episode), Y (N, 6) SI truth,
+        episode (N,) episode id per row (folds never split an episode)."""
+        E, Y, episode = np.asarray(E, np.float64), np.asarray(Y, np.float64), np.asarray(episode)
+        ids = np.unique(episode)
+        fold_of = dict(zip(ids, np.random.default_rng(seed).permutation(len(ids)) % folds))
+        fold = np.array([fold_of[e] for e in episode])
+        weights, sigma, edges, cv_rms = {}, {}, {}, {}
+        for name in PROPERTY_NAMES[1:]:
+            j = PROPERTY_NAMES.index(name)
+            _, _, _, log = BASES[name]
+            cnt = evidence_count(E, name)
+            ok = cnt > 0
+            X = np.nan_to_num(basis(E, name))
+            t = np.log(Y[:, j]) if log else Y[:, j]
+            g, ng = group_index(E, name), num_groups(name)
+            resid = np.full(len(E), np.nan)
+            pred = np.full(len(E), np.nan)
+            for f in range(folds):
+                tr, te = ok & (fold != f), ok & (fold == f)
+                W = _ridge_groups(X[tr], t[tr], g[tr], ng)
+                pred[te] = (X[te] * W[g[te]]).sum(axis=1)
+            resid[ok] = t[ok] - pred[ok]
+            weights[name] = _ridge_groups(X[ok], t[ok], g[ok], ng)
+            n_max = int(cnt.max()) if ok.any() else 0
+            edges[name] = np.quantile(pred[ok], np.arange(1, VALUE_BINS) / VALUE_BINS) if ok.any() \
+                else np.zeros(VALUE_BINS - 1)
+            if SIGMA_GROUPING.get(name):
+                vbin, nbins = _groups(E, SIGMA_GROUPING[name]), _num(SIGMA_GROUPING[name])
+            else:
+                vbin, nbins = np.searchsorted(edges[name], np.nan_to_num(pred)), VALUE_BINS
+            pooled = _envelope(np.abs(resid), cnt, ok, n_max)
+            tables = [_envelope(np.abs(resid), cnt, (vbin == b) & ok, n_max) for b in range(nbins)]
+            sigma[name] = np.stack([t if np.isfinite(t[1:]).any() else pooled for t in tables])
+            cv_rms[name] = float(np.sqrt(np.nanmean(resid[ok] ** 2))) if ok.any() else float("nan")
+        # shape: one verdict per episode (the fit happens once)
+        first = np.unique(episode, return_index=True)[1]
+        cls_ = _col(E[first], "sq_shape_class")
+        truth = Y[first, 0]
+        valid = np.isfinite(cls_)
+        wrong = int((cls_[valid] != np.rint(truth[valid])).sum())
+        rate = (wrong + 1.0) / (valid.sum() + 2.0)
+        spans = np.maximum(Y.max(axis=0) - Y.min(axis=0), 1e-9)
+        return cls(weights, sigma, edges, float(rate), spans, {"cv_rms_target_space": cv_rms, "episodes": int(len(ids)),
+                                                 "shape_errors": wrong, "shape_episodes": int(valid.sum())})
+
+    # ---------------------------------------------------------------- files
+    def save(self, path: str | Path) -> None:
+        arrays = {"shape_error_rate": np.array(self.shape_error_rate), "spans": np.asarray(self.spans, float)}
+        for name in self.weights:
+            arrays[f"{name}__weights"] = self.weights[name]
+            arrays[f"{name}__sigma"] = self.sigma[name]
+            arrays[f"{name}__edges"] = self.edges[name]
+        np.savez(path, format=np.array(FORMAT), **arrays)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "EvidenceReadout":
+        """Raises ValueError naming the file and the field when it is not a belief read-out."""
+        try:
+            z = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as e:
+            raise ValueError(f"belief read-out {path}: not a readable .npz ({e})") from None
+        with z:
+            if "format" not in z or str(z["format"]) != FORMAT:
+                raise ValueError(f"belief read-out {path}: field 'format' is not {FORMAT!r}")
+            weights, sigma, edges = {}, {}, {}
+            for name in BASES:
+                for key in (f"{name}__weights", f"{name}__sigma", f"{name}__edges"):
+                    if key not in z:
+                        raise ValueError(f"belief read-out {path}: field {key!r} missing")
+                W = np.asarray(z[f"{name}__weights"], np.float64)
+                want = (num_groups(name), basis_size(name))
+                if W.shape != want:
+                    raise ValueError(f"belief read-out {path}: field '{name}__weights' has shape {W.shape}, "
+                                     f"expected {want}")
+                weights[name] = W
+                sigma[name] = np.asarray(z[f"{name}__sigma"], np.float64)
+                edges[name] = np.asarray(z[f"{name}__edges"], np.float64)
+                rows = _num(SIGMA_GROUPING[name]) if name in SIGMA_GROUPING else VALUE_BINS
+                if sigma[name].ndim != 2 or sigma[name].shape[0] != rows or edges[name].shape != (VALUE_BINS - 1,):
+                    raise ValueError(f"belief read-out {path}: fields '{name}__sigma' / '{name}__edges' have shapes "
+                                     f"{sigma[name].shape} / {edges[name].shape}, expected ({rows}, n) / "
+                                     f"({VALUE_BINS - 1},)")
+            for key in ("shape_error_rate", "spans"):
+                if key not in z:
+                    raise ValueError(f"belief read-out {path}: field {key!r} missing")
+            spans = np.asarray(z["spans"], np.float64)
+            if spans.shape != (len(PROPERTY_NAMES),) or not (spans > 0).all():
+                raise ValueError(f"belief read-out {path}: field 'spans' must be {len(PROPERTY_NAMES)} positive numbers")
+            return cls(weights, sigma, edges, float(z["shape_error_rate"]), spans)
+
+
+def _envelope(abs_err: np.ndarray, count: np.ndarray, rows: np.ndarray, n_max: int) -> np.ndarray:
+    """(n_max + 1,) non-increasing calibrated std over the evidence count, from `rows`."""
+    scale = np.full(n_max + 1, np.nan)
+    for n in range(1, n_max + 1):
+        r = abs_err[rows & (count == n)]
+        if r.size >= 8:
+            scale[n] = calibrated_scale(r)
+    sig = np.full(n_max + 1, np.inf)
+    run = 0.0
+    for n in range(n_max, 0, -1):   # upper envelope from the right: non-increasing in n
+        if np.isfinite(scale[n]):
+            run = max(run, scale[n])
+        sig[n] = run if run > 0 else np.inf
+    return sig
+
+
+def calibrated_scale(abs_err: np.ndarray) -> float:
+    """Std that covers 68 % of `abs_err` within 1 std and >= 92 % within 2 std."""
+    q68, q92 = np.quantile(abs_err, (0.6827, 0.92))
+    return float(max(q68, q92 / 2.0))
+
+
+def shape_std(error_rate: float) -> float:
+    """Std of the class index when the class is wrong with probability `error_rate` by one class."""
+    return float(np.sqrt(max(error_rate, 0.0)))
+
+
+def _ridge_groups(X: np.ndarray, t: np.ndarray, g: np.ndarray, groups: int) -> np.ndarray:
+    """(groups, basis) ridge coefficients; a group with too few rows falls back to the rows of
+    its shape (groups of NUM_LEVELS consecutive indices), then to all rows."""
+    pooled = _ridge(X, t)
+    W = np.tile(pooled, (groups, 1))
+    enough = 4 * X.shape[1]
+    for k in range(groups):
+        sel = g == k
+        if sel.sum() >= enough:
+            W[k] = _ridge(X[sel], t[sel])
+        elif groups == NUM_GROUPS:   # shape x levels: fall back to the shape
+            same_shape = (g // NUM_LEVELS) == (k // NUM_LEVELS)
+            if same_shape.sum() >= enough:
+                W[k] = _ridge(X[same_shape], t[same_shape])
+    return W
+
+
+def _ridge(X: np.ndarray, t: np.ndarray) -> np.ndarray:
+    if len(X) == 0:
+        return np.zeros(X.shape[1])
+    mu, sd = X.mean(0), X.std(0)
+    sd[sd < 1e-12] = 1.0
+    sd[0], mu[0] = 1.0, 0.0                # the constant column stays
+    Z = (X - mu) / sd
+    A = Z.T @ Z + RIDGE * len(X) * np.diag([0.0] + [1.0] * (X.shape[1] - 1))
+    w = np.linalg.solve(A + 1e-12 * np.eye(X.shape[1]), Z.T @ t)
+    # back to raw-feature coefficients
+    w_raw = w / sd
+    w_raw[0] = w[0] - (w[1:] * mu[1:] / sd[1:]).sum()
+    return w_raw

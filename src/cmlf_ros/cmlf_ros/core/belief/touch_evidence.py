@@ -1,0 +1,205 @@
+"""Physics statistics of touch, accumulated over one episode's tactile windows (ROS-free).
+
+What the signals carry (DESIGN.md section 5), and what is kept of each window:
+
+* **mass**: while the object is held off the table the pads carry its weight as vertical
+  shear, so the summed global force along the sensors' vertical axis is ``-m g``. Kept: the
+  mean and spread over held windows (LIFT or ROTATE, from the second window of the lift on)
+  of each window's median summed vertical load.
+* **stiffness**: during GRASP the fingers close at a steady speed and the normal force
+  follows the foam, ``F = E * G_shape(delta)``. Kept: the closing ``delta`` (m, per finger,
+  from the contact onset) at which the summed normal force first crosses each of
+  ``FORCE_LEVELS_N``; ``log(F / delta)`` at those levels is linear in ``log E`` per shape.
+* **friction**: a pillar slips once its shear exceeds ``mu * F_n``, so the upper envelope of
+  the pillars' shear-to-normal ratio during LIFT and ROTATE reads the friction coefficient
+  (a lower bound where nothing slipped). Kept: running maxima of per-window ratio quantiles.
+
+The window layout is ``core.tactile_channels`` (80 samples x 80 channels, SI units); sensor
+axes: z normal (into the pad), y vertical (up), x horizontal. Sensor biases are removed with
+the mean of the windows before first contact. Everything is O(window) numpy, so the filter
+step stays cheap, and the offline path runs this same class step by step.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..tactile_channels import NUM_PILLARS
+
+IDLE, PALPATION, GRASP, LIFT, ROTATE, PLACE = 0, 1, 2, 3, 4, 5
+G = 9.81                                   # m/s^2
+FORCE_LEVELS_N = (0.5, 1.0, 2.0, 3.0, 4.0)  # summed normal force (two pads) of the loading curve
+CONTACT_N = 0.08                           # summed normal force (N) that counts as contact
+PILLAR_MIN_N = 0.12                        # pillars carrying less normal force are too noisy for a ratio
+BASELINE_WINDOWS = 6                       # pre-contact windows averaged for the sensor biases
+
+# channel offsets of one axis block (22 channels): global s0, s1, pillars s0, pillars s1, torque s0, s1
+_X, _Y, _Z = 0, 22, 44
+GLOBAL = np.array([0, 1])
+TORQUE = np.array([20, 21])
+PILLARS = np.arange(2, 2 + 2 * NUM_PILLARS)
+
+FEATURE_NAMES: tuple[str, ...] = (
+    "n_grasp", "n_held", "n_slip",
+    *(f"log_k_at_{lv:g}N" for lv in FORCE_LEVELS_N),
+    "levels_reached", "log_grasp_force",
+    "held_load_kg", "held_load_spread_kg",
+    "ratio_p90_max", "ratio_p99_max", "ratio_max", "ratio_mean_p90", "global_ratio_max", "demand",
+    "index_max", "index_mean_p90", "torque_ratio_max", "normal_growth",
+)
+# torsion enters the grasp's friction limit divided by the pressure distribution's friction
+# radius; a typical pad patch radius makes torque and force one slip index (N / N)
+FRICTION_RADIUS_M = 0.006
+
+
+class TouchEvidence:
+    """Accumulates :data:`FEATURE_NAMES` for one episode; ``add`` once per filter step."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """New episode: nothing is carried over."""
+        self._base_sum = np.zeros(80)
+        self._base_n = 0
+        self._contact = False
+        self._lifted = False
+        self._d_prev: float | None = None
+        self._d_contact: float | None = None
+        self._delta_at = [math.nan] * len(FORCE_LEVELS_N)
+        self._grasp_force = 0.0
+        self._n_grasp = 0
+        self._n_held = 0
+        self._load_sum = self._load_sq = self._normal_sum = 0.0
+        self._n_ratio = 0
+        self._r90_sum = self._r90_max = 0.0
+        self._r99 = 0.0
+        self._rmax = 0.0
+        self._gmax = 0.0
+        self._n_slip = 0
+        self._imax = self._i90_sum = self._tmax = 0.0
+        self._normal_first: float | None = None
+        self._normal_max = 0.0
+
+    # ------------------------------------------------------------------ per step
+    def add(self, window: np.ndarray | None, action: np.ndarray, phase: int) -> None:
+        """One step: `window` (80, 80) SI or None (missing), `action` (3,) [d (m), v_z, v_beta]
+        at t_k, `phase` the InteractionAction phase at t_k."""
+        d = float(action[0])
+        d_prev = self._d_prev if self._d_prev is not None else d
+        self._d_prev = d
+        if phase in (LIFT, ROTATE) and float(action[1]) > 0.0:
+            lifted_now = not self._lifted
+            self._lifted = True
+        else:
+            lifted_now = False
+        if window is None:
+            return
+        w = np.asarray(window, np.float64)
+        normal = w[:, _Z + GLOBAL].sum(axis=1)                  # (80,) summed normal force of both pads
+        if not self._contact and self._base_n < BASELINE_WINDOWS and phase in (IDLE, PALPATION):
+            raw = normal - self._base_mean()[_Z + GLOBAL].sum()
+            if np.abs(raw).max() < CONTACT_N:
+                self._base_sum += w.mean(axis=0)
+                self._base_n += 1
+                return
+        w = w - self._base_mean()
+        normal = w[:, _Z + GLOBAL].sum(axis=1)
+        if phase == GRASP:
+            self._grasp(normal, d_prev, d)
+        if phase in (LIFT, ROTATE) and self._lifted and not lifted_now and normal.mean() > CONTACT_N:
+            self._held(w, normal)
+
+    def _base_mean(self) -> np.ndarray:
+        return self._base_sum / self._base_n if self._base_n else self._base_sum
+
+    def _grasp(self, normal: np.ndarray, d_prev: float, d: float) -> None:
+        self._n_grasp += 1
+        n = normal.size
+        widths = d_prev + (d - d_prev) * (np.arange(1, n + 1) / n)   # commanded width per sample
+        self._grasp_force = max(self._grasp_force, float(normal.max()))
+        if self._d_contact is None:
+            on = np.flatnonzero(normal > CONTACT_N)
+            if not on.size:
+                return
+            self._contact = True
+            self._d_contact = float(widths[on[0]])
+        delta = np.maximum(0.5 * (self._d_contact - widths), 0.0)    # per finger
+        for j, level in enumerate(FORCE_LEVELS_N):
+            if math.isnan(self._delta_at[j]):
+                hit = np.flatnonzero(normal >= level)
+                if hit.size and delta[hit[0]] > 0.0:
+                    self._delta_at[j] = float(delta[hit[0]])
+
+    def _held(self, w: np.ndarray, normal: np.ndarray) -> None:
+        self._contact = True
+        load = -w[:, _Y + GLOBAL].sum(axis=1)                   # vertical shear carried (N)
+        m = float(np.partition(load, 40)[40]) / G
+        self._n_held += 1
+        self._load_sum += m
+        self._load_sq += m * m
+        self._normal_sum += float(normal.mean())
+        pz = w[:, _Z + PILLARS]
+        shear = np.hypot(w[:, _X + PILLARS], w[:, _Y + PILLARS])
+        ok = pz > PILLAR_MIN_N
+        if ok.any():
+            r = shear[ok] / pz[ok]
+            n = r.size
+            i90, i99 = int(0.9 * (n - 1)), int(0.99 * (n - 1))
+            part = np.partition(r, (i90, i99, n - 1))
+            self._n_ratio += 1
+            self._r90_sum += float(part[i90])
+            self._r90_max = max(self._r90_max, float(part[i90]))
+            self._r99 = max(self._r99, float(part[i99]))
+            self._rmax = max(self._rmax, float(part[n - 1]))
+        gz = w[:, _Z + GLOBAL]
+        gs = np.hypot(w[:, _X + GLOBAL], w[:, _Y + GLOBAL])
+        tq = np.abs(w[:, _Z + TORQUE])
+        okg = gz > CONTACT_N / 2
+        if okg.any():
+            g = float((gs[okg] / gz[okg]).max())
+            self._gmax = max(self._gmax, g)
+            idx = np.hypot(gs[okg], tq[okg] / FRICTION_RADIUS_M) / gz[okg]
+            n = idx.size
+            i90 = int(0.9 * (n - 1))
+            part = np.partition(idx, (i90, n - 1))
+            self._imax = max(self._imax, float(part[n - 1]))
+            self._i90_sum += float(part[i90])
+            self._tmax = max(self._tmax, float((tq[okg] / gz[okg]).max()))
+        nm = float(normal.mean())
+        if self._normal_first is None:
+            self._normal_first = nm
+        self._normal_max = max(self._normal_max, nm)
+        if np.abs(np.diff(normal)).max() > 0.25:   # a re-grip after slip: the normal force steps up
+            self._n_slip += 1
+
+    # ------------------------------------------------------------------ read-out
+    @property
+    def counts(self) -> tuple[int, int]:
+        """(windows of the loading curve, held windows): how much evidence each property has."""
+        return self._n_grasp if self._d_contact is not None else 0, self._n_held
+
+    def features(self) -> np.ndarray:
+        """(len(FEATURE_NAMES),) float64 of the evidence so far; NaN-free (unreached levels hold
+        the last reached level's value, 0 when none)."""
+        n_grasp, n_held = self.counts
+        logk = []
+        last = 0.0
+        reached = 0
+        for level, delta in zip(FORCE_LEVELS_N, self._delta_at):
+            if not math.isnan(delta):
+                last = math.log(level / max(delta, 1e-5))
+                reached += 1
+            logk.append(last)
+        nh = max(n_held, 1)
+        load = self._load_sum / nh
+        spread = math.sqrt(max(self._load_sq / nh - load * load, 0.0))
+        normal = self._normal_sum / nh
+        return np.array([
+            n_grasp, n_held, self._n_slip, *logk, reached, math.log(max(self._grasp_force, 1e-3)),
+            load, spread, self._r90_max, self._r99, self._rmax, self._r90_sum / max(self._n_ratio, 1),
+            self._gmax, load * G / max(normal, 1e-3),
+            self._imax, self._i90_sum / nh, self._tmax,
+            self._normal_max / self._normal_first if self._normal_first else 1.0,
+        ])

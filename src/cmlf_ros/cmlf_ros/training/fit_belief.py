@@ -1,0 +1,85 @@
+"""Fit the published belief's evidence read-out on a dataset and store it with a model.
+
+    python -m cmlf_ros.training.fit_belief --data data/belief_train --model models/cmlf_w-cm
+
+Every step of every episode of ``--splits`` (default train and val) gives one evidence row
+(:func:`core.belief.episode_evidence`, the filter node's own per-step code) paired with its
+episode's properties. Writes ``belief.npz`` (arrays) and ``belief.json`` (what it was fitted
+on, cross-validated errors) into the model directory. The dataset needs the per-step phase and
+the superquadric (datasets built by this version of build_dataset have them).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..core.belief import EVIDENCE_NAMES, EvidenceReadout, episode_evidence
+from ..core.belief.readout import PROPERTY_NAMES
+from .dataset import DatasetError, EpisodeStore
+
+
+def store_evidence(store: EpisodeStore, idx, progress: bool = True) -> np.ndarray:
+    """(len(idx), T, NUM_EVIDENCE) evidence of dataset episodes `idx`."""
+    from tqdm import tqdm
+    for need in ("phase", "sq"):
+        if need not in store.arr:
+            raise DatasetError(f"dataset {store.root} has no {need}.npy: it was built before the belief's "
+                               f"evidence was stored; rebuild it with build_dataset")
+    out = []
+    for i in tqdm(list(idx), desc="evidence", file=sys.stderr, disable=not progress):
+        e = store.episode(int(i))
+        out.append(episode_evidence(e["vision"], e["tactile"], e["action"], store.arr["phase"][i],
+                                    e["mask_v"], e["mask_t"], store.arr["sq"][i]))
+    return np.stack(out) if out else np.zeros((0, 0, len(EVIDENCE_NAMES)))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--data", required=True, help="dataset directory (build_dataset)")
+    p.add_argument("--model", required=True, help="model directory that receives belief.npz / belief.json")
+    p.add_argument("--splits", nargs="+", default=["train", "val"], choices=["train", "val", "test", "surprise"])
+    p.add_argument("--aligned-only", action="store_true", help="leave out decorrelated / bag objects (index "
+                                                               ">= 81): the ablation of decorrelated training")
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args(argv)
+    t0 = time.time()
+    try:
+        store = EpisodeStore.open(a.data)
+        idx = np.concatenate([store.indices(s) for s in a.splits])
+        if a.aligned_only:
+            idx = idx[store.arr["obj_index"][idx] < 81]
+        if not len(idx):
+            raise DatasetError(f"dataset {a.data} has no episodes in splits {a.splits}")
+        ev = store_evidence(store, idx, not a.no_progress)
+    except DatasetError as e:
+        print(f"fit_belief: error: {e}", file=sys.stderr)
+        return 2
+    model_dir = Path(a.model)
+    if not (model_dir / "config.json").is_file():
+        print(f"fit_belief: error: {model_dir} is not a model directory (no config.json)", file=sys.stderr)
+        return 2
+    n, T, D = ev.shape
+    Y = np.repeat(store.arr["props"][idx], T, axis=0)
+    episode = np.repeat(np.arange(n), T)
+    ro = EvidenceReadout.fit(ev.reshape(n * T, D), Y, episode)
+    ro.save(model_dir / "belief.npz")
+    info = {"data": str(a.data), "splits": a.splits, "episodes": int(n),
+            "decorrelated_episodes": int((store.arr["obj_index"][idx] >= 81).sum()),
+            "command": "python -m cmlf_ros.training.fit_belief " + " ".join(argv if argv is not None else sys.argv[1:]),
+            "seconds": round(time.time() - t0, 1), **ro.meta,
+            "sigma_final_per_bin": {k: v[:, -1].tolist() for k, v in ro.sigma.items()}, "properties": list(PROPERTY_NAMES)}
+    (model_dir / "belief.json").write_text(json.dumps(info, indent=2) + "\n")
+    cv = ", ".join(f"{k} {v:.4g}" for k, v in ro.meta["cv_rms_target_space"].items())
+    print(f"fit_belief: {n} episodes ({info['decorrelated_episodes']} decorrelated) in {info['seconds']} s; "
+          f"cross-validated RMS (stiffness in log Pa): {cv}; shape errors {ro.meta['shape_errors']}/"
+          f"{ro.meta['shape_episodes']}; wrote {model_dir / 'belief.npz'}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

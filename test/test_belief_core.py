@@ -1,0 +1,164 @@
+"""The published belief's core: touch physics accumulation, the learned read-out and the gated,
+accumulating fusion (core/belief), on synthetic windows whose physics is known."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cmlf_ros.core.belief import EVIDENCE_NAMES, EpisodeEvidence, EvidenceReadout, PublishedBelief
+from cmlf_ros.core.belief.evidence import index
+from cmlf_ros.core.belief.touch_evidence import G, GRASP, LIFT, PALPATION, ROTATE, TouchEvidence
+
+Z, Y = 44, 22           # first channel of the normal (z) and vertical (y) axis blocks
+rng = np.random.default_rng(0)
+
+
+def window(normal_n: float = 0.0, vertical_load_n: float = 0.0, bias: float = 0.01) -> np.ndarray:
+    """(80, 80) window: both pads at half the normal force, the vertical load shared, pillars at
+    a ninth each, plus a constant sensor bias and a little noise."""
+    w = np.full((80, 80), bias) + rng.normal(0, 1e-4, (80, 80))
+    for s in (0, 1):
+        w[:, Z + s] += normal_n / 2
+        w[:, Y + s] -= vertical_load_n / 2
+        w[:, Z + 2 + 9 * s: Z + 11 + 9 * s] += normal_n / 18
+        w[:, Y + 2 + 9 * s: Y + 11 + 9 * s] -= vertical_load_n / 18
+    return w
+
+
+def run_protocol(mass_kg: float, missing: set[int] = frozenset()) -> tuple[TouchEvidence, list[np.ndarray]]:
+    """A scripted episode: 6 palpation windows without contact, 6 grasp windows closing 3 mm per
+    step with the force rising, then LIFT / ROTATE windows holding the mass."""
+    te = TouchEvidence()
+    feats = []
+    k = 0
+    for _ in range(6):
+        te.add(None if k in missing else window(), np.array([0.09, 0, 0]), PALPATION)
+        feats.append(te.features())
+        k += 1
+    for j in range(6):
+        te.add(None if k in missing else window(normal_n=0.8 * j), np.array([0.07 - 0.003 * j, 0, 0]), GRASP)
+        feats.append(te.features())
+        k += 1
+    for j in range(20):
+        load = mass_kg * G if j >= 2 else 0.0
+        te.add(None if k in missing else window(4.0, load), np.array([0.055, 0.01 if j >= 1 else 0.0, 0]),
+               LIFT if j < 10 else ROTATE)
+        feats.append(te.features())
+        k += 1
+    return te, feats
+
+
+def test_held_load_reads_the_mass_and_removes_the_sensor_bias():
+    te, feats = run_protocol(0.43)
+    f = dict(zip(EVIDENCE_NAMES, feats[-1]))
+    assert f["held_load_kg"] == pytest.approx(0.43, abs=2e-3)
+    # the windows before the load arrived are not counted as held
+    assert f["n_held"] == 18
+    assert f["levels_reached"] >= 3          # the loading curve crossed 0.5, 1 and 2 N
+
+
+def test_missing_windows_leave_the_evidence_where_it_was():
+    te, feats = run_protocol(0.6, missing={20, 21, 22})
+    assert np.array_equal(feats[19], feats[22])
+    assert not np.array_equal(feats[22], feats[23])
+    te.reset()
+    assert te.counts == (0, 0)
+    assert te.features()[index("held_load_kg")] == 0.0
+
+
+def _synthetic_rows(n_ep: int = 60, T: int = 30):
+    """Evidence rows whose mass feature is the truth plus noise shrinking with the held count."""
+    E = np.zeros((n_ep * T, len(EVIDENCE_NAMES)))
+    Y = np.zeros((n_ep * T, 6))
+    ep = np.repeat(np.arange(n_ep), T)
+    for e in range(n_ep):
+        m = rng.uniform(0.3, 0.7)
+        for t in range(T):
+            r = e * T + t
+            n_held = max(0, t - 10)
+            E[r, index("n_held")] = n_held
+            E[r, index("held_load_kg")] = m + rng.normal(0, 0.03 / np.sqrt(max(n_held, 1)))
+            E[r, index("sq_a3")] = 0.075
+            E[r, index("sq_shape_class")] = 2
+            Y[r] = [2, 0.15, 0.5, 1e4, m, 0.3]
+    return E, Y, ep
+
+
+def test_readout_learns_the_mass_and_its_std_never_grows_with_evidence(tmp_path):
+    E, Y, ep = _synthetic_rows()
+    ro = EvidenceReadout.fit(E, Y, ep)
+    for sig in ro.sigma["mass"]:     # one table per quartile of the predicted mass
+        assert np.isinf(sig[0])
+        assert np.all(np.diff(sig[1:]) <= 0)
+        # about 0.03 kg with one held window, about 0.03 / sqrt(19) with nineteen
+        assert 0.02 < sig[1] < 0.06 and sig[-1] < 0.014
+    mean, std, count = ro.predict(E[29])
+    assert count[4] == 19
+    assert mean[4] == pytest.approx(Y[29, 4], abs=0.03)
+    assert mean[0] == 2 and std[0] < 0.2
+    ro.save(tmp_path / "belief.npz")
+    back = EvidenceReadout.load(tmp_path / "belief.npz")
+    assert np.array_equal(back.predict(E[29])[0], mean)
+    # the filter's per-step path equals the batch path used for fitting and evaluation
+    rows_mean, rows_std = ro.predict_rows(E[::7])
+    for i, r in enumerate(range(0, len(E), 7)):
+        m, s, _ = ro.predict(E[r])
+        np.testing.assert_allclose(m, rows_mean[i], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(s, rows_std[i], rtol=1e-12)
+
+
+def test_readout_file_errors_name_the_file_and_field(tmp_path):
+    bad = tmp_path / "belief.npz"
+    np.savez(bad, format=np.array("cmlf-belief-readout/1"))
+    with pytest.raises(ValueError, match="belief.npz: field 'size__weights' missing"):
+        EvidenceReadout.load(bad)
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="junk.npz: not a readable .npz"):
+        EvidenceReadout.load(tmp_path / "junk.npz")
+
+
+def test_fusion_accumulates_and_the_prior_yields_to_contradicting_touch():
+    E, Y, ep = _synthetic_rows()
+    ro = EvidenceReadout.fit(E, Y, ep)
+    truth = 0.62
+    prior_mean = np.array([2, 0.15, 0.5, 1e4, 0.3, 0.3])     # the look says 0.3 kg
+    prior_std = np.array([0.5, 0.01, 0.1, 5e3, 0.02, 0.2])   # and is sure of it
+    fb = PublishedBelief(ro, gate="chi2")
+    stds, means, weights = [], [], []
+    for t in range(30):
+        e = np.zeros(len(EVIDENCE_NAMES))
+        n = max(0, t - 10)
+        e[index("n_held")] = n
+        e[index("held_load_kg")] = truth
+        e[index("sq_a3")], e[index("sq_shape_class")] = 0.075, 2
+        b = fb.step(prior_mean, prior_std, e, visual_observed=True)
+        stds.append(b.std[4])
+        means.append(b.mean[4])
+        weights.append(b.prior_weight[4])
+    # before touch: the prior; once touch measures 0.62 kg the 0.3 kg prior is rejected
+    assert means[5] == pytest.approx(0.3) and weights[5] == 1.0
+    assert means[-1] == pytest.approx(truth, abs=0.01) and weights[-1] == 0.0
+    assert np.all(np.diff(stds[12:]) <= 1e-12)
+    # an agreeing prior is multiplied in: the belief is tighter than the measurement alone
+    b_agree = PublishedBelief(ro).step(np.r_[prior_mean[:4], truth, 0.3], prior_std, e, True)
+    assert 0 < b_agree.prior_weight[4] < 1 and b_agree.std[4] < ro.predict(e)[1][4]
+
+
+def test_silent_steps_move_nothing():
+    E, Y, ep = _synthetic_rows()
+    fb = PublishedBelief(EvidenceReadout.fit(E, Y, ep))
+    e = E[25].copy()
+    b1 = fb.step(np.array([2, 0.15, 0.5, 1e4, 0.5, 0.3]), np.full(6, 0.1), e, visual_observed=True)
+    # vision silent, touch unchanged: a drifting read-out must not move the belief
+    b2 = fb.step(np.array([1, 0.12, 0.9, 2e4, 0.3, 0.6]), np.full(6, 0.05), e, visual_observed=False)
+    assert np.array_equal(b1.mean, b2.mean) and np.array_equal(b1.std, b2.std)
+
+
+def test_episode_evidence_keeps_the_superquadric_across_resets():
+    ev = EpisodeEvidence()
+    ev.set_superquadric(np.array([0.035, 0.035, 0.06, 0.1, 1.0, 0.001, 0]))
+    ev.reset()
+    out = ev.step(None, None, np.zeros(3), 0)
+    assert out[index("sq_a3")] == 0.06
+    ev.set_superquadric(None)
+    assert np.isnan(ev.step(None, None, np.zeros(3), 0)[index("sq_a3")])
