@@ -12,10 +12,12 @@ them (``training.episode_features``, the dataset builder's path; ~3 s to decode)
 Gaussian tactile windows instead, as this bench did before: their latents lie far from every
 support point of the read-out, which is not what a filter sees.
 
-Rows: the bare forward (the reference), CMLFFilter.step without properties and with the
-model's own property read-out (its alignment's ``uncertainty`` mode) are measured
-*interleaved* - at every step each of the three runs once, in rotating order - so that a slow
-spell of this shared machine hits all three alike instead of whichever row ran then. A
+Rows: the bare forward (the reference), CMLFFilter.step without properties, with the
+model's own property read-out (its alignment's ``uncertainty`` mode), and the published belief
+(that step plus ``core.belief.BeliefTracker.step``: evidence accumulation, its read-out and the
+gated fusion, what filter_node runs by default) are measured *interleaved* - at every step each
+of the four runs once, in rotating order - so that a slow spell of this shared machine hits
+all alike instead of whichever row ran then. A
 separate pass with the unscented transform forced follows, for comparison.
 """
 from __future__ import annotations
@@ -32,6 +34,7 @@ sys.path.insert(0, str(REPO / "src" / "cmlf_ros"))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from cmlf_ros.core.belief import BeliefTracker  # noqa: E402
 from cmlf_ros.core.model import CMLFFilter, load_model  # noqa: E402
 
 sys.path.insert(0, str(REPO / "bench"))
@@ -61,6 +64,7 @@ def main() -> int:
         tac = rng.normal(size=(n, *cfg.tactile_shape)).astype(np.float32)
         act = rng.normal(size=(n, 3)).astype(np.float32) * 0.01
         ep_len, source = 99, "random inputs"
+        phase, sq = np.zeros(n, np.int64), None
     else:
         from cmlf_ros.bagio.episode_reader import read_episode
         from cmlf_ros.training.episode_features import episode_features
@@ -70,6 +74,7 @@ def main() -> int:
         ep_len, source = len(f["vision"]), Path(a.bag).name
         vis, tac, act = (np.concatenate([np.asarray(f[k], np.float32)] * a.episodes)
                          for k in ("vision", "tactile", "action"))
+        phase, sq = np.concatenate([f["phase"]] * a.episodes), f["info"]["superquadric"]
     steps = len(vis)
     true_ = {"V": torch.tensor([True]), "T": torch.tensor([True])}
 
@@ -83,8 +88,28 @@ def main() -> int:
             vp, tp = m.prepare(torch.from_numpy(v)[None], torch.from_numpy(t)[None])
             self.st, _ = m.step(self.st, m.encode(vp, tp), true_, torch.from_numpy(u)[None])
 
+    class Published:
+        """CMLFFilter.step with its read-out, then the published belief (filter_node's default)."""
+        def __init__(self):
+            self.f = CMLFFilter(lm, compute_properties=True)
+            self.b = BeliefTracker(lm.belief)
+            self.b.set_superquadric(sq)
+            self.k = 0
+
+        def reset(self):
+            self.f.reset()
+            self.b.reset()
+            self.k = 0
+
+        def step(self, v, t, u):
+            o = self.f.step(v, t, u)
+            self.b.step(v, t, u, int(phase[self.k % len(phase)]), o.property_mean, o.property_std, True)
+            self.k += 1
+
     runs = {"bare_forward": Bare(), "filter_step": CMLFFilter(lm, compute_properties=False),
             f"filter_step+properties({lm.alignment.uncertainty})": CMLFFilter(lm, compute_properties=True)}
+    if lm.belief is not None:
+        runs["published_belief(step+belief)"] = Published()
     order = list(runs)
     times: dict[str, list[float]] = {k: [] for k in order}
     for r in runs.values():                      # warm-up (torch's first calls, lazy caches)
@@ -117,7 +142,7 @@ def main() -> int:
     ref = pct(res["bare_forward"], 99)
     out = {"benchmark": "filter_step", "machine": machine_info.machine(torch=torch.__version__, threads=1),
            "model": lm.model_id, "uncertainty": lm.alignment.uncertainty, "inputs": source, "steps": steps,
-           "reference": "bare_forward p99", "measurement": "bare / step / step+properties interleaved per step",
+           "reference": "bare_forward p99", "measurement": "bare / step / step+properties / published belief interleaved per step",
            "target": "filter step p99 <= 1.3 x bare forward p99", "results": {}}
     print(f"{'what':<36} {'p50 ms':>8} {'p99 ms':>8} {'p99 / bare p99':>15}")
     for k, v in res.items():

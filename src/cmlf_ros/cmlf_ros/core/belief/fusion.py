@@ -27,6 +27,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 from .evidence import index
@@ -68,8 +70,8 @@ class PublishedBelief:
             raise ValueError(f"gate: expected one of {GATES}, got {gate!r}")
         self.readout = readout
         self.p_look = float(look_prior_odds) / (1.0 + float(look_prior_odds))
-        self.flat_density = 1.0 / np.maximum(readout.spans, 1e-12)
-        self.measure = np.isin(np.arange(6), measure)
+        self.flat_density = (1.0 / np.maximum(readout.spans, 1e-12)).tolist()
+        self.measure = [j in measure for j in range(6)]
         self.gate_chi2 = float(gate_chi2)
         self.use_prior = use_prior
         self.gate = gate
@@ -77,60 +79,56 @@ class PublishedBelief:
         self.reset()
 
     def reset(self) -> None:
-        self._prior_mean: np.ndarray | None = None
-        self._prior_std: np.ndarray | None = None
+        self._prior_mean: list[float] | None = None
+        self._prior_std: list[float] | None = None
 
     def step(self, prior_mean: np.ndarray, prior_std: np.ndarray, evidence: np.ndarray,
              visual_observed: bool) -> BeliefStep:
         """`prior_*` (6,) the CMLF read-out of this step, `evidence` the (NUM_EVIDENCE,) vector of
-        :class:`.evidence.EpisodeEvidence`, `visual_observed` whether this step saw vision."""
+        :class:`.evidence.EpisodeEvidence`, `visual_observed` whether this step saw vision.
+        Scalar arithmetic over six properties: this runs at every filter step."""
         z, sz, counts = self.readout.predict(evidence)
-        sz = np.where(self.measure, sz, np.inf)
-        pm, ps = self._prior(np.asarray(prior_mean, np.float64), np.asarray(prior_std, np.float64),
-                             visual_observed, counts)
-        mean, std = pm.copy(), ps.copy()
-        weight = np.where(np.isfinite(sz), 0.0, 1.0)
-        rejected = np.zeros(6, bool)
-        has = np.isfinite(sz)
-        if has.any():
+        pm, ps = self._prior(np.asarray(prior_mean, np.float64).tolist(), np.asarray(prior_std, np.float64).tolist(),
+                             visual_observed, counts.tolist())
+        mean, std, weight, rejected = list(pm), list(ps), [1.0] * 6, [False] * 6
+        for j, (b_m, b_s) in enumerate(zip(z.tolist(), sz.tolist())):
+            if not self.measure[j] or not math.isfinite(b_s):
+                continue
             if not self.use_prior:
-                mean[has], std[has] = z[has], sz[has]
+                mean[j], std[j], weight[j] = b_m, b_s, 0.0
             else:
-                mean[has], std[has], weight[has], rejected[has] = self._combine(
-                    pm[has], ps[has], z[has], sz[has], np.flatnonzero(has))
-        return BeliefStep(mean, std, weight, rejected, counts, float(weight[list(TOUCH)].mean()),
-                          float(weight[list(LOOK)].mean()), bool(evidence[_I_GROWTH] > SLIP_GROWTH))
+                mean[j], std[j], weight[j], rejected[j] = self._combine(pm[j], ps[j], b_m, b_s, j)
+        return BeliefStep(np.array(mean), np.array(std), np.array(weight), np.array(rejected), counts,
+                          sum(weight[j] for j in TOUCH) / len(TOUCH), sum(weight[j] for j in LOOK) / len(LOOK),
+                          bool(evidence[_I_GROWTH] > SLIP_GROWTH))
 
-    def _combine(self, pm, ps, z, sz, j):
-        """(mean, std, prior weight, rejected) of prior N(pm, ps^2) and measurement N(z, sz^2) for
-        property indices `j` (see module doc)."""
-        pv = np.maximum(ps, 1e-12) ** 2
-        zv = np.maximum(sz, 1e-12) ** 2
-        categorical = np.isin(j, CATEGORICAL)
+    def _combine(self, a_m: float, a_s: float, b_m: float, b_s: float, j: int) -> tuple[float, float, float, bool]:
+        """(mean, std, prior weight, rejected) of prior N(a_m, a_s^2) and measurement N(b_m, b_s^2)
+        of property `j` (see module doc)."""
+        pv, zv = max(a_s, 1e-12) ** 2, max(b_s, 1e-12) ** 2
         prec = 1.0 / pv + 1.0 / zv
-        m1, v1 = (pm / pv + z / zv) / prec, 1.0 / prec
-        share = (1.0 / pv) / prec
-        if self.gate == "mixture":
-            l1 = np.exp(-0.5 * (z - pm) ** 2 / (pv + zv)) / np.sqrt(2 * np.pi * (pv + zv))
+        m1, v1, share = (a_m / pv + b_m / zv) / prec, 1.0 / prec, (1.0 / pv) / prec
+        if j in CATEGORICAL:
+            w1 = 0.0
+        elif self.gate == "mixture":
+            l1 = math.exp(-0.5 * (b_m - a_m) ** 2 / (pv + zv)) / math.sqrt(2 * math.pi * (pv + zv))
             a, b = self.p_look * l1, (1 - self.p_look) * self.flat_density[j]
-            w1 = np.where(categorical, 0.0, a / np.maximum(a + b, 1e-300))
+            w1 = a / max(a + b, 1e-300)
         elif self.gate == "chi2":
-            w1 = np.where(categorical | ((z - pm) ** 2 / (pv + zv) > self.gate_chi2), 0.0, 1.0)
+            w1 = 0.0 if (b_m - a_m) ** 2 / (pv + zv) > self.gate_chi2 else 1.0
         else:
-            w1 = np.where(categorical, 0.0, 1.0)
-        mean = w1 * m1 + (1 - w1) * z
-        var = w1 * (v1 + m1 * m1) + (1 - w1) * (zv + z * z) - mean * mean
-        return mean, np.sqrt(np.maximum(var, 1e-300)), w1 * share, w1 < 0.5
+            w1 = 1.0
+        mean = w1 * m1 + (1 - w1) * b_m
+        var = w1 * (v1 + m1 * m1) + (1 - w1) * (zv + b_m * b_m) - mean * mean
+        return mean, math.sqrt(max(var, 1e-300)), w1 * share, w1 < 0.5
 
-    def _prior(self, pm: np.ndarray, ps: np.ndarray, visual_observed: bool,
-               counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _prior(self, pm: list[float], ps: list[float], visual_observed: bool,
+               counts: list[int]) -> tuple[list[float], list[float]]:
         if not self.hold_prior or self._prior_mean is None:
-            if self._prior_mean is None or not self.hold_prior:
-                self._prior_mean, self._prior_std = pm.copy(), ps.copy()
-            return self._prior_mean.copy(), self._prior_std.copy()
-        if visual_observed:
+            self._prior_mean, self._prior_std = list(pm), list(ps)
+        elif visual_observed:
             # a property's prior stops moving once its own evidence has started
-            take = counts == 0
-            self._prior_mean[take] = pm[take]
-            self._prior_std[take] = ps[take]
-        return self._prior_mean.copy(), self._prior_std.copy()
+            for j in range(6):
+                if counts[j] == 0:
+                    self._prior_mean[j], self._prior_std[j] = pm[j], ps[j]
+        return self._prior_mean, self._prior_std

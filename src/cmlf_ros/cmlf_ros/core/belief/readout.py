@@ -26,6 +26,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import math
+
 import numpy as np
 
 from .evidence import index
@@ -65,6 +67,8 @@ BASES: dict[str, tuple[tuple[str, ...], str | None, bool, bool]] = {
 }
 _COLS = {name: np.array([index(c) for c in cols]) for name, (cols, *_) in BASES.items()}
 _I_CLASS, _I_A3, _I_LEVELS = index("sq_shape_class"), index("sq_a3"), index("levels_reached")
+_I_GROWTH = index("normal_growth")
+_I_COUNT = {name: index(c) for name, (_, c, _, _) in BASES.items() if c is not None}
 NUM_LEVELS = 6          # force levels crossed: 0..5
 NUM_GROUPS = NUM_SHAPES * NUM_LEVELS
 
@@ -139,33 +143,36 @@ class EvidenceReadout:
     def predict(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(NUM_EVIDENCE,) evidence -> (mean (6,), std (6,), evidence count (6,)) SI in
         PROPERTY_NAMES order; std = inf where a property has no evidence yet. The per-step path
-        of the filter (scalar arithmetic); :meth:`predict_rows` is the same for many rows."""
+        of the filter, in scalar arithmetic (a few microseconds); :meth:`predict_rows` gives the
+        same numbers for many rows."""
         e = np.asarray(e, np.float64)
-        mean = np.zeros(len(PROPERTY_NAMES))
-        std = np.full(len(PROPERTY_NAMES), np.inf)
-        count = np.zeros(len(PROPERTY_NAMES), np.int64)
-        cls = e[_I_CLASS]
-        fitted = bool(np.isfinite(cls)) and bool(np.isfinite(e[_I_A3]))
+        mean = [0.0] * len(PROPERTY_NAMES)
+        std = [math.inf] * len(PROPERTY_NAMES)
+        count = [0] * len(PROPERTY_NAMES)
+        cls = float(e[_I_CLASS])
+        fitted = math.isfinite(cls) and math.isfinite(float(e[_I_A3]))
+        shape = min(max(int(cls), 0), NUM_SHAPES - 1) if math.isfinite(cls) else 0
+        groups = {"shape": shape, "shape_levels": shape * NUM_LEVELS + min(max(int(e[_I_LEVELS]), 0), NUM_LEVELS - 1),
+                  "slip": int(float(e[_I_GROWTH]) > SLIP_GROWTH), None: 0}
         if fitted:
             mean[0], std[0], count[0] = cls, shape_std(self.shape_error_rate), 1
         for j, name in enumerate(PROPERTY_NAMES[1:], start=1):
             _, count_col, _, log = BASES[name]
-            n = int(fitted) if count_col is None else int(e[index(count_col)])
+            n = int(fitted) if count_col is None else int(e[_I_COUNT[name]])
             if n <= 0:
                 continue
-            W = self.weights[name][int(group_index(e[None], name)[0])]
+            W = self.weights[name][groups[GROUPING.get(name)]]
             z = float(W[0] + W[1:] @ _basis_row(e, name))
             kind = SIGMA_GROUPING.get(name)
-            table = self.sigma[name][int(_groups(e[None], kind)[0]) if kind else
-                                     int(np.searchsorted(self.edges[name], z))]
+            table = self.sigma[name][groups[kind] if kind else int(np.searchsorted(self.edges[name], z))]
             sig = float(table[min(n, len(table) - 1)])
             count[j] = n
             if log:   # delta method: the std of E = exp(z) is E * std(z)
-                mean[j] = np.exp(z)
+                mean[j] = math.exp(z)
                 std[j] = mean[j] * sig
             else:
                 mean[j], std[j] = z, sig
-        return mean, std, count
+        return np.array(mean), np.array(std), np.array(count, np.int64)
 
     def predict_rows(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, NUM_EVIDENCE) -> (N, 6) means and stds."""

@@ -104,11 +104,14 @@ class TouchEvidence:
                 self._base_sum += w.mean(axis=0)
                 self._base_n += 1
                 return
+        held = phase in (LIFT, ROTATE) and self._lifted and not lifted_now
+        if phase != GRASP and not held:
+            return                                                # PLACE and after: nothing to read
         w = w - self._base_mean()
         normal = w[:, _Z + GLOBAL].sum(axis=1)
         if phase == GRASP:
             self._grasp(normal, d_prev, d)
-        if phase in (LIFT, ROTATE) and self._lifted and not lifted_now and normal.mean() > CONTACT_N:
+        if held and normal.mean() > CONTACT_N:
             self._held(w, normal)
 
     def _base_mean(self) -> np.ndarray:
@@ -140,8 +143,9 @@ class TouchEvidence:
         self._load_sum += m
         self._load_sq += m * m
         self._normal_sum += float(normal.mean())
-        pz = w[:, _Z + PILLARS]
-        shear = np.hypot(w[:, _X + PILLARS], w[:, _Y + PILLARS])
+        # every second sample (120 Hz) is plenty for the ratio quantiles and halves their cost
+        pz = w[::2, _Z + PILLARS]
+        shear = np.hypot(w[::2, _X + PILLARS], w[::2, _Y + PILLARS])
         ok = pz > PILLAR_MIN_N
         if ok.any():
             r = shear[ok] / pz[ok]
