@@ -125,8 +125,8 @@ def transport_floor(bag: Path) -> dict:
     """The replay (lossless QoS, max rate) into the nodes' subscriptions with empty callbacks."""
     import signal
 
-    subs = [subprocess.Popen([sys.executable, __file__, "--floor-subscriber", n, "--bag", str(bag)], stdout=subprocess.PIPE, text=True,
-                             env=DDS_ENV) for n in FLOOR_SUBSCRIPTIONS]
+    subs = [subprocess.Popen([sys.executable, __file__, "--floor-subscriber", n, "--bag", str(bag)],
+                             stdout=subprocess.PIPE, text=True, env=DDS_ENV) for n in FLOOR_SUBSCRIPTIONS]
     stats = Path(tempfile.mkdtemp()) / "stats.json"
     try:
         cmd = ["ros2", "run", "cmlf_ros", "replay", str(bag), "--rate", "0", "--stats-json", str(stats),
@@ -250,7 +250,8 @@ def main(argv=None) -> int:
                            "over_transport_floor": [x["rtf_processing"] / floor for x in runs]}
     res["machine"]["loadavg_end"] = list(os.getloadavg())
     r, a, f = res["raw_read"], res["replay_alone"], res["transport_floor"]
-    print(f"end-to-end benchmark on {bag.name} ({res['machine']['cores']} cores, load {res['machine']['loadavg_start'][0]:.1f})")
+    print(f"end-to-end benchmark on {bag.name} ({res['machine']['cores']} cores, "
+          f"load {res['machine']['loadavg_start'][0]:.1f})")
     print(f"{'':36s} {'wall s':>8s} {'RTF':>7s}  {'CPU s':>6s} {'steal s':>7s} {'/ floor':>7s}")
     print(f"{'raw read (bagio.BagReader, no ROS)':36s} {r['wall_s']:8.2f} {r['rtf']:7.1f}")
     print(f"{'replay alone, max rate':36s} {a['play_s']:8.2f} {a['rtf']:7.1f}")
@@ -258,10 +259,12 @@ def main(argv=None) -> int:
           f"{'' if f['lossless'] else '  (messages lost: ' + str(f['received']) + ')'}")
     for i, p in enumerate(runs):
         tag = f" #{i + 1}" if len(runs) > 1 else ""
+        incomplete = (f"  INCOMPLETE (RTF not valid): {p['beliefs']}/{NUM_STEPS} beliefs, "
+                      f"{p['gap_filled_samples']} gap-filled samples")
         print(f"{'pipeline' + tag + ': first message..last step':36s} {p['processing_span_s']:8.2f} "
               f"{p['rtf_processing']:7.1f}  {p['cpu'].get('busy_s', float('nan')):6.1f} "
               f"{p['cpu'].get('steal_s', float('nan')):7.2f} {p['rtf_processing'] / f['rtf']:7.2f}"
-              f"{'' if p['complete'] else '  INCOMPLETE (RTF not valid): ' + str(p['beliefs']) + '/' + str(NUM_STEPS) + ' beliefs, ' + str(p['gap_filled_samples']) + ' gap-filled samples'}")
+              f"{'' if p['complete'] else incomplete}")
     p = runs[0]
     print(f"{'pipeline: whole run incl. start-up':36s} {p['process_wall_s']:8.2f} {p['rtf_whole_run']:7.1f}")
     print(f"beliefs {p['beliefs']}/{NUM_STEPS}, tactile windows {p['windows']}, gap-filled samples "

@@ -42,13 +42,14 @@ SUBSCRIBER = textwrap.dedent('''
         count[0] += 1
         last[0] = time.monotonic()
     for name, (mt, reliable, latched) in topics.items():
-        q = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        q = QoSProfile(depth=1000,
+                       reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
         node.create_subscription(import_msg_class(mt), name, cb, q, raw=True)
     try:
         from rclpy.experimental import EventsExecutor
         ex = EventsExecutor()
-    except Exception:
+    except ImportError:
         from rclpy.executors import SingleThreadedExecutor
         ex = SingleThreadedExecutor()
     ex.add_node(node)
@@ -199,7 +200,8 @@ def main() -> int:
         bag = a.bag
         source = str(bag) if bag is not None else None
         if bag is None and not a.synthetic:
-            found = sorted(p for p in (REPO / "bags").glob("*") if (p / "metadata.yaml").exists() or p.suffix == ".mcap")
+            found = sorted(p for p in (REPO / "bags").glob("*")
+                           if (p / "metadata.yaml").exists() or p.suffix == ".mcap")
             if found:
                 bag, source = found[0], str(found[0].relative_to(REPO))
         if bag is None and not a.synthetic:
@@ -216,13 +218,14 @@ def main() -> int:
         from cmlf_ros.bagio.reader import BagReader, replay_qos
 
         with BagReader(bag) as r:
-            topics = {n: (t.msgtype, replay_qos(t.qos).reliable, replay_qos(t.qos).latched) for n, t in r.topics.items()}
+            topics = {n: (t.msgtype, replay_qos(t.qos).reliable, replay_qos(t.qos).latched)
+                      for n, t in r.topics.items()}
         from cmlf_ros.nodes.replay_node import import_msg_class
 
         for n in list(topics):  # the replay skips topics of unknown type; so does the subscriber
             try:
                 import_msg_class(topics[n][0])
-            except Exception:  # noqa: BLE001
+            except ImportError:
                 del topics[n]
             count = r.message_count
         raw_read(bag)  # warm the page cache

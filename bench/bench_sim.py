@@ -61,7 +61,8 @@ def main(argv=None) -> int:
                                         "cpu_mean": sum(mem_cpu) / len(mem_cpu), "cpu_all": mem_cpu},
         "bag_mode_s_per_episode": {"wall_mean": sum(t for t, _, _ in bag_t) / len(bag_t),
                                    "cpu_mean": sum(c for _, _, c in bag_t) / len(bag_t),
-                                   "simulate_30hz_wall_s": [s for _, s, _ in bag_t], "wall_all": [t for t, _, _ in bag_t]},
+                                   "simulate_30hz_wall_s": [s for _, s, _ in bag_t],
+                                   "wall_all": [t for t, _, _ in bag_t]},
         "bag_size_mb_per_episode": [s / 1e6 for s in bag_sz],
         "target_in_memory_s": 2.0,
     }

@@ -183,7 +183,8 @@ def mask_iou_bench(out: str) -> int:
             ep = simulate_episode(get_object(f"{shape}_h{h}_t{tex}"), get_config(cfg), seed=7, frame_rate_hz=3.0,
                                   duration_scale=1.0)
             _, _, rows = episode_masks(ep)
-            per_ep.append({"object": ep.obj.object_id, "config": cfg, "median_iou": float(np.median([i for _, i in rows]))})
+            per_ep.append({"object": ep.obj.object_id, "config": cfg,
+                           "median_iou": float(np.median([i for _, i in rows]))})
             for p, i in rows:
                 for key in (PHASES[p], "ALL", shape, "before_grasp" if p <= 1 else "after_grasp"):
                     res.setdefault(key, []).append(i)
@@ -227,8 +228,9 @@ def main(argv=None) -> int:
         from cmlf_ros.sim.catalog import get_object
 
         he = np.array(get_object(f"{shape}_h{round(h * 1000)}_t0").half_extents())
-        row = {"source": src, "shape": shape, "height": h, "outliers": frac, "n_points": int(len(P)), "ms": ms, "cpu_ms": cpu_ms,
-               "height_err_mm": abs(f.height - h) * 1e3, "trans_err_mm": float(np.linalg.norm(f.centre - T[:3, 3]) * 1e3),
+        row = {"source": src, "shape": shape, "height": h, "outliers": frac, "n_points": int(len(P)),
+               "ms": ms, "cpu_ms": cpu_ms, "height_err_mm": abs(f.height - h) * 1e3,
+               "trans_err_mm": float(np.linalg.norm(f.centre - T[:3, 3]) * 1e3),
                "dim_err_mm": float(np.max(np.abs(np.sort(f.primitive["a_xy_primitive"]) - np.sort(he[:2]))) * 1e3),
                "chamfer_mm": chamfer(fitted, truth) * 1e3, "class_ok": f.shape_class == shape,
                "class": f.shape_class}
@@ -250,12 +252,16 @@ def main(argv=None) -> int:
         g = lambda k: np.array([x[k] for x in r if k in x], float)  # noqa: E731
         s = {"n": len(r), "median_ms": float(np.median(g("ms"))), "p95_ms": float(np.percentile(g("ms"), 95)),
              "median_cpu_ms": float(np.median(g("cpu_ms"))), "p95_cpu_ms": float(np.percentile(g("cpu_ms"), 95)),
-             "height_err_mm_max": float(g("height_err_mm").max()), "height_err_mm_median": float(np.median(g("height_err_mm"))),
-             "trans_err_mm_max": float(g("trans_err_mm").max()), "trans_err_mm_median": float(np.median(g("trans_err_mm"))),
+             "height_err_mm_max": float(g("height_err_mm").max()),
+             "height_err_mm_median": float(np.median(g("height_err_mm"))),
+             "trans_err_mm_max": float(g("trans_err_mm").max()),
+             "trans_err_mm_median": float(np.median(g("trans_err_mm"))),
              "dim_err_mm_max": float(g("dim_err_mm").max()), "chamfer_mm_median": float(np.median(g("chamfer_mm"))),
              "class_acc": float(np.mean(g("class_ok")))}
         if any("ref_ms" in x for x in r):
-            s.update({"ref_median_ms": float(np.median(g("ref_ms"))), "ref_median_cpu_ms": float(np.median(g("ref_cpu_ms"))), "ref_p95_ms": float(np.percentile(g("ref_ms"), 95)),
+            s.update({"ref_median_ms": float(np.median(g("ref_ms"))),
+                      "ref_median_cpu_ms": float(np.median(g("ref_cpu_ms"))),
+                      "ref_p95_ms": float(np.percentile(g("ref_ms"), 95)),
                       "ref_height_err_mm_median": float(np.median(g("ref_height_err_mm"))),
                       "ref_height_err_mm_max": float(g("ref_height_err_mm").max()),
                       "ref_trans_err_mm_median": float(np.median(g("ref_trans_err_mm"))),
@@ -267,27 +273,31 @@ def main(argv=None) -> int:
               "overall": summary(lambda x: True), "by_source_outliers": {}, "per_primitive": {}}
     for src in ("analytic", "simulator"):
         for frac in (0.0, 0.1):
-            s = summary(lambda x: x["source"] == src and x["outliers"] == frac)
+            s = summary(lambda x, src=src, frac=frac: x["source"] == src and x["outliers"] == frac)
             if s:
                 result["by_source_outliers"][f"{src}/{int(frac * 100)}%"] = s
         for shape in SHAPE_CLASSES:
-            s = summary(lambda x: x["source"] == src and x["shape"] == shape)
+            s = summary(lambda x, src=src, shape=shape: x["source"] == src and x["shape"] == shape)
             if s:
                 result["per_primitive"][f"{src}/{shape}"] = s
     result["machine"]["loadavg_end"] = os.getloadavg()
     result["rows"] = rows
 
     def line(name, s):
-        ref = (f" | ref {s['ref_median_ms']:6.1f} ms  h {s['ref_height_err_mm_median']:5.1f}/{s['ref_height_err_mm_max']:5.1f}"
-               f"  t {s['ref_trans_err_mm_median']:5.1f}/{s['ref_trans_err_mm_max']:5.1f}  ch {s['ref_chamfer_mm_median']:4.1f}"
+        ref = (f" | ref {s['ref_median_ms']:6.1f} ms"
+               f"  h {s['ref_height_err_mm_median']:5.1f}/{s['ref_height_err_mm_max']:5.1f}"
+               f"  t {s['ref_trans_err_mm_median']:5.1f}/{s['ref_trans_err_mm_max']:5.1f}"
+               f"  ch {s['ref_chamfer_mm_median']:4.1f}"
                if "ref_median_ms" in s else "")
-        print(f"{name:28s} {s['n']:4d} {s['median_ms']:6.1f} {s['p95_ms']:6.1f} {s['median_cpu_ms']:6.1f}  h {s['height_err_mm_median']:4.2f}/"
-              f"{s['height_err_mm_max']:4.2f}  t {s['trans_err_mm_median']:4.2f}/{s['trans_err_mm_max']:4.2f}  "
-              f"dim {s['dim_err_mm_max']:4.2f}  ch {s['chamfer_mm_median']:4.2f}  cls {100 * s['class_acc']:5.1f}%{ref}")
+        print(f"{name:28s} {s['n']:4d} {s['median_ms']:6.1f} {s['p95_ms']:6.1f} {s['median_cpu_ms']:6.1f}"
+              f"  h {s['height_err_mm_median']:4.2f}/{s['height_err_mm_max']:4.2f}"
+              f"  t {s['trans_err_mm_median']:4.2f}/{s['trans_err_mm_max']:4.2f}"
+              f"  dim {s['dim_err_mm_max']:4.2f}  ch {s['chamfer_mm_median']:4.2f}"
+              f"  cls {100 * s['class_acc']:5.1f}%{ref}")
 
     print(f"machine: {info['cpu']}, {info['cores']} cores, load {info['loadavg_start']}")
-    print(f"{'set':28s} {'n':>4s} {'p50ms':>6s} {'p95ms':>6s} {'cpums':>6s}  errors in mm as median/max (h height, t translation, "
-          f"dim half-width, ch Chamfer)")
+    print(f"{'set':28s} {'n':>4s} {'p50ms':>6s} {'p95ms':>6s} {'cpums':>6s}  errors in mm as median/max "
+          f"(h height, t translation, dim half-width, ch Chamfer)")
     line("ALL", result["overall"])
     for k, s in result["by_source_outliers"].items():
         line(k, s)

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-import machine_info  # noqa: E402  (bench/ is on sys.path when a bench script runs)
+import machine_info
 
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / "src" / "cmlf_ros"
@@ -53,7 +53,8 @@ PUBLISHER = textwrap.dedent('''
     tmpl = []
     for sid, fid in ((0, "tactile_left"), (1, "tactile_right")):
         m = TactileSensorState(); m.header.frame_id = fid; m.sensor_id = sid
-        m.pillars = [PillarState(id=i, fx=0.01 * i, fy=-0.02 * i, fz=0.5 + 0.1 * i, in_contact=True, slip_state=1) for i in range(9)]
+        m.pillars = [PillarState(id=i, fx=0.01 * i, fy=-0.02 * i, fz=0.5 + 0.1 * i, in_contact=True, slip_state=1)
+                     for i in range(9)]
         m.gfx, m.gfy, m.gfz, m.gtz = 0.1, -0.3, 4.5, 0.001
         tmpl.append(bytearray(serialize_message(m)))
     # wait for the subscribers (node, bare typed, bare raw)
@@ -156,7 +157,8 @@ def main(argv=None) -> int:
 
     col.create_subscription(DiagnosticArray, "/diagnostics", on_diag, c.reliable_qos(100))
     col.create_subscription(TactileObservation, "/cmlf/tactile_obs",
-                            lambda m: windows.append((time.time_ns(), c.stamp_to_ns(m.header.stamp), m.missing_samples)),
+                            lambda m: windows.append((time.time_ns(), c.stamp_to_ns(m.header.stamp),
+                                                      m.missing_samples)),
                             c.reliable_qos(1000))
     ex = c.make_executor("single")
     ex.add_node(col)
@@ -171,8 +173,8 @@ def main(argv=None) -> int:
 
     node = subprocess.Popen([sys.executable, "-m", "cmlf_ros.nodes.tactile_restructurer_node", "--ros-args",
                              "-p", "num_steps:=100000", "-p", f"realtime_priority:={a.realtime}",
-                             *[x for kv in a.node_param for x in ("-p", kv)]], env=env, stdout=open(tmp / "node.log", "w"),
-                            stderr=subprocess.STDOUT)
+                             *[x for kv in a.node_param for x in ("-p", kv)]], env=env,
+                            stdout=open(tmp / "node.log", "w"), stderr=subprocess.STDOUT)
     bare = {k: subprocess.Popen([sys.executable, "-c", BARE, k, str(tmp / f"bare_{k}.json")], env=env)
             for k in ("typed", "raw")}
     time.sleep(2.0)
@@ -191,7 +193,6 @@ def main(argv=None) -> int:
     wall = time.monotonic() - w0
     pub.wait(timeout=a.seconds + 60)
     time.sleep(2.5)  # last /diagnostics of the node
-    node_log_before = (tmp / "node.log").read_text()
     for p in (node, bare["typed"], bare["raw"]):
         p.send_signal(signal.SIGINT)
     for p in (node, bare["typed"], bare["raw"]):
@@ -227,7 +228,8 @@ def main(argv=None) -> int:
         "node_dropped_samples": int(2 * len(stamps) - int(diag.get("received", 0))),
         "node_gap_counter": int(diag.get("dropped", -1)),
         # the node's own view: publish time - arrival of the sample that completed the window
-        "node_internal_latency_p99_ms": float(diag["window_latency_p99_ms"]) if "window_latency_p99_ms" in diag else None,
+        "node_internal_latency_p99_ms": (float(diag["window_latency_p99_ms"])
+                                         if "window_latency_p99_ms" in diag else None),
         "windows": len(windows), "windows_with_full_input": len(complete),
         "gap_filled_samples_total": int(np.sum(complete)) if complete else 0,
         "windows_with_gaps": int(np.count_nonzero(np.array(complete) > 0)) if complete else 0,
@@ -238,7 +240,8 @@ def main(argv=None) -> int:
     # the node's own counters from its log are not needed: received == published check via gaps
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(res, indent=1))
-    print(f"machine: {info['cpu']}, {info['cores']} cores, load {info['loadavg_start']} -> {res['machine']['loadavg_end']}")
+    print(f"machine: {info['cpu']}, {info['cores']} cores, "
+          f"load {info['loadavg_start']} -> {res['machine']['loadavg_end']}")
     print(f"2 x {res['rate_hz_per_sensor']:.1f} Hz for {a.seconds:.0f} s ({len(stamps)} samples per sensor); "
           f"CPU window {wall:.1f} s")
     print(f"{'process':28s} {'CPU % of a core':>16s} {'received':>10s}")

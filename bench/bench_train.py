@@ -18,7 +18,6 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src" / "cmlf_ros"))
 
-import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from cmlf_ros.core.model import CMLF, preset  # noqa: E402

@@ -84,8 +84,9 @@ def stream_differences(out: Path, bag: Path) -> str:
                 node = np.frombuffer(bytes(m.data), np.float32).reshape(m.rows, m.cols)
             diffs.append(float(np.abs(node - offline[k]).max()))
         bad = [k for k, d in enumerate(diffs) if d > 1e-4]
-        lines.append(f"{topic}: {len(msgs)} messages, " + (f"differs from offline at {len(bad)} steps, first {bad[0]} "
-                                                           f"(max abs {max(diffs):.3g})" if bad else "equal to offline"))
+        verdict = (f"differs from offline at {len(bad)} steps, first {bad[0]} (max abs {max(diffs):.3g})"
+                   if bad else "equal to offline")
+        lines.append(f"{topic}: {len(msgs)} messages, {verdict}")
     return "; ".join(lines)
 
 
@@ -107,7 +108,7 @@ def test_bag_through_all_nodes_matches_offline_inference(bag, tmp_path):
             why = f"{mismatch}\n{stream_differences(tmp_path / f'run{attempt}', bag)}\n{why}"
         failures.append(why)
         if attempt == 0:
-            warnings.warn(f"{bag.name}: first pipeline run not equal to offline inference: {why[:800]}")
+            warnings.warn(f"{bag.name}: first pipeline run not equal to offline inference: {why[:800]}", stacklevel=1)
     assert len(failures) < 2, "\n---\n".join(f[:3000] for f in failures)
     # the published object pose against the bag's motion capture, at every step
     err_mm, std_mm = pose_errors_mm(tmp_path / f"run{attempt}", bag)

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import contextlib
 
-import os
 import subprocess
 import sys
 import time
@@ -17,11 +16,11 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 sys.path.insert(0, str(Path(__file__).parent / "helpers"))
-from tiny_model import NAMES, UNITS, make_tiny_model  # noqa: E402
+from tiny_model import NAMES, UNITS, make_tiny_model
 
-from cmlf_ros.core.model import CMLFFilter, load_model  # noqa: E402
-from cmlf_ros.core.step_grid import step_time_ns  # noqa: E402
-from cmlf_ros.nodes import common as c  # noqa: E402
+from cmlf_ros.core.model import CMLFFilter, load_model
+from cmlf_ros.core.step_grid import step_time_ns
+from cmlf_ros.nodes import common as c
 
 T0 = 1_765_000_000_000_000_000
 N_STEPS = 6

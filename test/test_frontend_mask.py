@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from cmlf_ros.core.geometry import pose_to_matrix
-from cmlf_ros.core.mask_projection import (RigidAttachment, mask_iou, object_mask,
-                                           project_mask, project_points)
+from cmlf_ros.core.mask_projection import (RigidAttachment, mask_iou, project_mask, project_points)
 from cmlf_ros.core.visual_observer import (EpisodeObjectPose, EpisodeVisualObserver, VisualObserverConfig,
                                            fit_exploration_clouds)
 from cmlf_ros.core.visual_preproc import (OBS_SIZE, CropSpec, clamp_crop, crop_for_episode, depth_mm_to_m,

@@ -64,15 +64,19 @@ class Collector:
         self.node = Node("frontend_test_collector")
         self.got = {k: [] for k in ("sq", "marker", "pose", "vo", "to", "mask", "diag")}
         n = self.node
-        n.create_subscription(Superquadric, "/object/superquadric", lambda m: self.got["sq"].append(m), c.latched_qos(1))
+        n.create_subscription(Superquadric, "/object/superquadric", lambda m: self.got["sq"].append(m),
+                              c.latched_qos(1))
         n.create_subscription(Marker, "/object/superquadric/marker", lambda m: self.got["marker"].append(m),
                               c.latched_qos(1))
-        n.create_subscription(PoseStamped, "/object/initial_pose", lambda m: self.got["pose"].append(m), c.latched_qos(1))
-        n.create_subscription(VisualObservation, "/cmlf/visual_obs", lambda m: self.got["vo"].append(m), c.reliable_qos(200))
+        n.create_subscription(PoseStamped, "/object/initial_pose", lambda m: self.got["pose"].append(m),
+                              c.latched_qos(1))
+        n.create_subscription(VisualObservation, "/cmlf/visual_obs", lambda m: self.got["vo"].append(m),
+                              c.reliable_qos(200))
         n.create_subscription(TactileObservation, "/cmlf/tactile_obs", lambda m: self.got["to"].append(m),
                               c.reliable_qos(200))
         n.create_subscription(Image, "/object/mask", lambda m: self.got["mask"].append(m), c.reliable_qos(200))
-        n.create_subscription(DiagnosticArray, "/diagnostics", lambda m: self.got["diag"].append(m), c.reliable_qos(100))
+        n.create_subscription(DiagnosticArray, "/diagnostics", lambda m: self.got["diag"].append(m),
+                              c.reliable_qos(100))
         self.ex = rclpy.executors.SingleThreadedExecutor()
         self.ex.add_node(n)
         self.th = threading.Thread(target=self.ex.spin, daemon=True)
@@ -139,7 +143,7 @@ def pipeline(simbag, tmp_path_factory):
         time.sleep(1.2)  # one more /diagnostics period
         yield ep, col, procs, logs
     finally:
-        for p, f in procs.values():
+        for p, _ in procs.values():
             if p.poll() is None:
                 p.send_signal(signal.SIGINT)
         for p, f in procs.values():

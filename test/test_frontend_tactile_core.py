@@ -117,9 +117,11 @@ def test_streaming_equals_batch():
     pending = list(steps)
     while il < sl.size or ir < sr.size:
         if ir >= sr.size or (il < sl.size and sl[il] <= sr[ir]):
-            rs.push(0, sl[il], xl[il]); il += 1
+            rs.push(0, sl[il], xl[il])
+            il += 1
         else:
-            rs.push(1, sr[ir], xr[ir]); ir += 1
+            rs.push(1, sr[ir], xr[ir])
+            ir += 1
         while pending and rs.ready(pending[0]):
             t = pending.pop(0)
             got[t] = rs.window(t)

@@ -237,7 +237,8 @@ def test_nan_and_shape_inputs_rejected():
     # pooling, including +inf and -inf in one pooling cell (their mean is NaN)
     for where, bad in (("visual_obs", {(0, 0, 0): np.inf}), ("visual_obs", {(1, 127, 127): -np.inf}),
                        ("visual_obs", {(0, 4, 4): np.inf, (0, 4, 5): -np.inf}),
-                       ("tactile_obs", {(0, 0): np.nan}), ("tactile_obs", {(79, 79): np.inf, (79, 78): -np.inf, (3, 3): np.nan})):
+                       ("tactile_obs", {(0, 0): np.nan}),
+                       ("tactile_obs", {(79, 79): np.inf, (79, 78): -np.inf, (3, 3): np.nan})):
         v, t = vis.copy(), tac.copy()
         for idx, val in bad.items():
             (v if where == "visual_obs" else t)[idx] = val

@@ -9,8 +9,8 @@ import pytest
 
 pytest.importorskip("cmlf_ros.sim.episode")
 
-from cmlf_ros.training import build_dataset  # noqa: E402
-from cmlf_ros.training.dataset import EpisodeStore, compute_normalisation  # noqa: E402
+from cmlf_ros.training import build_dataset
+from cmlf_ros.training.dataset import EpisodeStore, compute_normalisation
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ from cmlf_ros.training import evaluate, trainer
 from cmlf_ros.training.dataset import EpisodeStore, PreparedEpisodes, assign_splits, vision_from_uint8
 
 sys.path.insert(0, str(Path(__file__).parent))
-from model_helpers import write_synthetic_dataset  # noqa: E402
+from model_helpers import write_synthetic_dataset
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -57,7 +57,7 @@ def test_train_resume_export_and_filter(ds, tmp_path):
     ck = torch.load(out / "checkpoint.pt", weights_only=True)
     assert ck["epoch"] == 3
     trainer.main(base + ["--epochs", "8", "--resume", "--export", str(mdl)])
-    hist = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
+    hist = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert [h["epoch"] for h in hist] == list(range(1, 9))
     assert hist[-1]["recon_t"] < hist[0]["recon_t"]
     assert hist[0]["cm_gate"] == 0.0 and hist[-1]["cm_gate"] == 1.0  # switched on after 25 %
@@ -85,7 +85,7 @@ def test_train_resume_export_and_filter(ds, tmp_path):
     assert o.property_mean.shape == (6,)
     # a fresh run (no --resume) into the same directory starts its epoch log over
     trainer.main(base + ["--epochs", "1"])
-    assert [json.loads(l)["epoch"] for l in (out / "metrics.jsonl").read_text().splitlines()] == [1]
+    assert [json.loads(line)["epoch"] for line in (out / "metrics.jsonl").read_text().splitlines()] == [1]
 
 
 def test_evaluator_outputs(ds, tmp_path):
@@ -127,7 +127,7 @@ def test_ddp_two_process_gloo(ds, tmp_path):
            "--lr", "3e-3", "--no-progress", "--export", str(tmp_path / "ddp_model")]
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-3000:]
-    hist = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()]
+    hist = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert len(hist) == 4  # written by rank 0 only
     assert hist[-1]["loss_mean_ranks"] < hist[0]["loss_mean_ranks"]
     assert torch.load(out / "checkpoint.pt", weights_only=True)["epoch"] == 4

@@ -37,7 +37,8 @@ def test_build_processes(tmp_path, monkeypatch):
                 {"name": "n1", "package": "p", "executable": "e1", "args": ["--foo"], "remappings": {"/in": "/x"}},
                 {"name": "n2", "package": "p", "executable": "e2", "required": False},
                 {"name": "n3", "enabled": False},
-                {"name": "n4", "command": ["python3", "s.py", "--ros-args", "--params-file", "{params_file}", "{name}"]},
+                {"name": "n4",
+                 "command": ["python3", "s.py", "--ros-args", "--params-file", "{params_file}", "{name}"]},
             ],
         },
     }
@@ -69,7 +70,8 @@ def test_build_processes(tmp_path, monkeypatch):
     ("pipeline:\n  replay: {}\n", "replay.bag is required"),
     ("pipeline:\n  replay: {bag: b}\n  record: {enabled: true}\n", "record.output"),
     ("pipeline: {nodes: [{name: a, package: no_such_pkg_xyz, executable: e}], replay: {bag: b}}\n", "not found"),
-    ("pipeline:\n  replay: {bag: b}\n  flush: {topics: [/a], complete_topic: /b}\n", "complete_topic '/b' is not one of"),
+    ("pipeline:\n  replay: {bag: b}\n  flush: {topics: [/a], complete_topic: /b}\n",
+     "complete_topic '/b' is not one of"),
     ("pipeline:\n  replay: {bag: b}\n  env: [A=1]\n", "pipeline.env: expected a mapping"),
     ("pipeline:\n  replay: {bag: b}\n  env: {A: [1, 2], B: x}\n", "pipeline.env: A: expected a string or number"),
 ])

@@ -1,7 +1,6 @@
 """The pipeline executable for real: replay + a stand-in perception node + the recorder as
 separate processes from one YAML; the recorded /object_properties bag reads back in rosbags
 and in the mcap library; a dying node fails the pipeline; SIGINT stops everything."""
-import os
 import signal
 import subprocess
 import sys
@@ -179,7 +178,6 @@ def test_sigint_stops_all_children(setup, tmp_path):
     out = "".join(lines) + rest
     assert proc.returncode == 130, out
     assert "SIGINT received: stopping all processes" in out
-    pids = []
     for name in ("replay", "record", "fake_filter"):
         assert f"[pipeline] {name}: " in out, name
     # no child left behind: nothing with our config / bag on the command line

@@ -50,7 +50,7 @@ def test_record_mcap_reads_back(recorded):
         assert q["/camera/color/camera_info"].durability.name == "TRANSIENT_LOCAL"
         assert q["/tactile/left/state"].reliability.name == "BEST_EFFORT"
         got = {}
-        for c, t, raw in r.messages():
+        for c, _, raw in r.messages():
             got.setdefault(c.topic, []).append(raw)
             r.deserialize(raw, c.msgtype)  # decodes with the stored definition
     for topic in conns:

@@ -4,12 +4,11 @@ import json
 import signal
 import subprocess
 import time
-from pathlib import Path
 
 import pytest
 
-from test_replay_util import (T0, assert_same, popen_module, popen_probe, run_module, same_payload, single_file, wait_ready,
-                              write_test_bag)
+from test_replay_util import (T0, assert_same, popen_module, popen_probe, run_module, same_payload, single_file,
+                              wait_ready, write_test_bag)
 
 MOD = "cmlf_ros.nodes.replay_node"
 TYPES = {

@@ -26,7 +26,7 @@ def test_sim_bag_replays_byte_identical(simbag, tmp_path):
         t_lo = r.start_ns
         t_hi = r.start_ns + 1_500_000_000
         recorded = {}
-        for topic, t, raw in r.messages(stop_ns=t_hi):
+        for topic, _, raw in r.messages(stop_ns=t_hi):
             recorded.setdefault(topic, []).append(bytes(raw))
         topics = {}
         for name, info in r.topics.items():

@@ -148,7 +148,8 @@ def popen_probe(out: Path, topics: dict[str, tuple[str, str]], seconds: float, u
                 clock: bool = False) -> subprocess.Popen:
     """A subscriber process: `topics` = {name: (type, 'reliable'|'best_effort'|'latched')}; writes
     {topic: [[recv_wall_s, raw bytes as hex], ...], "/clock": [[recv_wall_s, clock_ns], ...]} to `out` after
-    `seconds`, when `until` messages (all topics) have arrived, or 2.5 s after the last message. Prints READY once subscribed."""
+    `seconds`, when `until` messages (all topics) have arrived, or 2.5 s after the last message. Prints READY once
+    subscribed."""
     import json
 
     spec = json.dumps({"topics": topics, "seconds": seconds, "until": until, "clock": clock})
@@ -168,7 +169,8 @@ def wait_ready(proc: subprocess.Popen, timeout: float = 20) -> None:
                 return
             if not line and proc.poll() is not None:
                 break
-    raise AssertionError(f"probe not ready; rc={proc.poll()} stderr={proc.stderr.read() if proc.poll() is not None else ''}")
+    stderr = proc.stderr.read() if proc.poll() is not None else ""
+    raise AssertionError(f"probe not ready; rc={proc.poll()} stderr={stderr}")
 
 
 def _probe_main(out: str, spec_json: str) -> int:
@@ -199,7 +201,8 @@ def _probe_main(out: str, spec_json: str) -> int:
 
     for name, (mt, kind) in spec["topics"].items():
         q = QoSProfile(depth=1000,
-                       reliability=ReliabilityPolicy.BEST_EFFORT if kind == "best_effort" else ReliabilityPolicy.RELIABLE,
+                       reliability=(ReliabilityPolicy.BEST_EFFORT if kind == "best_effort"
+                                    else ReliabilityPolicy.RELIABLE),
                        durability=DurabilityPolicy.TRANSIENT_LOCAL if kind == "latched" else DurabilityPolicy.VOLATILE)
         node.create_subscription(import_msg_class(mt), name, cb_for(name), q, raw=True)
     if spec["clock"]:

@@ -18,11 +18,13 @@ from cmlf_ros.sim.protocol import get_config
 from cmlf_ros.tools import simulate as cli
 
 REPO = Path(__file__).resolve().parents[1]
-COMMITTED = sorted(p for p in (REPO / "bags").iterdir() if (p / "metadata.yaml").is_file()) if (REPO / "bags").is_dir() else []
+COMMITTED = (sorted(p for p in (REPO / "bags").iterdir() if (p / "metadata.yaml").is_file())
+             if (REPO / "bags").is_dir() else [])
 
 
 def _episode(seed=1, rate=30.0):
-    return simulate_episode(get_object("ellipsoid_h120_t3"), get_config(9), seed, duration_scale=0.05, frame_rate_hz=rate)
+    return simulate_episode(get_object("ellipsoid_h120_t3"), get_config(9), seed, duration_scale=0.05,
+                            frame_rate_hz=rate)
 
 
 @pytest.fixture(scope="module")
@@ -119,8 +121,9 @@ def test_fast_tactile_cdr_matches_rosbags_serializer(bags):
             in_contact=bool(s.in_contact[i, p]), slip_state=int(s.slip_state[i, p])) for p in range(9)]
         g, tq = s.global_force[i], s.global_torque[i]
         msg = T["cmlf_msgs/msg/TactileSensorState"](
-            header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=st // 10 ** 9, nanosec=st % 10 ** 9),
-                                            frame_id=s.frame_id),
+            header=T["std_msgs/msg/Header"](
+                stamp=T["builtin_interfaces/msg/Time"](sec=st // 10 ** 9, nanosec=st % 10 ** 9),
+                frame_id=s.frame_id),
             sensor_id=s.sensor_id, pillars=pillars, gfx=float(g[0]), gfy=float(g[1]), gfz=float(g[2]),
             gtx=float(tq[0]), gty=float(tq[1]), gtz=float(tq[2]), is_contact=bool(s.is_contact[i]))
         assert bytes(ts.serialize_cdr(msg, "cmlf_msgs/msg/TactileSensorState")) == fast[i]
@@ -141,7 +144,8 @@ def _check_with_mcap(path: Path, every: int = 1) -> Counter:
                                                              "cmlf_msgs/msg/ObjectProperties"}
         for schema, channel, message in reader.iter_messages():
             counts[channel.topic] += 1
-            if counts[channel.topic] % every and not channel.topic.startswith(("/ground", "/camera/p", "/camera/color/c")):
+            always = channel.topic.startswith(("/ground", "/camera/p", "/camera/color/c"))
+            if counts[channel.topic] % every and not always:
                 continue
             fn = decoders.get(schema.id) or decoders.setdefault(schema.id, dec.decoder_for("cdr", schema))
             msg = fn(message.data)
@@ -209,7 +213,8 @@ def test_cli(tmp_path, capsys):
     assert "valid ids" in capsys.readouterr().err
     assert cli.main(["--configs", "16", "--out", str(tmp_path)]) == 2
     assert "valid configurations" in capsys.readouterr().err
-    args = ["--objects", "cube_h120_t0", "--configs", "2", "--duration-scale", "0.05", "--no-progress", "--out", str(tmp_path)]
+    args = ["--objects", "cube_h120_t0", "--configs", "2", "--duration-scale", "0.05", "--no-progress",
+            "--out", str(tmp_path)]
     assert cli.main(args) == 0
     bag = tmp_path / cli.episode_name("cube_h120_t0", 2, 0)
     assert (bag / "metadata.yaml").is_file()

@@ -74,7 +74,7 @@ def _value(slot: Any, path: str, seed: int) -> Any:
         if isinstance(slot.value_type, BasicType) and slot.value_type.typename in _INT_RANGES:
             if slot.value_type.typename in ("octet", "char"):
                 return bytes(values) if slot.value_type.typename == "octet" else values
-            return np.array(values, dtype=np.dtype(slot.value_type.typename.replace("uint", "uint").replace("int", "int")))
+            return np.array(values, dtype=np.dtype(slot.value_type.typename))
         return values
     raise TypeError(f"unsupported slot type {slot!r} at {path}")
 

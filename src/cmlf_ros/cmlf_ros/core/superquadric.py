@@ -436,7 +436,8 @@ def _wrap_yaw(th: float, period: float) -> float:
     return float((th + period / 2) % period - period / 2)
 
 
-def fit_superquadric(points, *, table_z: float = 0.0, rng=None, max_points: int = 1500, max_side_points: int = 300, max_refine_points: int = 500, max_cap_points: int = 120,
+def fit_superquadric(points, *, table_z: float = 0.0, rng=None, max_points: int = 1500, max_side_points: int = 300,
+                     max_refine_points: int = 500, max_cap_points: int = 120,
                      table_margin: float = 0.003) -> SuperquadricFit:
     """Fit an upright superquadric resting on the plane z = table_z to (N, 3) world points.
 

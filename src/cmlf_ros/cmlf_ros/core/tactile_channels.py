@@ -39,7 +39,8 @@ assert len(CHANNEL_NAMES) == NUM_CHANNELS
 
 # names of the 33 entries of one packed sensor sample
 SAMPLE_NAMES: tuple[str, ...] = tuple(
-    n for a in AXES for n in ([f"{a}/global_force"] + [f"{a}/pillar{i}_force" for i in range(NUM_PILLARS)] + [f"{a}/global_torque"])
+    n for a in AXES
+    for n in ([f"{a}/global_force"] + [f"{a}/pillar{i}_force" for i in range(NUM_PILLARS)] + [f"{a}/global_torque"])
 )
 
 

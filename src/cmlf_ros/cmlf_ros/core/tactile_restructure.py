@@ -26,7 +26,6 @@ once both sensors have a stamp at or beyond that, or when forced (episode end, t
 """
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np

@@ -6,7 +6,8 @@ Topics (DESIGN.md section 3), bag time = header stamp, messages written in time 
   /camera/depth/image_raw             sensor_msgs/Image 16UC1 (mm, 0 = no return)  30 Hz
   /camera/color/camera_info           sensor_msgs/CameraInfo       latched (transient local)
   /camera/pose                        geometry_msgs/PoseStamped    latched, frame world (world <- optical frame)
-  /camera/points                      sensor_msgs/PointCloud2      3 exploration views before t0, xyz float32, frame world
+  /camera/points                      sensor_msgs/PointCloud2      3 exploration views before t0, xyz float32,
+                                                                   frame world
   /gripper/pose                       geometry_msgs/PoseStamped    100 Hz, frame world (world <- tool0)
   /gripper/action                     cmlf_msgs/InteractionAction  30 Hz, frame tool0
   /tactile/left/state, /tactile/right/state  cmlf_msgs/TactileSensorState  600 Hz, frames tactile_left/right
@@ -124,12 +125,13 @@ class _Msgs:
     def pose_msg(self, pose7):
         T = self.T
         p = [float(v) for v in pose7]
-        return T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
-                                           orientation=T["geometry_msgs/msg/Quaternion"](x=p[3], y=p[4], z=p[5], w=p[6]))
+        return T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=p[3], y=p[4], z=p[5], w=p[6]))
 
     def pose_stamped(self, stamp, frame, pose7) -> bytes:
-        return self.ser(self.T["geometry_msgs/msg/PoseStamped"](header=self.header(stamp, frame), pose=self.pose_msg(pose7)),
-                        "geometry_msgs/msg/PoseStamped")
+        msg = self.T["geometry_msgs/msg/PoseStamped"](header=self.header(stamp, frame), pose=self.pose_msg(pose7))
+        return self.ser(msg, "geometry_msgs/msg/PoseStamped")
 
 
 # ---------------------------------------------------------------------------- tactile CDR (fast path)
@@ -256,8 +258,10 @@ def _streams(ep: Episode, M: _Msgs):
 
     def color():
         for st, img in zip(ep.frame_stamps_ns, ep.color):
-            ok, enc = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-            msg = T["sensor_msgs/msg/CompressedImage"](header=M.header(st, cam.frame_id), format="rgb8; jpeg compressed bgr8",
+            ok, enc = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR),
+                                   [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+            msg = T["sensor_msgs/msg/CompressedImage"](header=M.header(st, cam.frame_id),
+                                                       format="rgb8; jpeg compressed bgr8",
                                                        data=np.frombuffer(enc.tobytes(), dtype=np.uint8))
             yield (int(st), 20, COLOR_TOPIC, M.ser(msg, TOPICS[COLOR_TOPIC]))
     yield color()
@@ -272,7 +276,8 @@ def _streams(ep: Episode, M: _Msgs):
             yield (int(st), 21, "/camera/depth/image_raw", M.ser(msg, "sensor_msgs/msg/Image"))
     yield depth()
 
-    yield ((int(st), 30, "/gripper/pose", M.pose_stamped(st, "world", p)) for st, p in zip(ep.gripper_stamps_ns, ep.gripper_pose))
+    yield ((int(st), 30, "/gripper/pose", M.pose_stamped(st, "world", p))
+           for st, p in zip(ep.gripper_stamps_ns, ep.gripper_pose))
 
     IA = T["cmlf_msgs/msg/InteractionAction"]
 
@@ -290,7 +295,8 @@ def _streams(ep: Episode, M: _Msgs):
     for k, (stream, topic) in enumerate(zip(ep.tactile, ("/tactile/left/state", "/tactile/right/state"))):
         yield tactile(k, stream, topic)
 
-    yield ((int(st), 50, "/mocap/object_pose", M.pose_stamped(st, "world", p)) for st, p in zip(ep.mocap_stamps_ns, ep.object_pose))
+    yield ((int(st), 50, "/mocap/object_pose", M.pose_stamped(st, "world", p))
+           for st, p in zip(ep.mocap_stamps_ns, ep.object_pose))
 
 
 def write_episode_bag(episode: Episode, path, *, overwrite: bool = False) -> Path:

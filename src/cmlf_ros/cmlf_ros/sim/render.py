@@ -246,8 +246,8 @@ class Renderer:
         valid = [r for r in rois if r is not None]
         if not valid:
             return None
-        V0 = min(r[0] for r in valid); V1 = max(r[1] for r in valid)
-        U0 = min(r[2] for r in valid); U1 = max(r[3] for r in valid)
+        V0, V1 = min(r[0] for r in valid), max(r[1] for r in valid)
+        U0, U1 = min(r[2] for r in valid), max(r[3] for r in valid)
         hh, ww = V1 - V0, U1 - U0
         lin = self.bg_lin[V0:V1, U0:U1].copy()
         bgd = self.bg_depth[V0:V1, U0:U1]
