@@ -4,10 +4,14 @@
   protocol.py    16 InteractionConfig (4 grip forces x 4 speeds) and the phase timeline
   contact.py     foam-cover normal law with relaxation, pad/pillar load sharing, pillar slip
   render.py      analytic ray casting (object primitive, gripper boxes, table, wall), Lambertian shading
-  episode.py     simulate_episode(): 600 Hz contact dynamics loop + all streams in memory (Episode)
+  scene.py       placement of object, grasp and camera per trial; CameraModel
+  trajectory.py  600 Hz time grid, prescribed tool motion, world poses of tool and object
+  dynamics.py    trial physics and the 600 Hz contact dynamics loop (finger control, stick-slip)
+  sensors.py     tactile streams, camera frames, exploration clouds (TactileStream)
+  episode.py     simulate_episode(): runs the parts above, all streams in memory (Episode)
   bag_writer.py  write_episode_bag(): rosbag2 directory, MCAP + zstd, metadata v9, offered QoS
 
-Frames (see episode.py for the full statement): world z up with the table at z = 0;
+Frames (see scene.py and sensors.py for the full statement): world z up with the table at z = 0;
 tool0 z = approach (down), y = closing/grasp axis (the ROTATE axis); tactile_left/right
 z = pad normal into the object, y = -tool z (up), forces are forces on the pillars;
 camera_color_optical_frame REP 103 optical. Poses are [x y z qx qy qz qw], qw >= 0.
