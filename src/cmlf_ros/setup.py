@@ -36,6 +36,7 @@ EXECUTABLES: list[str] = [
     "belief_report = cmlf_ros.tools.belief_report:main",
     "infer_bag = cmlf_ros.tools.infer_bag:main",
     "simulate = cmlf_ros.tools.simulate:main",
+    "watch = cmlf_ros.nodes.watch_node:main",
 ]
 
 setup(

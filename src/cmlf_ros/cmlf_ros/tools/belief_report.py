@@ -17,12 +17,11 @@ import numpy as np
 
 from ..bagio.reader import BagReader
 from ..bagio.typestore import typestore
+from ..core.belief_table import DISPLAY, BeliefTable, column_title, format_value
 
 BELIEF_TOPIC = "/object_properties"
 TRUTH_TOPIC = "/ground_truth/object_properties"
 SHAPE_NAMES = ("cylinder", "ellipsoid", "cube", "cuboid", "hexagonal_prism")
-# Display scale per unit: stiffness in kPa reads better than in Pa.
-DISPLAY = {"Pa": (1e-3, "kPa")}
 
 
 @dataclass
@@ -77,26 +76,15 @@ def read_truth(*paths: str | Path | None) -> dict[str, float]:
     return {}
 
 
-def _fmt(value: float, unit: str) -> str:
-    scale, _ = DISPLAY.get(unit, (1.0, unit))
-    return f"{value * scale:.3g}"
-
-
-def _head(name: str, unit: str) -> str:
-    return f"{name} [{DISPLAY.get(unit, (1.0, unit))[1]}]"
-
-
 def format_table(trace: BeliefTrace, every: int = 1) -> str:
-    """Per-step table: mean ± std per property, which modalities were fused."""
-    cols = [_head(n, u) for n, u in zip(trace.names, trace.units)]
-    width = max(16, *(len(c) for c in cols))
-    lines = ["step  obs  " + "  ".join(c.rjust(width) for c in cols)]
+    """Per-step table (core.belief_table): mean ± std per property, which modalities were fused."""
+    table = BeliefTable(trace.names, trace.units)
+    lines = [table.header()]
     for i in range(len(trace.steps)):
         if i % every and i != len(trace.steps) - 1:
             continue
-        obs = ("V" if trace.visual_observed[i] else "-") + ("T" if trace.tactile_observed[i] else "-")
-        cells = [f"{_fmt(m, u)} ± {_fmt(s, u)}" for m, s, u in zip(trace.mean[i], trace.std[i], trace.units)]
-        lines.append(f"{trace.steps[i]:4d}  {obs:3s}  " + "  ".join(c.rjust(width) for c in cells))
+        lines.append(table.row(trace.steps[i], trace.visual_observed[i], trace.tactile_observed[i],
+                               trace.mean[i], trace.std[i]))
     return "\n".join(lines)
 
 
@@ -105,15 +93,15 @@ def format_final(trace: BeliefTrace, truth: dict[str, float]) -> str:
     lines = [f"{'property':24s} {'estimate':>22s} {'truth':>10s} {'error/std':>10s}"]
     for j, (name, unit) in enumerate(zip(trace.names, trace.units)):
         m, s = trace.mean[-1, j], trace.std[-1, j]
-        est = f"{_fmt(m, unit)} ± {_fmt(s, unit)}"
+        est = f"{format_value(m, unit)} ± {format_value(s, unit)}"
         if name in truth:
             t = truth[name]
             z = abs(m - t) / s if s > 0 else float("inf")
             extra = f"  ({SHAPE_NAMES[int(round(t))]} vs estimated {SHAPE_NAMES[int(np.clip(round(m), 0, 4))]})" \
                 if name == "shape" else ""
-            lines.append(f"{_head(name, unit):24s} {est:>22s} {_fmt(t, unit):>10s} {z:10.2f}{extra}")
+            lines.append(f"{column_title(name, unit):24s} {est:>22s} {format_value(t, unit):>10s} {z:10.2f}{extra}")
         else:
-            lines.append(f"{_head(name, unit):24s} {est:>22s} {'?':>10s}")
+            lines.append(f"{column_title(name, unit):24s} {est:>22s} {'?':>10s}")
     return "\n".join(lines)
 
 
