@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Filter step latency: p50 / p99 ms per CMLFFilter.step on one CPU thread, against the bare
 network forward of the same step (prepare + encode + recurrent step, no checks, no alignment)
-measured in the same run (DESIGN.md section 9).
+measured in the same run (docs/design.md section 9).
 
     python bench/bench_filter_step.py [--model models/cmlf_w-cm] [--episodes 3] [--bag BAG]
                                       [--random-inputs] [--json bench/results/filter_step.json]

@@ -1,4 +1,4 @@
-"""Replay benchmark (DESIGN.md §9): messages/s and real-time factor of the replay node at
+"""Replay benchmark (docs/design.md §9): messages/s and real-time factor of the replay node at
 max rate against a raw read of the same bag (rosbags Reader iteration only) in the same
 run (also shown: the same read with cmlf's own bagio reader, which the replay uses, and the
 ratios against it in the JSON), and publish timing error (publish wall time - scheduled wall time) p50/p99 at 1x.

@@ -1,4 +1,4 @@
-"""Superquadric fit benchmark (DESIGN.md §9, issue 4).
+"""Superquadric fit benchmark (docs/design.md §9).
 
 5 primitives × 3 heights, 3 partial views (bottom unseen), 1 mm noise, with 0 % and 10 %
 uniform outliers, 3 k points per cloud:

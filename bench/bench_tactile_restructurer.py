@@ -1,4 +1,4 @@
-"""Tactile restructurer benchmark (DESIGN.md §9, issue 4).
+"""Tactile restructurer benchmark (docs/design.md §9).
 
 A separate publisher process sends 2 × 600 Hz cmlf_msgs/TactileSensorState (best effort,
 stamps = publish wall time) and 30 Hz /gripper/action (one long non-IDLE episode) for

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Training throughput: seconds per epoch (and per training episode) of the trainer for a
 variant / preset on a dataset, against a forward-only pass over the same episodes measured
-in the same run (DESIGN.md section 9).
+in the same run (docs/design.md section 9).
 
     python bench/bench_train.py --data data/cmlf_ds [--variant w-cm] [--preset small] [--episodes 32] [--threads 1]
 """

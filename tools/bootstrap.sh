@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Idempotent bootstrap of the cmlf workspace on a fresh machine (DESIGN.md, issue 2).
+# Idempotent bootstrap of the cmlf workspace on a fresh machine (docs/ros2-without-apt.md).
 #   1. .venv with Python 3.11
 #   2. every dependency pinned in requirements.txt (skipped when the file is unchanged)
 #   3. the two build fix-ups of ENVIRONMENT.md (rewrite the wheels' build-container paths)

@@ -1,7 +1,7 @@
 """The held object in the depth image (ROS-free): which pixels are the fingers, and how far
 the object has slipped in the grasp.
 
-DESIGN.md §6 attaches the object rigidly to the tool at grasp onset. Two facts of a
+docs/design.md §6 attaches the object rigidly to the tool at grasp onset. Two facts of a
 parallel-jaw grasp make the depth image more informative than that rule:
 
 * **The fingers are where the gripper says.** Tool y is the finger closing axis

@@ -1,4 +1,4 @@
-"""Object mask from the superquadric projected into the camera (ROS-free, DESIGN.md §6).
+"""Object mask from the superquadric projected into the camera (ROS-free, docs/design.md §6).
 
 The superquadric surface is sampled in the object frame, moved to the world with the
 object pose (the fitted initial pose, or after grasp onset the pose carried by the
@@ -176,7 +176,7 @@ def refine_mask_with_rendered_depth(mask: np.ndarray, depth_m: np.ndarray, fit: 
 
 
 class ObjectPoseTracker:
-    """World <- object pose through an interaction (DESIGN.md §6: rigid attachment, no slip).
+    """World <- object pose through an interaction (docs/design.md §6: rigid attachment, no slip).
 
     Before grasp onset: the fitted initial pose. `grasp(T_world_tool)` at grasp onset
     captures the offset object <- tool; `release(T_world_tool)` (fingers opening in PLACE)

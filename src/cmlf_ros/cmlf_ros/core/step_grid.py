@@ -1,4 +1,4 @@
-"""The filter's 3 Hz step grid (DESIGN.md section 2).
+"""The filter's 3 Hz step grid (docs/design.md section 2).
 
 Step k of an episode has time t_k = t0 + k / STEP_RATE_HZ, where t0 is the stamp
 of the first non-IDLE /gripper/action (palpation onset). The visual observation
@@ -38,7 +38,7 @@ def window_start_ns(t_k_ns: int) -> int:
 
 
 class EpisodeTracker:
-    """Step-grid bookkeeping from /gripper/action (DESIGN.md §2), ROS-free.
+    """Step-grid bookkeeping from /gripper/action (docs/design.md §2), ROS-free.
 
     `update(stamp_ns, phase)` returns "start" when a non-IDLE action begins an episode
     (t0 = its stamp), "end" when IDLE follows a running episode, else None.

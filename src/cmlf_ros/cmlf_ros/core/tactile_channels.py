@@ -1,4 +1,4 @@
-"""80-channel tactile layout of DESIGN.md §6 (ROS-free).
+"""80-channel tactile layout of docs/design.md §6 (ROS-free).
 
 One sensor sample is packed as 33 floats, per axis a in (x, y, z):
 ``[global_force[a], pillar_force[0..8, a], global_torque[a]]`` (11 per axis).

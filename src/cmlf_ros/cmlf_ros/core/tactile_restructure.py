@@ -1,4 +1,4 @@
-"""Tactile restructuring: 2 × 600 Hz sensor streams -> 80×80 windows at 240 Hz (DESIGN.md §6).
+"""Tactile restructuring: 2 × 600 Hz sensor streams -> 80×80 windows at 240 Hz (docs/design.md §6).
 
 Method (identical for the batch function and the streaming class, by construction):
 

@@ -82,7 +82,7 @@ Lookup = Callable[[int], "tuple[int, object] | None"]   # t_ns -> (stamp, value)
 
 class EpisodeObjectPose:
     """World <- object pose through one episode, from the stamped actions and tool poses
-    (DESIGN.md §6): the fitted pose until grasp onset (first action with phase >= GRASP),
+    (docs/design.md §6): the fitted pose until grasp onset (first action with phase >= GRASP),
     then rigidly attached to the tool, frozen where the tool left it once the fingers open in
     PLACE (commanded width > its minimum since grasp + `open_margin_m`). The mask projector,
     the dataset builder and the filter node's published pose all use this one rule."""

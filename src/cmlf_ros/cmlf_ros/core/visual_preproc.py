@@ -1,4 +1,4 @@
-"""Visual pre-processing of one frame into the filter's observation (ROS-free, DESIGN.md §6).
+"""Visual pre-processing of one frame into the filter's observation (ROS-free, docs/design.md §6).
 
 RGB -> gray in [0, 1]; the object mask is applied to gray and depth (0 outside); depth
 NaN -> 0 and clipped to [0, 1] m; a FIXED square crop; resize to 128 × 128 with

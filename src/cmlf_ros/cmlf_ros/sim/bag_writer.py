@@ -1,6 +1,6 @@
 """Write a simulated Episode as a rosbag2 directory (MCAP storage, zstd chunks, metadata v9).
 
-Topics (DESIGN.md section 3), bag time = header stamp, messages written in time order:
+Topics (docs/design.md section 3), bag time = header stamp, messages written in time order:
 
   /camera/color/image_raw/compressed  sensor_msgs/CompressedImage  30 Hz  "rgb8; jpeg compressed bgr8", quality 80
   /camera/depth/image_raw             sensor_msgs/Image 16UC1 (mm, 0 = no return)  30 Hz

@@ -1,4 +1,4 @@
-"""Interaction configurations and the protocol timeline (DESIGN.md section 5).
+"""Interaction configurations and the protocol timeline (docs/design.md section 5).
 
 16 configurations = 4 grip forces x 4 speed levels; config_id = 4 * force_level + speed_level.
 
