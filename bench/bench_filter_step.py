@@ -7,7 +7,7 @@ measured in the same run (docs/design.md section 9).
                                       [--random-inputs] [--json bench/results/filter_step.json]
 
 Inputs are a recorded episode: the bundled cylinder bag's observations as the front end makes
-them (``training.episode_features``, the dataset builder's path; ~3 s to decode), replayed
+them (``core.episode_features``, the dataset builder's path; ~3 s to decode), replayed
 `--episodes` times with a reset in between. ``--random-inputs`` feeds uniform noise images and
 Gaussian tactile windows instead, as this bench did before: their latents lie far from every
 support point of the read-out, which is not what a filter sees.
@@ -63,7 +63,7 @@ def main() -> int:
         ep_len, source = 99, "random inputs"
     else:
         from cmlf_ros.bagio.episode_reader import read_episode
-        from cmlf_ros.training.episode_features import episode_features
+        from cmlf_ros.core.episode_features import episode_features
         t = time.perf_counter()
         f = episode_features(read_episode(a.bag)[0])
         print(f"episode features of {Path(a.bag).name}: {time.perf_counter() - t:.1f} s", flush=True)

@@ -123,7 +123,7 @@ def synthetic_bag(path: Path, seconds: float) -> None:
 def simulated_bag(path: Path) -> Path:
     """One full simulated episode written by the simulator's own bag writer."""
     from cmlf_ros.sim.bag_writer import write_episode_bag
-    from cmlf_ros.sim.catalog import get_object
+    from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode
     from cmlf_ros.sim.protocol import get_config
 

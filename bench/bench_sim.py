@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src" / "cmlf_ros"))
 
 from cmlf_ros.sim.bag_writer import bag_size_bytes, write_episode_bag  # noqa: E402
-from cmlf_ros.sim.catalog import get_object  # noqa: E402
+from cmlf_ros.core.catalog import get_object  # noqa: E402
 from cmlf_ros.sim.episode import simulate_episode  # noqa: E402
 from cmlf_ros.sim.protocol import get_config  # noqa: E402
 

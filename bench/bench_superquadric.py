@@ -145,7 +145,7 @@ def clouds(seeds: int):
                     T[:3, 3] = t
                     out.append(("analytic", shape, h, frac, P, T, s))
     try:
-        from cmlf_ros.sim.catalog import get_object
+        from cmlf_ros.core.catalog import get_object
         from cmlf_ros.sim.episode import simulate_episode
         from cmlf_ros.sim.protocol import get_config
     except ImportError:
@@ -171,7 +171,7 @@ def clouds(seeds: int):
 
 
 def mask_iou_bench(out: str) -> int:
-    from cmlf_ros.sim.catalog import get_object
+    from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode
     from cmlf_ros.sim.protocol import get_config
     from test_frontend_mask import PHASES, episode_masks
@@ -225,7 +225,7 @@ def main(argv=None) -> int:
             surf_cache[key] = true_surface(shape, h)
         truth = transform_points(T, surf_cache[key])
         fitted = transform_points(f.T_world_obj, superquadric_surface_points(f, 4000))
-        from cmlf_ros.sim.catalog import get_object
+        from cmlf_ros.core.catalog import get_object
 
         he = np.array(get_object(f"{shape}_h{round(h * 1000)}_t0").half_extents())
         row = {"source": src, "shape": shape, "height": h, "outliers": frac, "n_points": int(len(P)),

@@ -44,7 +44,7 @@ def card(variant: str, mdir: Path, run: Path, data_meta: dict, ev: dict, eval_di
              "`alignment.npz`: RBF kernel-ridge arrays (`np.load(allow_pickle=False)`).", "",
              "## Data", "",
              f"Simulator episodes (cmlf_ros.sim, source sha1 `{b.get('sim_sha1', '?')[:12]}`), pre-processed by "
-             "cmlf_ros.training.episode_features (the front end's core functions), built with", "",
+             "cmlf_ros.core.episode_features (the front end's core functions), built with", "",
              "```", "python -m cmlf_ros.training.build_dataset --out data/cmlf_ds --configs-per-object "
              f"{b.get('args', {}).get('configs_per_object')} --reps {b.get('args', {}).get('reps')} --surprise-configs "
              f"{b.get('args', {}).get('surprise_configs')} --workers {b.get('args', {}).get('workers')}", "```", "",

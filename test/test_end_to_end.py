@@ -19,7 +19,7 @@ from cmlf_ros.bagio.episode_reader import read_episode
 from cmlf_ros.core.step_grid import NUM_STEPS
 from cmlf_ros.tools.belief_report import read_belief, read_properties
 from cmlf_ros.tools.infer_bag import infer_bag
-from cmlf_ros.training.episode_features import episode_features
+from cmlf_ros.core.episode_features import episode_features
 
 REPO = Path(__file__).resolve().parents[1]
 BAGS = sorted(p for p in (REPO / "bags").iterdir() if (p / "metadata.yaml").is_file())

@@ -59,7 +59,7 @@ def episode_masks(ep, cfg: VisualObserverConfig = VisualObserverConfig()):
 @pytest.fixture(scope="module")
 def episodes():
     pytest.importorskip("cmlf_ros.sim.episode")
-    from cmlf_ros.sim.catalog import get_object
+    from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode
     from cmlf_ros.sim.protocol import get_config
 
@@ -285,7 +285,7 @@ def test_episode_object_pose_attaches_at_grasp_and_stays_where_released():
 def slipping_episode():
     """A full-length episode whose grasp slips in ROTATE (~10 mm and ~10 degrees in one event)."""
     pytest.importorskip("cmlf_ros.sim.episode")
-    from cmlf_ros.sim.catalog import get_object
+    from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode
     from cmlf_ros.sim.protocol import get_config
 

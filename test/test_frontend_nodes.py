@@ -30,7 +30,7 @@ def _env():
 def simbag(tmp_path_factory):
     pytest.importorskip("cmlf_ros.sim.bag_writer")
     from cmlf_ros.sim.bag_writer import write_episode_bag
-    from cmlf_ros.sim.catalog import get_object
+    from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode
     from cmlf_ros.sim.protocol import get_config
 

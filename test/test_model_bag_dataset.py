@@ -14,12 +14,12 @@ pytest.importorskip("cmlf_ros.sim.episode")
 from cmlf_ros.bagio.episode_reader import read_episode
 from cmlf_ros.core.model import load_model
 from cmlf_ros.sim import bag_writer as bw
-from cmlf_ros.sim.catalog import PROPERTY_NAMES, get_object, surprise_objects
+from cmlf_ros.core.catalog import PROPERTY_NAMES, get_object, surprise_objects
 from cmlf_ros.sim.episode import simulate_episode
 from cmlf_ros.sim.protocol import get_config
 from cmlf_ros.training import build_dataset, trainer
 from cmlf_ros.training.dataset import EpisodeStore
-from cmlf_ros.training.episode_features import episode_features
+from cmlf_ros.core.episode_features import episode_features
 
 
 @pytest.fixture(scope="module")

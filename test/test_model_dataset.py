@@ -50,10 +50,10 @@ def test_builder_arrays(built):
 
 def test_builder_matches_core_pipeline(built):
     """Features stored == episode_features() on the re-simulated episode (same seed)."""
-    from cmlf_ros.sim.catalog import get_object
+    from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode
     from cmlf_ros.sim.protocol import get_config
-    from cmlf_ros.training.episode_features import episode_features
+    from cmlf_ros.core.episode_features import episode_features
     meta = json.loads((built / "meta.json").read_text())
     t = meta["trials"][0]
     ep = simulate_episode(get_object(t["object_id"]), get_config(t["config_id"]), seed=t["seed"],

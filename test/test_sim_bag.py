@@ -12,7 +12,7 @@ from rosbags.highlevel import AnyReader
 
 from cmlf_ros.bagio.typestore import typestore
 from cmlf_ros.sim import bag_writer as bw
-from cmlf_ros.sim.catalog import PROPERTY_NAMES, get_object
+from cmlf_ros.core.catalog import PROPERTY_NAMES, get_object
 from cmlf_ros.sim.episode import simulate_episode
 from cmlf_ros.sim.protocol import get_config
 from cmlf_ros.tools import simulate as cli

@@ -8,7 +8,7 @@ import pytest
 
 from cmlf_ros.core.geometry import invert, pose_to_matrix, transform_points
 from cmlf_ros.core.step_grid import NUM_STEPS, step_times_ns
-from cmlf_ros.sim.catalog import (PROPERTY_NAMES, PROPERTY_RANGES, SHAPES, aligned_objects, get_object,
+from cmlf_ros.core.catalog import (PROPERTY_NAMES, PROPERTY_RANGES, SHAPES, aligned_objects, get_object,
                                   surprise_objects)
 from cmlf_ros.sim.episode import simulate_episode
 from cmlf_ros.sim.protocol import GRASP, IDLE, LIFT, PALPATION, ROTATE, configurations, get_config

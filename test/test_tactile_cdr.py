@@ -12,7 +12,7 @@ from cmlf_ros.bagio.reader import BagReader
 from cmlf_ros.bagio.tactile_cdr import TactileCdrError, decode_tactile, tactile_layout
 from cmlf_ros.bagio.typestore import typestore
 from cmlf_ros.sim import bag_writer as bw
-from cmlf_ros.sim.catalog import get_object
+from cmlf_ros.core.catalog import get_object
 from cmlf_ros.sim.episode import simulate_episode
 from cmlf_ros.sim.protocol import get_config
 

@@ -25,8 +25,8 @@ import cv2
 import numpy as np
 
 from ..core.geometry import pose_to_matrix
-from ..sim.catalog import ObjectSpec, aligned_objects, surprise_objects
-from ..sim.episode import CameraModel, Episode, TactileStream
+from ..core.catalog import ObjectSpec, aligned_objects, surprise_objects
+from ..core.episode import CameraModel, Episode, TactileStream
 from .reader import BagReader
 from .tactile_cdr import TactileCdrError, decode_tactile
 from .typestore import typestore

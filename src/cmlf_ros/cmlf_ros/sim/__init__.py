@@ -1,15 +1,17 @@
 """Synthetic visuo-tactile interaction simulator (ROS-free: numpy / scipy / opencv).
 
-  catalog.py     75 aligned + 6 surprise objects (ObjectSpec), PROPERTY_NAMES/UNITS/RANGES, geometry
   protocol.py    16 InteractionConfig (4 grip forces x 4 speeds) and the phase timeline
   contact.py     foam-cover normal law with relaxation, pad/pillar load sharing, pillar slip
   render.py      analytic ray casting (object primitive, gripper boxes, table, wall), Lambertian shading
-  scene.py       placement of object, grasp and camera per trial; CameraModel
+  scene.py       placement of object, grasp and camera per trial
   trajectory.py  600 Hz time grid, prescribed tool motion, world poses of tool and object
   dynamics.py    trial physics and the 600 Hz contact dynamics loop (finger control, stick-slip)
-  sensors.py     tactile streams, camera frames, exploration clouds (TactileStream)
-  episode.py     simulate_episode(): runs the parts above, all streams in memory (Episode)
+  sensors.py     tactile streams, camera frames, exploration clouds
+  episode.py     simulate_episode(): runs the parts above, all streams in memory
   bag_writer.py  write_episode_bag(): rosbag2 directory, MCAP + zstd, metadata v9, offered QoS
+
+The object catalogue (core.catalog) and the Episode it fills (core.episode) live in core, which
+the bag reader (bagio) shares without importing the simulator.
 
 Frames (see scene.py and sensors.py for the full statement): world z up with the table at z = 0;
 tool0 z = approach (down), y = closing/grasp axis (the ROTATE axis); tactile_left/right

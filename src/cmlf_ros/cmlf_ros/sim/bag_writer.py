@@ -38,8 +38,8 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 from rosbags.rosbag2.storage_mcap import McapWriter, write_record, write_uint16, write_uint32, write_uint64
 
 from ..bagio.typestore import typestore
-from .catalog import PROPERTY_NAMES, PROPERTY_UNITS
-from .episode import Episode
+from ..core.catalog import PROPERTY_NAMES, PROPERTY_UNITS
+from ..core.episode import Episode
 
 JPEG_QUALITY = 80
 COLOR_TOPIC = "/camera/color/image_raw/compressed"

@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from .catalog import FOAM_THICKNESS, ObjectSpec
+from ..core.catalog import FOAM_THICKNESS, ObjectSpec
 
 PAD_X = 0.020          # m, pad width along the sensor x axis (horizontal)
 PAD_Y = 0.030          # m, pad height along the sensor y axis (vertical)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .catalog import ObjectSpec
+from ..core.catalog import ObjectSpec
 from .contact import G_INF, K_PILLAR_T, MU_KINETIC_RATIO, TAU_RELAX, FoamContact, contact_mu
 from .protocol import GRASP, IDLE, LIFT, PALPATION, PLACE, ROTATE, InteractionConfig
 from .scene import Placement

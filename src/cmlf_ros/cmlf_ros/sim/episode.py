@@ -12,59 +12,18 @@ others' draws alone.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from ..core.step_grid import NUM_STEPS, step_times_ns
-from .catalog import ObjectSpec
+from ..core.catalog import ObjectSpec
+from ..core.episode import Episode
 from .dynamics import draw_physics, simulate_contact
 from .protocol import InteractionConfig
 from .render import Renderer
-from .scene import IMAGE_H, IMAGE_W, CameraModel, place_trial
-from .sensors import FrameMaker, TactileStream, exploration_clouds, render_frames, tactile_streams
+from .scene import IMAGE_H, IMAGE_W, place_trial
+from .sensors import FrameMaker, exploration_clouds, render_frames, tactile_streams
 from .trajectory import (CAMERA_RATE, GRIPPER_RATE, MOCAP_RATE, SIM_RATE, T0_NS, EpisodePoses, make_timeline,
                          plan_tool_motion)
-
-__all__ = ["CameraModel", "Episode", "TactileStream", "simulate_episode"]
-
-
-@dataclass
-class Episode:
-    """Every stream of one episode, in memory (stamps int64 ns; poses (N, 7) [x y z qx qy qz qw], world frame).
-
-    color (F, H, W, 3) uint8 RGB, depth (F, H, W) float32 m (NaN = no return) and true_mask
-    (F, H, W) bool at frame_stamps_ns; clouds: (stamp, (N, 3) float32 world points) per
-    exploration view; action (A, 3) float32 [gripper width m, lift velocity m/s, rotation
-    velocity rad/s] and phase (A,) uint8 at action_stamps_ns; tactile: (left, right) TactileStream;
-    object_pose: motion capture at mocap_stamps_ns.
-    """
-
-    obj: ObjectSpec
-    config: InteractionConfig
-    seed: int
-    repetition: int
-    t0_ns: int
-    camera: CameraModel
-    frame_stamps_ns: np.ndarray
-    color: np.ndarray
-    depth: np.ndarray
-    true_mask: np.ndarray
-    clouds: list
-    gripper_stamps_ns: np.ndarray
-    gripper_pose: np.ndarray
-    action_stamps_ns: np.ndarray
-    action: np.ndarray
-    phase: np.ndarray
-    tactile: tuple
-    mocap_stamps_ns: np.ndarray
-    object_pose: np.ndarray
-    info: dict = field(default_factory=dict)   # simulator internals (true normal force, slip, ...) for tests
-
-    @property
-    def end_ns(self) -> int:
-        return int(self.tactile[0].stamps_ns[-1])
-
 
 def simulate_episode(obj: ObjectSpec, config: InteractionConfig, seed: int, repetition: int = 0, *,
                      frame_rate_hz: float = 30.0, duration_scale: float = 1.0) -> Episode:

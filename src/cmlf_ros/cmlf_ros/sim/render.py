@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .catalog import HEX_CIRCUMRADIUS, ObjectSpec
+from ..core.catalog import HEX_CIRCUMRADIUS, ObjectSpec
 
 LIGHT_DIR = np.array([-0.45, 0.35, 0.82]) / np.linalg.norm([-0.45, 0.35, 0.82])
 AMBIENT = 0.28

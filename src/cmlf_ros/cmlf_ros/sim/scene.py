@@ -20,24 +20,14 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .catalog import ObjectSpec
+from ..core.catalog import ObjectSpec
+from ..core.episode import CameraModel
 
 IMAGE_W, IMAGE_H = 640, 240
 # camera (per trial: +-5 mm position and ~0.25 deg orientation jitter, published on /camera/pose)
 CAMERA_EYE = np.array([0.0, 0.0, 0.28])
 CAMERA_TARGET = np.array([0.55, 0.0, 0.15])
 CAMERA_K = np.array([[320.0, 0.0, 319.5], [0.0, 320.0, 119.5], [0.0, 0.0, 1.0]])   # HFOV 90 deg, VFOV 41 deg
-
-
-@dataclass
-class CameraModel:
-    """Pinhole camera: image size (px), intrinsics K (3, 3) and the pose world <- optical frame (4, 4)."""
-
-    width: int
-    height: int
-    K: np.ndarray
-    T_world_cam: np.ndarray
-    frame_id: str = "camera_color_optical_frame"
 
 
 def rot_y(b: float) -> np.ndarray:

@@ -14,37 +14,15 @@ growing with z^2 and holes at depth discontinuities.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import cv2
 import numpy as np
 
-from .catalog import ObjectSpec
+from ..core.catalog import ObjectSpec
+from ..core.episode import TactileStream
 from .contact import K_PILLAR_T, K_PILLAR_Z, PILLAR_XY, distribute_tangential
 from .render import Renderer, to_srgb
 from .scene import look_at
 from .trajectory import CAMERA_RATE, NS, SIM_RATE
-
-
-@dataclass
-class TactileStream:
-    """One sensor's 600 Hz samples (N = number of samples, 9 pillars).
-
-    stamps_ns (N,) int64; pillar_disp (N, 9, 3) m and pillar_force (N, 9, 3) N in the sensor
-    frame; in_contact (N, 9) bool; slip_state (N, 9) int8 (Contactile convention); global_force
-    (N, 3) N; global_torque (N, 3) N m; is_contact (N,) bool.
-    """
-
-    sensor_id: int
-    frame_id: str
-    stamps_ns: np.ndarray
-    pillar_disp: np.ndarray
-    pillar_force: np.ndarray
-    in_contact: np.ndarray
-    slip_state: np.ndarray
-    global_force: np.ndarray
-    global_torque: np.ndarray
-    is_contact: np.ndarray
 
 
 def tactile_streams(stamps, delta, N, F, tau, slip, contacts, share_left, mu_s, rng) -> tuple:

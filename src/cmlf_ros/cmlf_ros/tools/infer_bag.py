@@ -3,7 +3,7 @@
     ros2 run cmlf_ros infer_bag EPISODE_BAG [--model DIR] [--no-cross-modal] [--png belief.png] [--json out.json]
 
 Decodes the bag (``bagio.episode_reader``), pre-processes it with the front end's
-core functions exactly as the dataset builder does (``training.episode_features``),
+core functions exactly as the dataset builder does (``core.episode_features``),
 runs the batched CMLF pass (``core.model.offline``) and prints the belief per step
 and the final estimate vs ground truth. The filter node fed by a replay of the same
 bag must publish the same numbers (test/test_end_to_end.py checks it).
@@ -22,7 +22,7 @@ from ..bagio.episode_reader import read_episode
 from ..core.model import load_model
 from ..core.model.offline import EpisodeBelief, infer_episode
 from ..core.step_grid import step_times_ns
-from ..training.episode_features import episode_features
+from ..core.episode_features import episode_features
 from .belief_report import BeliefTrace, format_final, format_table, plot_belief
 
 

@@ -16,7 +16,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-from ..sim.catalog import all_objects, aligned_objects, get_object, random_objects, surprise_objects
+from ..core.catalog import all_objects, aligned_objects, get_object, random_objects, surprise_objects
 from ..sim.protocol import configurations, get_config
 
 

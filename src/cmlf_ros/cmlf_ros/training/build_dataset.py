@@ -40,7 +40,7 @@ SPLIT_SURPRISE = 3
 
 
 def trial_list(args) -> list[dict[str, Any]]:
-    from ..sim.catalog import FIRST_RANDOM_INDEX, aligned_objects, random_objects, surprise_objects
+    from ..core.catalog import FIRST_RANDOM_INDEX, aligned_objects, random_objects, surprise_objects
     objs = aligned_objects()
     if args.max_objects:
         objs = objs[: args.max_objects]
@@ -70,7 +70,7 @@ def episode_record(f: dict[str, Any], props: dict[str, float], obj_index: int, t
                    t_start: float, t_sim: float) -> dict[str, Any]:
     """One episode's features (:func:`.episode_features.episode_features`) and labels as the
     writer stores them; `props` in SI, normalised with the catalog ranges."""
-    from ..sim.catalog import PROPERTY_NAMES, PROPERTY_RANGES
+    from ..core.catalog import PROPERTY_NAMES, PROPERTY_RANGES
     p = np.array([float(props[n]) for n in PROPERTY_NAMES])
     lo = np.array([PROPERTY_RANGES[n][0] for n in PROPERTY_NAMES])
     hi = np.array([PROPERTY_RANGES[n][1] for n in PROPERTY_NAMES])
@@ -85,10 +85,10 @@ def simulate_trial(job: tuple[int, dict[str, Any], float]) -> tuple[int, dict[st
     i, t, duration_scale = job
     import torch  # noqa: F401  (keep worker threads low)
     torch.set_num_threads(1)
-    from ..sim.catalog import get_object
+    from ..core.catalog import get_object
     from ..sim.episode import simulate_episode
     from ..sim.protocol import get_config
-    from .episode_features import episode_features
+    from ..core.episode_features import episode_features
     t_start = time.time()
     obj = get_object(t["object_id"])
     ep = simulate_episode(obj, get_config(t["config_id"]), seed=t["seed"], repetition=t["repetition"],
@@ -123,7 +123,7 @@ def bag_trials(bags: list[Path]) -> list[dict[str, Any]]:
     without labels stops the build before it starts). Object index: the catalog's for a catalog
     object, else 81, 82, ... per distinct property set in bag order."""
     from ..bagio.episode_reader import match_object, read_ground_truth
-    from ..sim.catalog import PROPERTY_NAMES, SHAPES, aligned_objects, surprise_objects
+    from ..core.catalog import PROPERTY_NAMES, SHAPES, aligned_objects, surprise_objects
     n_catalog = len(aligned_objects()) + len(surprise_objects())
     trials, unlabelled, new_objects = [], [], {}
     for b in bags:
@@ -155,7 +155,7 @@ def bag_trial(job: tuple[int, dict[str, Any], float]) -> tuple[int, dict[str, An
     import torch  # noqa: F401  (keep worker threads low)
     torch.set_num_threads(1)
     from ..bagio.episode_reader import read_episode
-    from .episode_features import episode_features
+    from ..core.episode_features import episode_features
     t_start = time.time()
     ep, _ = read_episode(t["bag"])
     t_read = time.time() - t_start
@@ -164,7 +164,7 @@ def bag_trial(job: tuple[int, dict[str, Any], float]) -> tuple[int, dict[str, An
 
 def build(args) -> dict[str, Any]:
     from tqdm import tqdm
-    from ..sim.catalog import PROPERTY_NAMES, PROPERTY_RANGES, PROPERTY_UNITS
+    from ..core.catalog import PROPERTY_NAMES, PROPERTY_RANGES, PROPERTY_UNITS
     if args.bags:
         trials, worker = bag_trials(find_bags(args.bags)), bag_trial
         if not trials:

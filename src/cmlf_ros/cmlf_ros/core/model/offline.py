@@ -1,7 +1,7 @@
 """Offline batch inference: a whole episode's observations through the batched CMLF pass.
 
 This is the reference the filter node is checked against (no train/serve skew):
-the same SI observations (``training.episode_features``) through ``CMLF.prepare`` and
+the same SI observations (``core.episode_features``) through ``CMLF.prepare`` and
 ``forward_sequence`` instead of 99 online ``CMLFFilter.step`` calls.
 """
 from __future__ import annotations

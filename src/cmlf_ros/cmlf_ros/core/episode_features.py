@@ -21,12 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from ..core.geometry import pose_to_matrix
-from ..core.step_grid import NUM_STEPS, step_times_ns
-from ..core.superquadric import SHAPE_CLASSES
-from ..core.tactile_channels import pack_sensor_sample
-from ..core.tactile_restructure import WINDOW_INPUT_SAMPLES, restructure_window
-from ..core.visual_observer import EpisodeVisualObserver, VisualObserverConfig, fit_exploration_clouds
+from .geometry import pose_to_matrix
+from .step_grid import NUM_STEPS, step_times_ns
+from .superquadric import SHAPE_CLASSES
+from .tactile_channels import pack_sensor_sample
+from .tactile_restructure import WINDOW_INPUT_SAMPLES, restructure_window
+from .visual_observer import EpisodeVisualObserver, VisualObserverConfig, fit_exploration_clouds
 
 PHASE_IDLE = 0
 
