@@ -1,13 +1,13 @@
 #!/usr/bin/env python3
 """Filter step latency: p50 / p99 ms per CMLFFilter.step on one CPU thread, against the bare
 network forward of the same step (prepare + encode + recurrent step, no checks, no alignment)
-measured in the same run (DESIGN.md section 9).
+measured in the same run (docs/design.md section 9).
 
     python bench/bench_filter_step.py [--model models/cmlf_w-cm] [--episodes 3] [--bag BAG]
                                       [--random-inputs] [--json bench/results/filter_step.json]
 
 Inputs are a recorded episode: the bundled cylinder bag's observations as the front end makes
-them (``training.episode_features``, the dataset builder's path; ~3 s to decode), replayed
+them (``core.episode_features``, the dataset builder's path; ~3 s to decode), replayed
 `--episodes` times with a reset in between. ``--random-inputs`` feeds uniform noise images and
 Gaussian tactile windows instead, as this bench did before: their latents lie far from every
 support point of the read-out, which is not what a filter sees.
@@ -67,7 +67,7 @@ def main() -> int:
         phase, sq = np.zeros(n, np.int64), None
     else:
         from cmlf_ros.bagio.episode_reader import read_episode
-        from cmlf_ros.training.episode_features import episode_features
+        from cmlf_ros.core.episode_features import episode_features
         t = time.perf_counter()
         f = episode_features(read_episode(a.bag)[0])
         print(f"episode features of {Path(a.bag).name}: {time.perf_counter() - t:.1f} s", flush=True)
@@ -142,7 +142,8 @@ def main() -> int:
     ref = pct(res["bare_forward"], 99)
     out = {"benchmark": "filter_step", "machine": machine_info.machine(torch=torch.__version__, threads=1),
            "model": lm.model_id, "uncertainty": lm.alignment.uncertainty, "inputs": source, "steps": steps,
-           "reference": "bare_forward p99", "measurement": "bare / step / step+properties / published belief interleaved per step",
+           "reference": "bare_forward p99",
+           "measurement": "bare / step / step+properties / published belief interleaved per step",
            "target": "filter step p99 <= 1.3 x bare forward p99", "results": {}}
     print(f"{'what':<36} {'p50 ms':>8} {'p99 ms':>8} {'p99 / bare p99':>15}")
     for k, v in res.items():

@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src" / "cmlf_ros"))
 
 from cmlf_ros.sim.bag_writer import bag_size_bytes, write_episode_bag  # noqa: E402
-from cmlf_ros.sim.catalog import get_object  # noqa: E402
+from cmlf_ros.core.catalog import get_object  # noqa: E402
 from cmlf_ros.sim.episode import simulate_episode  # noqa: E402
 from cmlf_ros.sim.protocol import get_config  # noqa: E402
 
@@ -61,7 +61,8 @@ def main(argv=None) -> int:
                                         "cpu_mean": sum(mem_cpu) / len(mem_cpu), "cpu_all": mem_cpu},
         "bag_mode_s_per_episode": {"wall_mean": sum(t for t, _, _ in bag_t) / len(bag_t),
                                    "cpu_mean": sum(c for _, _, c in bag_t) / len(bag_t),
-                                   "simulate_30hz_wall_s": [s for _, s, _ in bag_t], "wall_all": [t for t, _, _ in bag_t]},
+                                   "simulate_30hz_wall_s": [s for _, s, _ in bag_t],
+                                   "wall_all": [t for t, _, _ in bag_t]},
         "bag_size_mb_per_episode": [s / 1e6 for s in bag_sz],
         "target_in_memory_s": 2.0,
     }

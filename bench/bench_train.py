@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Training throughput: seconds per epoch (and per training episode) of the trainer for a
 variant / preset on a dataset, against a forward-only pass over the same episodes measured
-in the same run (DESIGN.md section 9).
+in the same run (docs/design.md section 9).
 
     python bench/bench_train.py --data data/cmlf_ds [--variant w-cm] [--preset small] [--episodes 32] [--threads 1]
 """
@@ -18,7 +18,6 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src" / "cmlf_ros"))
 
-import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from cmlf_ros.core.model import CMLF, preset  # noqa: E402

@@ -10,7 +10,7 @@ from test_replay_util import assert_same, popen_probe, run_module, wait_ready
 def simbag(tmp_path_factory):
     pytest.importorskip("cmlf_ros.sim.bag_writer")
     from cmlf_ros.sim.bag_writer import write_episode_bag
-    from cmlf_ros.sim.catalog import get_object
+    from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode
     from cmlf_ros.sim.protocol import get_config
 
@@ -26,7 +26,7 @@ def test_sim_bag_replays_byte_identical(simbag, tmp_path):
         t_lo = r.start_ns
         t_hi = r.start_ns + 1_500_000_000
         recorded = {}
-        for topic, t, raw in r.messages(stop_ns=t_hi):
+        for topic, _, raw in r.messages(stop_ns=t_hi):
             recorded.setdefault(topic, []).append(bytes(raw))
         topics = {}
         for name, info in r.topics.items():

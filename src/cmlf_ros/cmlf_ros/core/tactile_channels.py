@@ -1,4 +1,4 @@
-"""80-channel tactile layout of DESIGN.md §6 (ROS-free).
+"""80-channel tactile layout of docs/design.md §6 (ROS-free).
 
 One sensor sample is packed as 33 floats, per axis a in (x, y, z):
 ``[global_force[a], pillar_force[0..8, a], global_torque[a]]`` (11 per axis).
@@ -39,7 +39,8 @@ assert len(CHANNEL_NAMES) == NUM_CHANNELS
 
 # names of the 33 entries of one packed sensor sample
 SAMPLE_NAMES: tuple[str, ...] = tuple(
-    n for a in AXES for n in ([f"{a}/global_force"] + [f"{a}/pillar{i}_force" for i in range(NUM_PILLARS)] + [f"{a}/global_torque"])
+    n for a in AXES
+    for n in ([f"{a}/global_force"] + [f"{a}/pillar{i}_force" for i in range(NUM_PILLARS)] + [f"{a}/global_torque"])
 )
 
 

@@ -1,4 +1,4 @@
-"""Tactile restructuring: 2 × 600 Hz sensor streams -> 80×80 windows at 240 Hz (DESIGN.md §6).
+"""Tactile restructuring: 2 × 600 Hz sensor streams -> 80×80 windows at 240 Hz (docs/design.md §6).
 
 Method (identical for the batch function and the streaming class, by construction):
 
@@ -26,7 +26,6 @@ once both sensors have a stamp at or beyond that, or when forced (episode end, t
 """
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np

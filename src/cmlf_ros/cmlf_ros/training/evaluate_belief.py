@@ -171,7 +171,8 @@ def ablation_markdown(results: dict, command: str) -> str:
                   "(share of final estimates, min-max over the five continuous properties), then the share of episodes "
                   "whose final estimate passes the acceptance rule (core/belief/acceptance.py).", ""]
     for set_name in results["episodes"]:
-        lines += [f"## {set_name}", "", "| row | shape | size | texture | stiffness | mass | friction | 1 std | 2 std | accepted |",
+        lines += [f"## {set_name}", "",
+                  "| row | shape | size | texture | stiffness | mass | friction | 1 std | 2 std | accepted |",
                   "|---|---|---|---|---|---|---|---|---|---|"]
         for row, per in results["rows"].items():
             if set_name not in per:

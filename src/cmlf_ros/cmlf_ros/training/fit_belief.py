@@ -72,7 +72,8 @@ def main(argv=None) -> int:
             "decorrelated_episodes": int((store.arr["obj_index"][idx] >= 81).sum()),
             "command": "python -m cmlf_ros.training.fit_belief " + " ".join(argv if argv is not None else sys.argv[1:]),
             "seconds": round(time.time() - t0, 1), **ro.meta,
-            "sigma_final_per_bin": {k: v[:, -1].tolist() for k, v in ro.sigma.items()}, "properties": list(PROPERTY_NAMES)}
+            "sigma_final_per_bin": {k: v[:, -1].tolist() for k, v in ro.sigma.items()},
+            "properties": list(PROPERTY_NAMES)}
     (model_dir / "belief.json").write_text(json.dumps(info, indent=2) + "\n")
     cv = ", ".join(f"{k} {v:.4g}" for k, v in ro.meta["cv_rms_target_space"].items())
     print(f"fit_belief: {n} episodes ({info['decorrelated_episodes']} decorrelated) in {info['seconds']} s; "

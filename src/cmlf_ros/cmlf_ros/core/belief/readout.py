@@ -183,7 +183,6 @@ class EvidenceReadout:
         has = np.isfinite(cls) & np.isfinite(_col(E, "sq_a3"))
         mean[has, 0] = cls[has]
         std[has, 0] = shape_std(self.shape_error_rate)
-        g = shape_group(E)
         for j, name in enumerate(PROPERTY_NAMES[1:], start=1):
             _, _, _, log = BASES[name]
             cnt = evidence_count(E, name)
@@ -295,7 +294,8 @@ class EvidenceReadout:
                     raise ValueError(f"belief read-out {path}: field {key!r} missing")
             spans = np.asarray(z["spans"], np.float64)
             if spans.shape != (len(PROPERTY_NAMES),) or not (spans > 0).all():
-                raise ValueError(f"belief read-out {path}: field 'spans' must be {len(PROPERTY_NAMES)} positive numbers")
+                raise ValueError(f"belief read-out {path}: field 'spans' must be {len(PROPERTY_NAMES)} "
+                                 f"positive numbers")
             return cls(weights, sigma, edges, float(z["shape_error_rate"]), spans)
 
 
