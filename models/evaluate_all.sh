@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Table 1 and the model cards for the models of models/train_all.sh (run from the repo root).
-#   bash models/evaluate_all.sh           # writes models/eval/*, models/cmlf_*/MODEL_CARD.md, acceptance.json
+#   bash models/evaluate_all.sh           # writes models/eval/*, models/eval/belief/*, models/cmlf_*/MODEL_CARD.md
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . tools/env.sh
@@ -11,4 +11,9 @@ MODELS="models/cmlf_joint models/cmlf_wo-cm models/cmlf_w-cm"
 EARLY=()
 [ -f runs/w-cm-early/model/config.json ] && EARLY=(--early-model runs/w-cm-early/model)
 python -m cmlf_ros.training.evaluate --data "$DATA" --out models/eval --threads 2 --models $MODELS "${EARLY[@]}"
+# the published belief on unseen seeds, three object sets (docs/belief.md); needs data/belief_eval
+# and runs/w-cm-decor + runs/w-cm-aligned-ev from models/train_all.sh
+BELIEF_EVAL=${BELIEF_EVAL:-data/belief_eval}
+python -m cmlf_ros.training.evaluate_belief --data "$BELIEF_EVAL" --model models/cmlf_w-cm \
+  --decorrelated-prior runs/w-cm-decor --aligned-evidence runs/w-cm-aligned-ev --out models/eval/belief
 python models/make_cards.py --data "$DATA" --eval models/eval --runs runs

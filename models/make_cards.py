@@ -107,13 +107,31 @@ def card(variant: str, mdir: Path, run: Path, data_meta: dict, ev: dict, eval_di
                 tol = fa.get(p, {}).get("max", float("nan"))
                 lines.append(f"| {p} | {UNITS.get(p, '')} | {d['p50']:.4g} | {d['p95']:.4g} | {d['max']:.4g} "
                              f"| {tol:.4g} |")
-            lines += ["", "The final error has a long tail: 45 test episodes under-sample it (a new episode "
-                      "exceeds the test max of a property about 1 time in 46). The stated tolerance, which "
-                      "`acceptance.json` holds and the end-to-end test checks, is therefore the widest final "
-                      "error over every aligned episode of the dataset (train, val and test). It is not a "
-                      "held-out guarantee. Expect most episodes within the test p95 column.", ""]
+            lines += ["", "These are the paper read-out's errors. The published belief (next section) is "
+                      "accepted with fixed physical tolerances instead (core/belief/acceptance.py), checked "
+                      "on every bundled bag by the end-to-end test.", ""]
+    lines += belief_section(mdir)
     lines += ["## Limitations", "", notes, ""]
     return "\n".join(lines)
+
+
+def belief_section(mdir: Path) -> list[str]:
+    """The published belief's read-out (belief.json of fit_belief) and its ablation table."""
+    bj = mdir / "belief.json"
+    if not bj.exists():
+        return ["## Published belief", "", "No `belief.npz`: filter_node publishes the paper read-out.", ""]
+    b = json.loads(bj.read_text())
+    out = ["## Published belief", "",
+           f"`belief.npz`: the evidence read-out of docs/belief.md, fitted on {b['episodes']} episodes "
+           f"({b['decorrelated_episodes']} of decorrelated objects) of `{b['data']}` in {b['seconds']} s:", "",
+           f"```\n{b['command']}\n```", "",
+           "Cross-validated RMS error per step (stiffness in log Pa): " +
+           ", ".join(f"{k} {v:.3g}" for k, v in b["cv_rms_target_space"].items()) + ".", ""]
+    ab = REPO / "models" / "eval" / "belief" / "ablation.md"
+    if ab.exists():
+        out += ["Ablation on unseen seeds (`models/eval/belief/ablation.md`, the default row in bold):", "",
+                *[ln for ln in ab.read_text().splitlines() if not ln.startswith("# ")], ""]
+    return out
 
 
 def main() -> int:
@@ -135,19 +153,6 @@ def main() -> int:
         notes = a.notes or DEFAULT_NOTES
         (mdir / "MODEL_CARD.md").write_text(card(v, mdir, Path(a.runs) / v, data_meta, ev, Path(a.eval), notes))
         print(f"wrote {mdir / 'MODEL_CARD.md'}")
-        fe = ev.get("final_abs_error_si_aligned", {}).get(v)
-        if fe:
-            (mdir / "acceptance.json").write_text(json.dumps({
-                "source": "MODEL_CARD.md, 'Tolerance of the final estimate' table, last column (max final "
-                          "error over every aligned episode, train + val + test, step 98); written by "
-                          "models/make_cards.py",
-                "applies_to": "episodes of aligned catalog objects (surprise objects break the property "
-                              "correlations on purpose)",
-                "final_abs_error": {p: float(f"{d['max']:.4g}") for p, d in fe.items()}}, indent=2) + "\n")
-            print(f"wrote {mdir / 'acceptance.json'}")
-        else:
-            print(f"{mdir / 'acceptance.json'} NOT updated: the evaluation has no final errors over all aligned "
-                  "episodes (evaluate.py ran with --skip-logreg)")
     return 0
 
 

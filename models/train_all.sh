@@ -27,3 +27,19 @@ run joint joint 0 --export models/cmlf_joint --model-id cmlf_joint
 run baseline baseline 10 --export runs/baseline/model --model-id cmlf_baseline
 run w-cm-early w-cm 0 --cm-switch-frac 0.10 --export runs/w-cm-early/model --model-id cmlf_w-cm_early10
 wait
+# The published belief's evidence read-out (docs/belief.md): seconds, after the datasets:
+#   python -m cmlf_ros.training.build_dataset --out data/belief_train --configs-per-object 2 --reps 1 \
+#     --max-surprise 0 --random-objects 160 --random-seed 1 --seed 0 --workers 2
+#   python -m cmlf_ros.training.build_dataset --out data/belief_eval --configs-per-object 1 --reps 1 \
+#     --surprise-configs 4 --random-objects 48 --random-seed 202 --seed 101 --workers 2
+BELIEF_DATA=${BELIEF_DATA:-data/belief_train}
+for m in cmlf_w-cm cmlf_wo-cm cmlf_joint; do
+  python -m cmlf_ros.training.fit_belief --data "$BELIEF_DATA" --model "models/$m" --no-progress
+done
+# ablation models of models/evaluate_all.sh: the prior refit with decorrelated objects, and the
+# evidence read-out fitted on aligned objects only
+rm -rf runs/w-cm-decor runs/w-cm-aligned-ev
+cp -r models/cmlf_w-cm runs/w-cm-decor && rm -f runs/w-cm-decor/belief.*
+python -m cmlf_ros.training.refit_alignment --data "$BELIEF_DATA" --model runs/w-cm-decor
+cp -r models/cmlf_w-cm runs/w-cm-aligned-ev
+python -m cmlf_ros.training.fit_belief --data "$BELIEF_DATA" --model runs/w-cm-aligned-ev --aligned-only --no-progress
