@@ -34,7 +34,7 @@ sys.path.insert(0, str(REPO / "src" / "cmlf_ros"))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from cmlf_ros.core.belief import BeliefTracker  # noqa: E402
+from cmlf_ros.core.belief import BeliefTracker, prior_std_floor  # noqa: E402
 from cmlf_ros.core.model import CMLFFilter, load_model  # noqa: E402
 
 sys.path.insert(0, str(REPO / "bench"))
@@ -92,7 +92,7 @@ def main() -> int:
         """CMLFFilter.step with its read-out, then the published belief (filter_node's default)."""
         def __init__(self):
             self.f = CMLFFilter(lm, compute_properties=True)
-            self.b = BeliefTracker(lm.belief)
+            self.b = BeliefTracker(lm.belief, prior_std_floor(lm.alignment))
             self.b.set_superquadric(sq)
             self.k = 0
 

@@ -162,3 +162,16 @@ def test_episode_evidence_keeps_the_superquadric_across_resets():
     assert out[index("sq_a3")] == 0.06
     ev.set_superquadric(None)
     assert np.isnan(ev.step(None, None, np.zeros(3), 0)[index("sq_a3")])
+
+
+def test_prior_std_floor_is_the_non_increasing_envelope_of_the_calibrated_std():
+    from types import SimpleNamespace
+
+    from cmlf_ros.core.belief import prior_std_floor
+    table = np.array([[0.3] * 6, [0.1] * 6, [0.2] * 6, [0.05] * 6])      # normalised, noisy per step
+    al = SimpleNamespace(residual_std=table, ranges=np.array([[0, 4], [0.12, 0.175], [0, 1], [3e3, 25e3],
+                                                             [0.3, 0.7], [0.1, 0.8]]))
+    floor = prior_std_floor(al)
+    np.testing.assert_allclose(floor[:, 4], [0.3 * 0.4, 0.2 * 0.4, 0.2 * 0.4, 0.05 * 0.4])
+    assert np.all(np.diff(floor, axis=0) <= 0)
+    assert prior_std_floor(SimpleNamespace(residual_std=None)) is None

@@ -34,7 +34,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from ..core.belief import BeliefTracker, superquadric_vector
+from ..core.belief import BeliefTracker, prior_std_floor, superquadric_vector
 from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
 from ..core.stamped_buffer import StampedBuffer
@@ -79,7 +79,8 @@ class FilterNode(Node):
             raise ValueError(f"parameter belief: expected 'sensing' or 'paper', got {mode!r}")
         if mode == "sensing" and loaded.belief is None:
             self.get_logger().warning(f"model '{loaded.model_id}' has no belief.npz: publishing the paper read-out")
-        self.belief = BeliefTracker(loaded.belief) if mode == "sensing" and loaded.belief is not None else None
+        self.belief = BeliefTracker(loaded.belief, prior_std_floor(loaded.alignment)) \
+            if mode == "sensing" and loaded.belief is not None else None
         warm_s = self.filter.warm_up()
         self.model_id = loaded.model_id
         self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..core.belief import belief_over_episode
+from ..core.belief import belief_over_episode, prior_std_floor
 from ..core.belief.acceptance import TOLERANCE, acceptance_failures
 from ..core.belief.readout import PROPERTY_NAMES
 from ..core.model import load_model
@@ -143,7 +143,8 @@ def main(argv=None) -> int:
                     e = store.episode(int(i))
                     steps = belief_over_episode(readouts[ev_src], e["vision"], e["tactile"], e["action"],
                                                 store.arr["phase"][i], e["mask_v"], e["mask_t"], store.arr["sq"][i],
-                                                pm[n], ps[n], **opts)
+                                                pm[n], ps[n], prior_std_floor(paper.alignment if src == "paper"
+                                                                              else decor.alignment), **opts)
                     mean[n] = [s.mean for s in steps]
                     std[n] = [s.std for s in steps]
             results["rows"].setdefault(row, {})[set_name] = metrics(mean, std, truth, phase, ranges)

@@ -4,8 +4,8 @@ from .evidence import EVIDENCE_NAMES, NUM_EVIDENCE, EpisodeEvidence, episode_evi
 from .fusion import BeliefStep, PublishedBelief
 from .look_evidence import superquadric_vector
 from .readout import PROPERTY_NAMES, EvidenceReadout
-from .tracker import BeliefTracker, belief_over_episode
+from .tracker import BeliefTracker, belief_over_episode, prior_std_floor
 
 __all__ = ["EVIDENCE_NAMES", "NUM_EVIDENCE", "EpisodeEvidence", "episode_evidence", "BeliefStep",
            "PublishedBelief", "superquadric_vector", "PROPERTY_NAMES", "EvidenceReadout", "BeliefTracker",
-           "belief_over_episode"]
+           "belief_over_episode", "prior_std_floor"]

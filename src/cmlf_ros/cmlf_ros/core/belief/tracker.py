@@ -18,16 +18,33 @@ from .fusion import BeliefStep, PublishedBelief
 from .readout import EvidenceReadout
 
 
-class BeliefTracker:
-    """Evidence accumulation plus gated fusion with the CMLF read-out (see :mod:`.fusion`)."""
+def prior_std_floor(alignment) -> np.ndarray | None:
+    """(T, 6) SI: the CMLF read-out's calibrated std per step made non-increasing by its upper
+    envelope from the right (the held-out error per step index is noisy: a prior that narrows
+    and widens again as steps pass would make the belief's std grow with no new evidence).
+    None for an alignment without a calibration table (unscented transform)."""
+    table = getattr(alignment, "residual_std", None)
+    if table is None:
+        return None
+    env = np.maximum.accumulate(np.asarray(table, np.float64)[::-1], axis=0)[::-1]
+    return env * (alignment.ranges[:, 1] - alignment.ranges[:, 0])
 
-    def __init__(self, readout: EvidenceReadout, **fusion_options) -> None:
+
+class BeliefTracker:
+    """Evidence accumulation plus gated fusion with the CMLF read-out (see :mod:`.fusion`).
+    `prior_floor` (T, 6) SI, usually :func:`prior_std_floor`, bounds the prior's std from below
+    at each step index."""
+
+    def __init__(self, readout: EvidenceReadout, prior_floor: np.ndarray | None = None, **fusion_options) -> None:
         self.evidence = EpisodeEvidence()
         self.fusion = PublishedBelief(readout, **fusion_options)
+        self.prior_floor = None if prior_floor is None else np.asarray(prior_floor, np.float64)
+        self.k = 0
 
     def reset(self) -> None:
         self.evidence.reset()
         self.fusion.reset()
+        self.k = 0
 
     def set_superquadric(self, sq: np.ndarray | None) -> None:
         self.evidence.set_superquadric(sq)
@@ -37,15 +54,19 @@ class BeliefTracker:
         """One filter step: the observations the CMLF used (None = missing), the action (3,) and
         phase at t_k, and the CMLF read-out of this step (the prior)."""
         e = self.evidence.step(visual_obs, tactile_obs, action, phase)
+        if self.prior_floor is not None:
+            prior_std = np.maximum(prior_std, self.prior_floor[min(self.k, len(self.prior_floor) - 1)])
+        self.k += 1
         return self.fusion.step(prior_mean, prior_std, e, visual_observed)
 
 
 def belief_over_episode(readout: EvidenceReadout, vision: np.ndarray, tactile: np.ndarray, action: np.ndarray,
                         phase: np.ndarray, mask_v: np.ndarray, mask_t: np.ndarray, sq: np.ndarray | None,
-                        prior_mean: np.ndarray, prior_std: np.ndarray, **fusion_options) -> list[BeliefStep]:
+                        prior_mean: np.ndarray, prior_std: np.ndarray, prior_floor: np.ndarray | None = None,
+                        **fusion_options) -> list[BeliefStep]:
     """The belief at every step of an episode: arrays as the dataset holds them ((T, ...), masks
     (T,) bool), `sq` (7,) or None, `prior_*` (T, 6) the CMLF read-out per step."""
-    tr = BeliefTracker(readout, **fusion_options)
+    tr = BeliefTracker(readout, prior_floor, **fusion_options)
     ok = sq is not None and np.isfinite(np.asarray(sq, float)).all()
     tr.set_superquadric(np.asarray(sq, float) if ok else None)
     return [tr.step(vision[k] if mask_v[k] else None, tactile[k] if mask_t[k] else None, action[k],

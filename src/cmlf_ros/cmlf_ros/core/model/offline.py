@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..belief import belief_over_episode
+from ..belief import belief_over_episode, prior_std_floor
 from .artifact import LoadedModel
 
 
@@ -64,7 +64,8 @@ def infer_episode(loaded: LoadedModel, vision: np.ndarray, tactile: np.ndarray, 
                         np.asarray(mask_v, bool), np.asarray(mask_t, bool))
     if belief == "sensing" and loaded.belief is not None and phase is not None and loaded.alignment is not None:
         steps = belief_over_episode(loaded.belief, np.asarray(vision, np.float32), np.asarray(tactile, np.float32),
-                                    np.asarray(action, np.float32), phase, mask_v, mask_t, superquadric, mean, std)
+                                    np.asarray(action, np.float32), phase, mask_v, mask_t, superquadric, mean, std,
+                                    prior_std_floor(loaded.alignment))
         out.readout_mean, out.readout_std = mean, std
         out.property_mean = np.stack([s.mean for s in steps])
         out.property_std = np.stack([s.std for s in steps])
