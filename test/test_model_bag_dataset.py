@@ -90,7 +90,7 @@ def test_unusable_paths_and_unlabelled_bags_stop_the_build(tmp_path, capsys):
     from cmlf_ros.bagio.typestore import typestore
 
     out = tmp_path / "ds"
-    assert build_dataset.main(["--out", str(out), "--bags", str(tmp_path / "nowhere"), "--no-progress"]) == 2
+    assert build_dataset.main(["--out", str(out), "--bags", str(tmp_path / "nowhere"), "--no-progress"]) == 3
     assert "--bags " + str(tmp_path / "nowhere") + ": not a bag" in capsys.readouterr().err
     ts = typestore()
     String = ts.types["std_msgs/msg/String"]

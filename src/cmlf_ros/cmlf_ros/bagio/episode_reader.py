@@ -19,6 +19,7 @@ read_episode of a bundled bag 4.7-6.1 -> 2.0-2.3 s, peak RSS 2.35 -> 1.26 GB, id
 from __future__ import annotations
 
 import mmap
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -27,6 +28,8 @@ import numpy as np
 from ..core.geometry import pose_to_matrix
 from ..core.catalog import ObjectSpec, aligned_objects, surprise_objects
 from ..core.episode import CameraModel, Episode, TactileStream
+from .episode_check import EpisodeCoverage, episode_coverage
+from .errors import EpisodeBagError
 from .reader import BagReader
 from .tactile_cdr import TactileCdrError, decode_tactile
 from .typestore import typestore
@@ -35,10 +38,6 @@ COLOR_TOPICS = ("/camera/color/image_raw", "/camera/color/image_raw/compressed")
 DEPTH_TOPIC = "/camera/depth/image_raw"
 TACTILE_TOPICS = ("/tactile/left/state", "/tactile/right/state")
 GROUND_TRUTH_TOPIC = "/ground_truth/object_properties"
-
-
-class EpisodeBagError(ValueError):
-    """The bag lacks a topic an episode needs, or a message cannot be interpreted."""
 
 
 def _stamp(header) -> int:
@@ -168,8 +167,15 @@ def read_ground_truth(path: str | Path) -> dict[str, float]:
         info = bag.topics.get(GROUND_TRUTH_TOPIC)
         if info is None:
             return props
+        if info.msgtype not in OPTIONAL_TOPICS[GROUND_TRUTH_TOPIC]:
+            raise EpisodeBagError(f"{path}: {GROUND_TRUTH_TOPIC} has type {info.msgtype}, "
+                                  f"expected {OPTIONAL_TOPICS[GROUND_TRUTH_TOPIC][0]}")
         for _, _, raw in bag.messages(topics=[GROUND_TRUTH_TOPIC]):
-            props = _ground_truth(store.deserialize_cdr(raw, info.msgtype))
+            try:
+                props = _ground_truth(store.deserialize_cdr(raw, info.msgtype))
+            except Exception as exc:  # noqa: BLE001 - a damaged message of any kind
+                raise EpisodeBagError(f"{path}: {GROUND_TRUTH_TOPIC}: malformed message "
+                                      f"({type(exc).__name__}: {exc})") from None
     return props
 
 
@@ -189,99 +195,198 @@ def read_action_phases(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(stamps, np.int64), np.asarray(phases, np.int64)
 
 
-def read_episode(path: str | Path) -> tuple[Episode, dict[str, float]]:
+# Topics read_episode decodes, with the types it can decode. A topic outside this table is
+# never read, whatever its type; an optional topic whose type differs is ignored (and listed).
+REQUIRED_TOPICS = {
+    "/gripper/action": ("actions", ("cmlf_msgs/msg/InteractionAction",)),
+    "/tactile/left/state": ("left tactile", ("cmlf_msgs/msg/TactileSensorState",)),
+    "/tactile/right/state": ("right tactile", ("cmlf_msgs/msg/TactileSensorState",)),
+    "/camera/color/camera_info": ("camera intrinsics", ("sensor_msgs/msg/CameraInfo",)),
+    "/camera/pose": ("camera pose", ("geometry_msgs/msg/PoseStamped",)),
+    DEPTH_TOPIC: ("depth", ("sensor_msgs/msg/Image",)),
+}
+COLOR_TYPES = {COLOR_TOPICS[0]: ("sensor_msgs/msg/Image",), COLOR_TOPICS[1]: ("sensor_msgs/msg/CompressedImage",)}
+OPTIONAL_TOPICS = {
+    "/camera/points": ("sensor_msgs/msg/PointCloud2",),
+    "/gripper/pose": ("geometry_msgs/msg/PoseStamped",),
+    "/mocap/object_pose": ("geometry_msgs/msg/PoseStamped",),
+    GROUND_TRUTH_TOPIC: ("cmlf_msgs/msg/ObjectProperties",),
+}
+
+# Every topic read_episode may read (what a completeness check needs to scan).
+EPISODE_TOPICS = [*REQUIRED_TOPICS, *COLOR_TOPICS, *OPTIONAL_TOPICS]
+
+
+@dataclass
+class EpisodeRead:
+    """What :func:`read_episode_checked` read: the episode, its ground truth (name -> SI
+    mean; {} when the bag has none), its coverage (steps the readable part holds, damage the
+    reader met) and notes on topics it ignored."""
+
+    episode: Episode
+    truth: dict[str, float]
+    coverage: EpisodeCoverage
+    notes: list[str] = field(default_factory=list)
+
+
+def _topics_to_read(path, types: dict[str, str]) -> tuple[list[str], str, list[str]]:
+    """(topics to decode, the color topic, notes on ignored optional topics); EpisodeBagError
+    naming every required topic that is missing or of another type."""
+    color_topic = next((t for t in COLOR_TOPICS if t in types), None)
+    missing, wrong, notes = [], [], []
+    for topic, (why, ok) in REQUIRED_TOPICS.items():
+        if topic not in types:
+            missing.append(f"{topic} ({why})")
+        elif types[topic] not in ok:
+            wrong.append(f"{topic} has type {types[topic]}, expected {' or '.join(ok)}")
+    if color_topic is None:
+        missing.append(" or ".join(COLOR_TOPICS) + " (color)")
+    elif types[color_topic] not in COLOR_TYPES[color_topic]:
+        wrong.append(f"{color_topic} has type {types[color_topic]}, expected {COLOR_TYPES[color_topic][0]}")
+    if missing or wrong:
+        raise EpisodeBagError(f"{path}: " + "; ".join(
+            (["episode bag lacks " + ", ".join(missing)] if missing else []) + wrong))
+    read = [*REQUIRED_TOPICS, color_topic]
+    for topic, ok in OPTIONAL_TOPICS.items():
+        if topic not in types:
+            continue
+        if types[topic] in ok:
+            read.append(topic)
+        else:
+            notes.append(f"{topic} ignored: type {types[topic]}, expected {ok[0]}")
+    return read, color_topic, notes
+
+
+def read_episode(path: str | Path, allow_partial: bool = False) -> tuple[Episode, dict[str, float]]:
+    """(Episode, ground-truth properties) of an episode bag: :func:`read_episode_checked`."""
+    r = read_episode_checked(path, allow_partial)
+    return r.episode, r.truth
+
+
+class _Streams:
+    """The decoded streams of an episode bag, filled message by message (:meth:`add`). A
+    message is decoded completely before anything is stored, so one that fails leaves no
+    trace."""
+
+    def __init__(self, bag: BagReader, color_topic: str):
+        self.color_topic = color_topic
+        self.colors = FrameStore(color_topic, bag.topics[color_topic].count)
+        self.depths = FrameStore(DEPTH_TOPIC, bag.topics[DEPTH_TOPIC].count)
+        self.clouds: list[tuple[int, np.ndarray]] = []
+        self.grip_t: list[int] = []
+        self.grip: list[np.ndarray] = []
+        self.act_t: list[int] = []
+        self.act: list[list[float]] = []
+        self.phase: list[int] = []
+        self.mocap_t: list[int] = []
+        self.mocap: list[np.ndarray] = []
+        self.tac_raw: dict[str, list[bytes]] = {"left": [], "right": []}
+        self.K: np.ndarray | None = None
+        self.T_world_cam: np.ndarray | None = None
+        self.width = self.height = 0
+        self.cam_frame = "camera_color_optical_frame"
+        self.props: dict[str, float] = {}
+
+    def add(self, topic: str, msg, msgtype: str) -> None:
+        if topic == self.color_topic:
+            self.colors.add(_stamp(msg.header), decode_color(msg, msgtype))
+            self.cam_frame = msg.header.frame_id or self.cam_frame
+        elif topic == DEPTH_TOPIC:
+            self.depths.add(_stamp(msg.header), decode_depth(msg))
+        elif topic == "/camera/color/camera_info":
+            self.K = np.asarray(msg.k, dtype=np.float64).reshape(3, 3)
+            self.width, self.height = int(msg.width), int(msg.height)
+        elif topic == "/camera/pose":
+            self.T_world_cam = pose_to_matrix(_pose7(msg.pose))
+        elif topic == "/camera/points":
+            self.clouds.append((_stamp(msg.header), _cloud_xyz(msg)))
+        elif topic == "/gripper/pose":
+            t, pose = _stamp(msg.header), _pose7(msg.pose)
+            self.grip_t.append(t)
+            self.grip.append(pose)
+        elif topic == "/gripper/action":
+            t, a = _stamp(msg.header), [msg.gripper_width, msg.lift_velocity, msg.rotation_velocity]
+            self.act_t.append(t)
+            self.act.append(a)
+            self.phase.append(int(msg.phase))
+        elif topic == "/mocap/object_pose":
+            t, pose = _stamp(msg.header), _pose7(msg.pose)
+            self.mocap_t.append(t)
+            self.mocap.append(pose)
+        elif topic == GROUND_TRUTH_TOPIC:
+            self.props = _ground_truth(msg)
+
+
+def read_episode_checked(path: str | Path, allow_partial: bool = False) -> EpisodeRead:
     """Decode an episode bag into an ``Episode`` plus its ground-truth properties.
 
-    ``Episode.obj`` is the catalog object matching the ground truth (None if the bag
-    has none or it matches no catalog entry); ``config``, ``seed``, ``repetition`` are
-    not recorded in a bag and are None / -1. ``true_mask`` is empty (F, 0, 0).
+    Only the topics of ``REQUIRED_TOPICS`` / ``OPTIONAL_TOPICS`` are read, so a topic of a
+    type not installed here does not matter. A message that does not decode is dropped and
+    counted (``coverage.damage``). ``Episode.obj`` is the catalog object matching the ground
+    truth (None if the bag has none or it matches no catalog entry); ``config``, ``seed``,
+    ``repetition`` are not recorded in a bag and are None / -1. ``true_mask`` is empty (F, 0, 0).
+
+    Errors: BagError (cannot open the bag), EpisodeBagError (a required topic is missing or of
+    another type), EpisodeIncompleteError (the readable part ends before the episode does,
+    :mod:`.episode_check`) unless `allow_partial`.
     """
     store = typestore()
+    malformed: dict[str, int] = {}
+    last_read: int | None = None
     with BagReader(path) as bag:
         types = {name: info.msgtype for name, info in bag.topics.items()}
-        color_topic = next((t for t in COLOR_TOPICS if t in types), None)
-        need = {"/gripper/action": "actions", "/tactile/left/state": "left tactile",
-                "/tactile/right/state": "right tactile", "/camera/color/camera_info": "camera intrinsics",
-                "/camera/pose": "camera pose", DEPTH_TOPIC: "depth"}
-        missing = [f"{t} ({why})" for t, why in need.items() if t not in types]
-        if color_topic is None:
-            missing.append(" or ".join(COLOR_TOPICS) + " (color)")
-        if missing:
-            raise EpisodeBagError(f"{path}: episode bag lacks " + ", ".join(missing))
-
-        colors = FrameStore(color_topic, bag.topics[color_topic].count)
-        depths = FrameStore(DEPTH_TOPIC, bag.topics[DEPTH_TOPIC].count)
-        clouds: list[tuple[int, np.ndarray]] = []
-        grip_t, grip = [], []
-        act_t, act, phase = [], [], []
-        mocap_t, mocap = [], []
-        tac_raw: dict[str, list[bytes]] = {"left": [], "right": []}
-        K = T_world_cam = None
-        width = height = 0
-        cam_frame = "camera_color_optical_frame"
-        props: dict[str, float] = {}
-        for topic, _, raw in bag.messages():
-            msgtype = types[topic]
+        read, color_topic, notes = _topics_to_read(path, types)
+        st = _Streams(bag, color_topic)
+        for topic, t_log, raw in bag.messages(topics=read):
+            last_read = t_log if last_read is None else max(last_read, t_log)
             if topic in TACTILE_TOPICS:            # decoded per sensor after the loop (bagio.tactile_cdr)
-                tac_raw[topic.split("/")[2]].append(raw)
+                st.tac_raw[topic.split("/")[2]].append(raw)
                 continue
-            msg = store.deserialize_cdr(raw, msgtype)
-            if topic == color_topic:
-                colors.add(_stamp(msg.header), decode_color(msg, msgtype))
-                cam_frame = msg.header.frame_id or cam_frame
-            elif topic == DEPTH_TOPIC:
-                depths.add(_stamp(msg.header), decode_depth(msg))
-            elif topic == "/camera/color/camera_info":
-                K = np.asarray(msg.k, dtype=np.float64).reshape(3, 3)
-                width, height = int(msg.width), int(msg.height)
-            elif topic == "/camera/pose":
-                T_world_cam = pose_to_matrix(_pose7(msg.pose))
-            elif topic == "/camera/points":
-                clouds.append((_stamp(msg.header), _cloud_xyz(msg)))
-            elif topic == "/gripper/pose":
-                grip_t.append(_stamp(msg.header))
-                grip.append(_pose7(msg.pose))
-            elif topic == "/gripper/action":
-                act_t.append(_stamp(msg.header))
-                act.append([msg.gripper_width, msg.lift_velocity, msg.rotation_velocity])
-                phase.append(msg.phase)
-            elif topic == "/mocap/object_pose":
-                mocap_t.append(_stamp(msg.header))
-                mocap.append(_pose7(msg.pose))
-            elif topic == GROUND_TRUTH_TOPIC:
-                props = _ground_truth(msg)
-    if K is None or T_world_cam is None:
+            try:
+                st.add(topic, store.deserialize_cdr(raw, types[topic]), types[topic])
+            except Exception:  # noqa: BLE001 - a damaged message of any kind is dropped, counted, reported
+                malformed[topic] = malformed.get(topic, 0) + 1
+        damage = [str(s) for s in bag.skipped]
+    streams = [_tactile_stream(sid, side, st.tac_raw[side], types[f"/tactile/{side}/state"], store, path, malformed)
+               for sid, side in enumerate(("left", "right"))]
+    damage += [f"{topic}: {n} malformed messages dropped" for topic, n in malformed.items()]
+    coverage = episode_coverage(st.act_t, st.phase, last_read, damage=tuple(damage))
+    coverage.check(path, allow_partial)
+    if st.K is None or st.T_world_cam is None:
         raise EpisodeBagError(f"{path}: no camera_info or camera pose message")
-    stamps = sorted(set(colors.row) & set(depths.row))
+    stamps = sorted(set(st.colors.row) & set(st.depths.row))
     if not stamps:
         raise EpisodeBagError(f"{path}: no color frame with a depth frame of the same stamp")
-    phase_a = np.asarray(phase, np.uint8)
+    phase_a = np.asarray(st.phase, np.uint8)
     active = np.flatnonzero(phase_a != 0)
     if active.size == 0:
         raise EpisodeBagError(f"{path}: /gripper/action never leaves IDLE, so the episode has no start (t0)")
-    streams = [_tactile_stream(sid, side, tac_raw[side], types[f"/tactile/{side}/state"], store, path)
-               for sid, side in enumerate(("left", "right"))]
     episode = Episode(
-        obj=match_object(props) if props else None, config=None, seed=-1, repetition=-1,
-        t0_ns=int(np.asarray(act_t, np.int64)[active[0]]),
-        camera=CameraModel(width=width, height=height, K=K, T_world_cam=T_world_cam, frame_id=cam_frame),
+        obj=match_object(st.props) if st.props else None, config=None, seed=-1, repetition=-1,
+        t0_ns=int(np.asarray(st.act_t, np.int64)[active[0]]),
+        camera=CameraModel(width=st.width, height=st.height, K=st.K, T_world_cam=st.T_world_cam,
+                           frame_id=st.cam_frame),
         frame_stamps_ns=np.asarray(stamps, np.int64),
-        color=colors.take(stamps),
-        depth=depths.take(stamps),
+        color=st.colors.take(stamps),
+        depth=st.depths.take(stamps),
         true_mask=np.zeros((len(stamps), 0, 0), bool),
-        clouds=clouds,
-        gripper_stamps_ns=np.asarray(grip_t, np.int64), gripper_pose=np.asarray(grip, np.float64).reshape(-1, 7),
-        action_stamps_ns=np.asarray(act_t, np.int64), action=np.asarray(act, np.float32).reshape(-1, 3),
+        clouds=st.clouds,
+        gripper_stamps_ns=np.asarray(st.grip_t, np.int64),
+        gripper_pose=np.asarray(st.grip, np.float64).reshape(-1, 7),
+        action_stamps_ns=np.asarray(st.act_t, np.int64), action=np.asarray(st.act, np.float32).reshape(-1, 3),
         phase=phase_a,
         tactile=(streams[0], streams[1]),
-        mocap_stamps_ns=np.asarray(mocap_t, np.int64), object_pose=np.asarray(mocap, np.float64).reshape(-1, 7),
+        mocap_stamps_ns=np.asarray(st.mocap_t, np.int64),
+        object_pose=np.asarray(st.mocap, np.float64).reshape(-1, 7),
     )
-    return episode, props
+    return EpisodeRead(episode, st.props, coverage, notes)
 
 
-def _tactile_stream(sensor_id: int, side: str, raws: list[bytes], msgtype: str, store, path) -> TactileStream:
+def _tactile_stream(sensor_id: int, side: str, raws: list[bytes], msgtype: str, store, path,
+                    malformed: dict[str, int] | None = None) -> TactileStream:
     """One sensor's serialized messages -> TactileStream: decoded in bulk (bagio.tactile_cdr), or
-    message by message with rosbags for what the bulk decoder does not read (big-endian CDR)."""
+    message by message with rosbags for what the bulk decoder does not read (big-endian CDR,
+    a damaged message: dropped and counted in `malformed` by topic)."""
     try:
         a = decode_tactile(raws)
         return TactileStream(
@@ -293,7 +398,13 @@ def _tactile_stream(sensor_id: int, side: str, raws: list[bytes], msgtype: str, 
     d: dict[str, list] = {k: [] for k in ("t", "disp", "force", "contact", "slip", "gf", "gt", "isc")}
     frame = f"tactile_{side}"
     for raw in raws:
-        msg = store.deserialize_cdr(raw, msgtype)
+        try:
+            msg = store.deserialize_cdr(raw, msgtype)
+        except Exception:  # noqa: BLE001 - a damaged message of any kind is dropped and counted
+            if malformed is not None:
+                topic = f"/tactile/{side}/state"
+                malformed[topic] = malformed.get(topic, 0) + 1
+            continue
         frame = msg.header.frame_id
         d["t"].append(_stamp(msg.header))
         d["disp"].append([[p.dx, p.dy, p.dz] for p in msg.pillars])

@@ -39,6 +39,7 @@ from rosbags.interfaces import Qos
 from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.rosbag2.metadata import parse_qos
 
+from .errors import BagCorruptError, BagError, BagFormatError, BagNotFoundError
 from .mcap_chunks import ChunkPlan, chunk_plan, iter_messages
 
 LOG = logging.getLogger(__name__)
@@ -58,23 +59,6 @@ __all__ = [
     "replay_qos",
     "select_topics",
 ]
-
-
-# --------------------------------------------------------------------------- errors
-class BagError(Exception):
-    """Base class of every error raised while opening or reading a bag."""
-
-
-class BagNotFoundError(BagError, FileNotFoundError):
-    """The bag path does not exist."""
-
-
-class BagFormatError(BagError):
-    """The path exists but is not a bag in a format we can read."""
-
-
-class BagCorruptError(BagError):
-    """The bag is damaged and none of it could be read."""
 
 
 # --------------------------------------------------------------------------- QoS
@@ -422,6 +406,9 @@ def _metadata_qos(folder: Path) -> dict[str, list[QosProfile]]:
 
 
 # --------------------------------------------------------------------------- reader
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
 class BagReader:
     """Read a rosbag2 directory, a .mcap or a .db3 file (see the module docstring).
 
@@ -491,6 +478,12 @@ class BagReader:
         self._sources.append(self._open_file(p, None))
 
     def _open_file(self, f: Path, hint: dict | None):
+        if f.stat().st_size == 0:
+            raise BagCorruptError(f"{f}: empty file (0 bytes)")
+        if f.suffix == ".mcap":
+            with f.open("rb") as fh:
+                if fh.read(len(_MCAP_MAGIC)) != _MCAP_MAGIC:
+                    raise BagFormatError(f"{f}: not an MCAP file (it does not start with the MCAP magic bytes)")
         try:
             src = _RosbagsSource(f)
         except Exception as exc:  # noqa: BLE001
@@ -502,8 +495,6 @@ class BagReader:
                     what += f", stopped at: {scan.error}"
                 self.skipped.append(Skipped(str(f), what))
                 return scan
-            if f.stat().st_size == 0:
-                raise BagCorruptError(f"{f}: empty file") from exc
             if "noncdr" in reason.lower() or "serialization" in reason.lower():
                 raise BagFormatError(f"{f}: {reason}") from exc
             raise BagCorruptError(f"{f}: cannot read ({reason})") from exc

@@ -1,10 +1,15 @@
 """Summarise a recorded /object_properties stream: per-step table, final vs truth, PNG.
 
-    ros2 run cmlf_ros belief_report RECORDED_BAG [--truth EPISODE_BAG] [--png belief.png]
+    ros2 run cmlf_ros belief_report RECORDED_BAG [--truth EPISODE_BAG] [--png belief.png] [--allow-partial]
 
 RECORDED_BAG holds cmlf_msgs/ObjectProperties (e.g. what ``pipeline --record``
 wrote); the ground truth comes from /ground_truth/object_properties in the same
-bag or in --truth (the episode bag that was replayed).
+bag or in --truth (the episode bag that was replayed). Only those two topics are read,
+whatever else the bags hold.
+
+Bag problems get one line and the replay's exit codes: 3 a bag does not exist, 4 unreadable,
+no beliefs in it, or damaged so that the beliefs end before step 98 ("episode incomplete:
+beliefs end at step K of 99"; ``--allow-partial`` reports the readable steps instead).
 """
 from __future__ import annotations
 
@@ -15,12 +20,18 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bagio.errors import EpisodeBagError, EpisodeIncompleteError
 from ..bagio.reader import BagReader
 from ..bagio.typestore import typestore
 from ..core.belief.acceptance import TOLERANCE, acceptance_failures
 from ..core.belief.readout import PROPERTY_NAMES
 from ..core.belief_table import DISPLAY, BeliefTable, column_title, format_value
+from ..core.step_grid import NUM_STEPS
+from .bag_cli import BAG_PROBLEMS, bag_problem, warn
 
+PROG = "belief_report"
+
+PROPERTIES_TYPE = "cmlf_msgs/msg/ObjectProperties"
 BELIEF_TOPIC = "/object_properties"
 TRUTH_TOPIC = "/ground_truth/object_properties"
 SHAPE_NAMES = ("cylinder", "ellipsoid", "cube", "cuboid", "hexagonal_prism")
@@ -43,17 +54,51 @@ class BeliefTrace:
 
 def read_properties(path: str | Path, topic: str) -> list:
     """Every ObjectProperties message on `topic` in the bag, in time order."""
+    return read_properties_checked(path, topic)[0]
+
+
+def read_properties_checked(path: str | Path, topic: str) -> tuple[list, list[str]]:
+    """(every ObjectProperties message on `topic` in time order, what the reader could not
+    read). EpisodeBagError if `topic` has another type; malformed messages are dropped and
+    listed."""
     store = typestore()
     with BagReader(path) as bag:
-        if topic not in bag.topics:
-            return []
-        return [store.deserialize_cdr(raw, bag.topics[topic].msgtype) for _, _, raw in bag.messages(topics=[topic])]
+        info = bag.topics.get(topic)
+        if info is None:
+            return [], [str(x) for x in bag.skipped]
+        if info.msgtype != PROPERTIES_TYPE:
+            raise EpisodeBagError(f"{path}: {topic} has type {info.msgtype}, expected {PROPERTIES_TYPE}")
+        msgs, bad = [], 0
+        for _, _, raw in bag.messages(topics=[topic]):
+            try:
+                msgs.append(store.deserialize_cdr(raw, PROPERTIES_TYPE))
+            except Exception:  # noqa: BLE001 - a damaged message of any kind is dropped and counted
+                bad += 1
+        damage = [str(x) for x in bag.skipped] + ([f"{topic}: {bad} malformed messages dropped"] if bad else [])
+    return msgs, damage
 
 
-def read_belief(path: str | Path, topic: str = BELIEF_TOPIC) -> BeliefTrace:
-    msgs = read_properties(path, topic)
+def read_belief(path: str | Path, topic: str = BELIEF_TOPIC, allow_partial: bool = False) -> BeliefTrace:
+    """The belief trace recorded on `topic` (:func:`read_belief_checked`)."""
+    return read_belief_checked(path, topic, allow_partial)[0]
+
+
+def read_belief_checked(path: str | Path, topic: str = BELIEF_TOPIC,
+                        allow_partial: bool = False) -> tuple[BeliefTrace, list[str]]:
+    """(the belief trace recorded on `topic`, what the reader could not read). EpisodeBagError
+    when there is none; EpisodeIncompleteError when the bag is damaged and its beliefs end
+    before step NUM_STEPS - 1, unless `allow_partial`."""
+    msgs, damage = read_properties_checked(path, topic)
     if not msgs:
-        raise ValueError(f"{path}: no {topic} messages")
+        raise EpisodeBagError(f"{path}: no {topic} messages" + (f" ({damage[0]})" if damage else ""))
+    last = max(int(m.step) for m in msgs)
+    if damage and last + 1 < NUM_STEPS and not allow_partial:
+        raise EpisodeIncompleteError(f"{path}: episode incomplete: beliefs end at step {last + 1} of {NUM_STEPS} "
+                                     f"({damage[0]})")
+    return _trace(msgs), damage
+
+
+def _trace(msgs: list) -> BeliefTrace:
     first = msgs[0]
     return BeliefTrace(
         steps=np.array([m.step for m in msgs]),
@@ -149,18 +194,27 @@ def plot_belief(trace: BeliefTrace, truth: dict[str, float], png: str | Path, ti
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="belief_report", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                                 epilog="Exit codes: 0 done, 2 usage, 3 bag not found, 4 bag unreadable / "
+                                        "no beliefs / damaged before the episode's end.")
     ap.add_argument("bag", help="bag with /object_properties (cmlf_msgs/ObjectProperties)")
     ap.add_argument("--truth", help="episode bag with /ground_truth/object_properties (default: the same bag)")
     ap.add_argument("--png", help="write the belief plot here")
     ap.add_argument("--every", type=int, default=1, help="print every N-th step (default 1: all)")
+    ap.add_argument("--allow-partial", action="store_true",
+                    help="report the readable beliefs of a damaged recording that ends before the episode does")
     args = ap.parse_args(argv)
     try:
-        trace = read_belief(args.bag)
-    except (ValueError, OSError) as e:
-        print(f"belief_report: error: {e}", file=sys.stderr)
-        return 1
-    truth = read_truth(args.bag, args.truth)
+        trace, damage = read_belief_checked(args.bag, allow_partial=args.allow_partial)
+        truth = read_truth(args.bag, args.truth)
+    except BAG_PROBLEMS as e:
+        return bag_problem(PROG, e)
+    if damage:
+        warn(PROG, f"{args.bag}: beliefs read up to step {int(trace.steps.max())}, but not all of the bag: "
+                   + "; ".join(damage))
+    if not truth:
+        warn(PROG, f"no /ground_truth/object_properties in {args.bag}"
+                   + (f" or {args.truth}" if args.truth else " (--truth names the replayed episode bag)"))
     print(format_table(trace, every=max(1, args.every)))
     print()
     print(f"final belief after step {trace.steps[-1]} ({len(trace.steps)} steps published, model {trace.model_id}):")

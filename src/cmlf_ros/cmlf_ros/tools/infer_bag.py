@@ -1,12 +1,20 @@
 """Offline batch inference on a recorded episode bag (no ROS graph needed).
 
-    ros2 run cmlf_ros infer_bag EPISODE_BAG [--model DIR] [--no-cross-modal] [--png belief.png] [--json out.json]
+    ros2 run cmlf_ros infer_bag EPISODE_BAG [--model DIR] [--no-cross-modal] [--allow-partial]
+        [--png belief.png] [--json out.json]
 
 Decodes the bag (``bagio.episode_reader``), pre-processes it with the front end's
 core functions exactly as the dataset builder does (``core.episode_features``),
 runs the batched CMLF pass (``core.model.offline``) and prints the belief per step
 and the final estimate vs ground truth. The filter node fed by a replay of the same
 bag must publish the same numbers (test/test_end_to_end.py checks it).
+
+A bag without /ground_truth/object_properties is inferred all the same (the final table
+shows "?" for the truth). Bag problems get one line and the replay's exit codes: 3 the bag
+does not exist, 4 unreadable, damaged, not an episode bag, or an episode whose readable part
+ends before the episode does ("episode incomplete: observations end at step K of 99";
+``--allow-partial`` infers the readable steps instead). Topics the episode does not use are
+never read, whatever their type.
 """
 from __future__ import annotations
 
@@ -18,24 +26,33 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bagio.episode_reader import read_episode
+from ..bagio.episode_reader import EpisodeRead, read_episode_checked
 from ..core.model import load_model
 from ..core.model.offline import EpisodeBelief, infer_episode
 from ..core.step_grid import step_times_ns
 from ..core.episode_features import episode_features
+from .bag_cli import BAG_PROBLEMS, bag_problem, warn
 from .belief_report import BeliefTrace, format_final, format_table, plot_belief
+
+PROG = "infer_bag"
 
 
 def infer_bag(bag: str | Path, model_dir: str | Path | None = None, cross_modal: bool = True,
-              mode: str = "sensing") -> tuple[EpisodeBelief, dict[str, float], object]:
+              mode: str = "sensing", allow_partial: bool = False) -> tuple[EpisodeBelief, dict[str, float], object]:
     """(belief per step, ground-truth properties, loaded model) for one episode bag; `mode` is
     the filter node's ``belief`` parameter ("sensing" or "paper")."""
     loaded = load_model(model_dir)
-    episode, truth = read_episode(bag)
-    f = episode_features(episode)
+    belief, read = infer_read(loaded, read_episode_checked(bag, allow_partial), cross_modal, mode)
+    return belief, read.truth, loaded
+
+
+def infer_read(loaded, read: EpisodeRead, cross_modal: bool = True,
+               mode: str = "sensing") -> tuple[EpisodeBelief, EpisodeRead]:
+    """The batched belief of an episode :func:`read_episode_checked` decoded."""
+    f = episode_features(read.episode)
     belief = infer_episode(loaded, f["vision"], f["tactile"], f["action"], f["mask_v"], f["mask_t"], cross_modal,
                            f["phase"], f["info"]["superquadric"], mode)
-    return belief, truth, loaded
+    return belief, read
 
 
 def as_trace(belief: EpisodeBelief, t0_ns: int, names, units, model_id: str) -> BeliefTrace:
@@ -47,22 +64,43 @@ def as_trace(belief: EpisodeBelief, t0_ns: int, names, units, model_id: str) -> 
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="infer_bag", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                                 epilog="Exit codes: 0 done, 1 model error, 2 usage, 3 bag not found, "
+                                        "4 bag unreadable / damaged / not an episode / episode incomplete.")
     ap.add_argument("bag", help="episode bag (rosbag2 directory, .mcap or .db3)")
     ap.add_argument("--model", help="model directory (default: the shipped default model)")
     ap.add_argument("--no-cross-modal", action="store_true", help="switch the cross-modal connections off")
     ap.add_argument("--belief", choices=("sensing", "paper"), default="sensing",
                     help="published belief: sensing (evidence + gated CMLF prior, default) or paper (CMLF read-out)")
+    ap.add_argument("--allow-partial", action="store_true",
+                    help="infer an episode whose readable part ends early (damaged or cut short) instead of "
+                         "refusing it; the steps past the end are unobserved")
     ap.add_argument("--every", type=int, default=1, help="print every N-th step")
     ap.add_argument("--png", help="write the belief plot here")
     ap.add_argument("--json", help="write the per-step belief here (JSON)")
     args = ap.parse_args(argv)
     t = time.perf_counter()
     try:
-        belief, truth, loaded = infer_bag(args.bag, args.model, not args.no_cross_modal, args.belief)
+        read = read_episode_checked(args.bag, args.allow_partial)
+    except BAG_PROBLEMS as e:
+        return bag_problem(PROG, e)
+    try:
+        loaded = load_model(args.model)
     except (OSError, ValueError, RuntimeError) as e:
-        print(f"infer_bag: error: {e}", file=sys.stderr)
+        print(f"{PROG}: error: {e}", file=sys.stderr)
         return 1
+    for note in read.notes:
+        warn(PROG, f"{args.bag}: {note}")
+    cov = read.coverage
+    if not cov.complete:   # only with --allow-partial
+        warn(PROG, f"{cov.problem(args.bag)}; inferring the {cov.steps} readable steps (--allow-partial)")
+    elif cov.damage:
+        warn(PROG, f"{args.bag}: all {cov.expected} steps of the episode were read, but not all of the bag: "
+                   + "; ".join(cov.damage))
+    if not read.truth:
+        warn(PROG, f"{args.bag}: no /ground_truth/object_properties; estimates only")
+    belief, _ = infer_read(loaded, read, not args.no_cross_modal, args.belief)
+    truth = read.truth
     a = loaded.alignment
     trace = as_trace(belief, 0, a.names, a.units, loaded.model_id)
     print(format_table(trace, every=max(1, args.every)))

@@ -8,7 +8,10 @@ core pre-processing (:mod:`.episode_features`) -> memory-mapped arrays on disk (
 From bags (``--bags``): every PATH is an episode bag (a rosbag2 directory, or one .mcap / .db3)
 or a directory of them. A bag is decoded with :func:`bagio.episode_reader.read_episode` and goes
 through the same core functions as the nodes. Its labels are its
-``/ground_truth/object_properties`` (all six properties required). The object index that the
+``/ground_truth/object_properties`` (all six properties required; a bag without them stops the
+build: training needs labels). A bag that cannot be used (unreadable, damaged, not an episode,
+or an episode whose readable part ends early: :mod:`bagio.episode_check`) is skipped and listed;
+the build stops (exit 4) when no bag is usable, and exits 3 when a PATH does not exist. The object index that the
 hierarchical prior's embedding needs: the catalog index when the properties are a catalog
 object's, else a new index (81, 82, ...) per distinct property set; the trainer widens the
 embedding to fit. Bags of the catalog's surprise objects form the surprise split; the others
@@ -98,10 +101,22 @@ def simulate_trial(job: tuple[int, dict[str, Any], float]) -> tuple[int, dict[st
 
 
 # ---------------------------------------------------------------------------- recorded bags
+class BagPathError(DatasetError):
+    """A --bags PATH does not exist."""
+
+    exit_code = 3
+
+
+class NoUsableBagError(DatasetError):
+    """None of the --bags is a usable episode."""
+
+    exit_code = 4
+
+
 def find_bags(paths: list[str]) -> list[Path]:
     """Episode bags named by `paths`: each a bag (a directory with metadata.yaml, or an .mcap /
-    .db3 file) or a directory whose entries are bags. Sorted, each once; DatasetError for a
-    path that is neither."""
+    .db3 file) or a directory whose entries are bags. Sorted, each once; BagPathError for a path
+    that does not exist, DatasetError for one that is neither."""
     def is_bag(p: Path) -> bool:
         return (p.is_dir() and (p / "metadata.yaml").is_file()) or (p.is_file() and p.suffix in (".mcap", ".db3"))
 
@@ -113,24 +128,37 @@ def find_bags(paths: list[str]) -> list[Path]:
         elif p.is_dir() and (inner := sorted(q for q in p.iterdir() if is_bag(q))):
             found.extend(inner)
         else:
-            raise DatasetError(f"--bags {text}: not a bag (a directory with metadata.yaml, an .mcap or a .db3 "
-                               f"file) nor a directory of bags" + ("" if p.exists() else " (does not exist)"))
+            error = DatasetError if p.exists() else BagPathError
+            raise error(f"--bags {text}: not a bag (a directory with metadata.yaml, an .mcap or a .db3 "
+                        f"file) nor a directory of bags" + ("" if p.exists() else " (does not exist)"))
     return sorted(dict.fromkeys(p.resolve() for p in found))
 
 
 def bag_trials(bags: list[Path]) -> list[dict[str, Any]]:
-    """One trial per bag from its ground truth (read before any episode is decoded, so that a bag
-    without labels stops the build before it starts). Object index: the catalog's for a catalog
-    object, else 81, 82, ... per distinct property set in bag order."""
-    from ..bagio.episode_reader import match_object, read_ground_truth
+    """One trial per usable bag from its ground truth (read, and the episode's completeness
+    checked, before any episode is decoded, so that a bag without labels stops the build before
+    it starts and an unusable one is skipped and listed). Object index: the catalog's for a
+    catalog object, else 81, 82, ... per distinct property set in bag order."""
+    from ..bagio.episode_check import check_episode_bag
+    from ..bagio.episode_reader import EPISODE_TOPICS, match_object, read_ground_truth
     from ..core.catalog import PROPERTY_NAMES, SHAPES, aligned_objects, surprise_objects
+    from ..tools.bag_cli import BAG_PROBLEMS
     n_catalog = len(aligned_objects()) + len(surprise_objects())
-    trials, unlabelled, new_objects = [], [], {}
+    trials, unlabelled, unusable, new_objects = [], [], [], {}
     for b in bags:
-        props = read_ground_truth(b)
+        try:
+            props = read_ground_truth(b)
+        except BAG_PROBLEMS as e:
+            unusable.append(str(e))
+            continue
         missing = [n for n in PROPERTY_NAMES if n not in props]
         if missing:
             unlabelled.append(f"{b} (no {', '.join(missing)})")
+            continue
+        try:
+            check_episode_bag(b, EPISODE_TOPICS).check(b)
+        except BAG_PROBLEMS as e:
+            unusable.append(str(e))
             continue
         obj = match_object(props)
         if obj is not None:
@@ -147,6 +175,11 @@ def bag_trials(bags: list[Path]) -> list[dict[str, Any]]:
         raise DatasetError(f"{len(unlabelled)} of {len(bags)} bags have no complete "
                            f"/ground_truth/object_properties (a training episode needs all six properties of its "
                            f"object): " + "; ".join(unlabelled))
+    if unusable:
+        print(f"build_dataset: skipping {len(unusable)} of {len(bags)} bags:\n"
+              + "\n".join(f"  - {u}" for u in unusable), file=sys.stderr)
+    if not trials:
+        raise NoUsableBagError(f"--bags: none of the {len(bags)} bags is a usable episode")
     return trials
 
 
@@ -156,8 +189,12 @@ def bag_trial(job: tuple[int, dict[str, Any], float]) -> tuple[int, dict[str, An
     torch.set_num_threads(1)
     from ..bagio.episode_reader import read_episode
     from ..core.episode_features import episode_features
+    from ..tools.bag_cli import BAG_PROBLEMS
     t_start = time.time()
-    ep, _ = read_episode(t["bag"])
+    try:
+        ep, _ = read_episode(t["bag"])
+    except BAG_PROBLEMS as e:   # passed the check, then failed to decode: stop with one line
+        raise DatasetError(f"cannot decode a bag that passed the episode check: {e}") from None
     t_read = time.time() - t_start
     return i, episode_record(episode_features(ep), t["props"], t["obj_index"], t, t_start, t_read)
 
@@ -269,7 +306,7 @@ def main(argv=None) -> int:
         build(parse_args(argv))
     except DatasetError as e:
         print(f"build_dataset: error: {e}", file=sys.stderr)
-        return 2
+        return getattr(e, "exit_code", 2)
     return 0
 
 
