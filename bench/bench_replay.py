@@ -171,6 +171,8 @@ def run_replay(bag: Path, args: list[str], subscriber_topics: dict | None, tmp: 
                                env=env(), stdout=subprocess.PIPE, text=True)
         assert sub.stdout.readline().strip() == "READY"
         args = args + ["--wait-for-subscribers", *subscriber_topics, "--wait-timeout", "20"]
+    else:
+        args = args + ["--no-wait"]   # nobody listens: do not wait for the nodes' subscribers
     res = subprocess.run([sys.executable, "-m", "cmlf_ros.nodes.replay_node", str(bag), "-q",
                           "--stats-json", str(stats), *args], env=env(), capture_output=True, text=True, timeout=600)
     if res.returncode != 0:

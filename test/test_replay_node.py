@@ -102,7 +102,8 @@ def test_start_offset_and_duration_select_messages(tmp_path, bag):
 
 def test_latched_topic_reaches_late_subscriber(tmp_path, bag):
     path, _ = bag
-    rp = popen_module(MOD, str(path), "--keep-alive", "-q", "--topics", "/camera/color/camera_info", "/chatter")
+    rp = popen_module(MOD, str(path), "--keep-alive", "-q", "--no-wait", "--topics", "/camera/color/camera_info",
+                      "/chatter")
     try:
         time.sleep(2.5)  # played to the end (1 s bag) before anyone subscribes
         out = tmp_path / "late.json"
@@ -188,12 +189,12 @@ def test_corrupt_and_truncated_bags_never_hang(tmp_path):
     data = single_file(tmp_path / "big").read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) // 2])
-    res = run_module(MOD, str(cut), "--max-rate", "-q", "--stats-json", str(tmp_path / "s.json"), timeout=60)
+    res = run_module(MOD, str(cut), "--max-rate", "-q", "--no-wait", "--stats-json", str(tmp_path / "s.json"), timeout=60)
     assert res.returncode == 0, res.stderr
     assert "damaged MCAP" in res.stderr and "skipped" in res.stderr
     stats = json.loads((tmp_path / "s.json").read_text())
     assert 0 < stats["messages"] < sum(map(len, full.values()))
-    res = run_module(MOD, str(cut), "--max-rate", "-q", "--strict", timeout=60)
+    res = run_module(MOD, str(cut), "--max-rate", "-q", "--no-wait", "--strict", timeout=60)
     assert res.returncode == 5
     for name, blob in [("junk.mcap", b"\x89MCAP0\r\n" + bytes(range(256)) * 10), ("junk.db3", b"garbage" * 100),
                        ("head.mcap", data[:100])]:

@@ -4,7 +4,8 @@ this workspace, which has no rosbag2_py).
     ros2 run cmlf_ros replay BAG [--rate R | --max-rate] [--loop] [--start-offset S]
         [--playback-duration S] [--topics T ...] [--exclude-topics T ...]
         [--start-paused] [--delay S] [--clock-rate HZ] [--keep-alive]
-        [--wait-for-subscribers T ...] [--reliable-topics T ...] [--qos-profile-overrides-path YAML]
+        [--wait-for-subscribers T[:N] ... | --no-wait] [--wait-timeout S]
+        [--reliable-topics T ...] [--qos-profile-overrides-path YAML]
         [--realtime [PRIO]] [--ros-args ...]
 
 * Publishes the recorded raw CDR bytes (no deserialisation) with the QoS offered at
@@ -13,6 +14,10 @@ this workspace, which has no rosbag2_py).
   that per topic), paced on wall time (a monotonic clock), and publishes
   ``/clock`` (rosgraph_msgs/Clock) at ``--clock-rate`` Hz (default 100; 0 = off) with
   the current bag time - also while paused and during ``--delay``.
+* Before playing it waits, by default at most 5 s, until the bag's topics have the
+  subscribers the four processing nodes make (cmlf_ros.bagio.subscriber_wait), and says
+  what had too few; ``--wait-for-subscribers`` names other topics / counts, ``--no-wait``
+  starts at once.
 * ``--rate 0`` or ``--max-rate``: publish as fast as possible.
 * Services: ``~/pause``, ``~/resume``, ``~/toggle_paused`` (std_srvs/Trigger);
   the rate is the ``rate`` parameter (``ros2 param set /replay rate 2.0``, i.e.
@@ -42,6 +47,14 @@ from array import array
 from pathlib import Path
 
 from cmlf_ros.bagio.player import PlaybackClock, percentile, playback_window
+from cmlf_ros.bagio.subscriber_wait import (
+    DEFAULT_SETTLE_S,
+    DEFAULT_TIMEOUT_S,
+    EXPLICIT_TIMEOUT_S,
+    SubscriberWait,
+    default_wanted,
+    parse_wanted,
+)
 from cmlf_ros.bagio.reader import (
     BagCorruptError,
     BatchQueue,
@@ -124,13 +137,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "best-effort subscribers")
     p.add_argument("--wait-for-subscribers", nargs="+", default=None, metavar="T",
                    help="before playing, wait until each of these topics (played ones, or /clock) has a "
-                        "subscriber; TOPIC:N waits "
-                        "for at least N subscribers (e.g. /gripper/action:4 when four nodes listen)")
+                        "subscriber; TOPIC:N waits for at least N subscribers (e.g. /gripper/action:4 when "
+                        "four nodes listen). Default: the subscribers the four processing nodes make "
+                        "(see bagio/subscriber_wait.py), at most 5 s")
+    p.add_argument("--no-wait", action="store_true",
+                   help="start playing at once, without the default wait for the nodes' subscribers")
     p.add_argument("--drain-timeout", type=float, default=60.0, metavar="S",
                    help="at the end, wait up to S s until reliable subscribers acknowledged every message "
                         "(default 60; returns as soon as they have)")
-    p.add_argument("--wait-timeout", type=float, default=30.0, metavar="S",
-                   help="give up waiting for subscribers after S s and play anyway (default 30)")
+    p.add_argument("--wait-timeout", type=float, default=None, metavar="S",
+                   help="give up waiting for subscribers after S s and play anyway (default 30 with "
+                        "--wait-for-subscribers, 5 for the default wait)")
     p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
                    help="run the paced playback thread with SCHED_RR priority PRIO (default 10) for sub-ms "
                         "timing on a loaded machine (needs CAP_SYS_NICE / root; ignored at max rate)")
@@ -473,27 +490,34 @@ def _play(args, argv, bag: BagReader) -> int:
             wake = next_clock if wall_until is None else min(next_clock, wall_until)
             time.sleep(max(0.0, min(0.05, (wake - time.monotonic_ns()) / 1e9)))
 
+    waitable = dict(publishers)  # the played topics, and the generated /clock
+    if clock_pub is not None:
+        waitable["/clock"] = clock_pub
     if args.wait_for_subscribers:
-        waitable = dict(publishers)  # the played topics, and the generated /clock
-        if clock_pub is not None:
-            waitable["/clock"] = clock_pub
-        wanted: dict[str, int] = {}
-        for spec in args.wait_for_subscribers:
-            topic, _, count = spec.rpartition(":") if spec.rpartition(":")[2].isdigit() else (spec, "", "1")
-            if topic in waitable:
-                wanted[topic] = max(wanted.get(topic, 1), int(count))
-            else:
-                log.warning(f"--wait-for-subscribers {spec}: not a played topic, ignored")
-        t_wait = time.monotonic_ns()
-        deadline = t_wait + int(args.wait_timeout * 1e9)
-        idle(deadline, lambda: all(waitable[t].get_subscription_count() >= n for t, n in wanted.items()))
-        missing = [f"{t} ({waitable[t].get_subscription_count()} of {n})" for t, n in wanted.items()
-                   if waitable[t].get_subscription_count() < n]
-        if missing:
-            log.warning(f"too few subscribers after {args.wait_timeout:g} s on {missing}; playing anyway")
-        elif wanted:
-            log.info(f"subscribers matched after {(time.monotonic_ns() - t_wait) / 1e9:.2f} s "
-                     f"({len(wanted)} topics)")
+        wanted, ignored = parse_wanted(args.wait_for_subscribers, waitable)
+        for spec in ignored:
+            log.warning(f"--wait-for-subscribers {spec}: not a played topic, ignored")
+        timeout = EXPLICIT_TIMEOUT_S if args.wait_timeout is None else args.wait_timeout
+        settle = 0.0
+    elif not args.no_wait:
+        wanted = default_wanted(publishers)
+        timeout = DEFAULT_TIMEOUT_S if args.wait_timeout is None else args.wait_timeout
+        settle = DEFAULT_SETTLE_S
+    else:
+        wanted, timeout, settle = {}, 0.0, 0.0
+    if wanted:
+        log.info(f"waiting up to {timeout:g} s for subscribers: " + ", ".join(f"{t}:{n}" for t, n in wanted.items()))
+        waiter = SubscriberWait(wanted, lambda t: waitable[t].get_subscription_count(), timeout, settle)
+        idle(None, waiter.done)
+        res = waiter.result()
+        if res.missing:
+            log.warning(f"too few subscribers after {res.waited_s:.2f} s on {', '.join(res.missing)}; "
+                        "playing anyway (what they miss is lost)")
+        else:
+            log.info(f"subscribers matched after {res.waited_s:.2f} s ({len(wanted)} topics)")
+    unheard = sorted(t for t, pub in publishers.items() if t not in wanted and pub.get_subscription_count() == 0)
+    if unheard:
+        log.info(f"no subscriber (not waited for): {', '.join(unheard)}")
     if args.delay > 0:
         idle(time.monotonic_ns() + int(args.delay * 1e9))
     if args.start_on_stdin and not state["stop"]:
