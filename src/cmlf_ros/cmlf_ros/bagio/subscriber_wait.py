@@ -45,7 +45,7 @@ NODE_SUBSCRIBERS: Mapping[str, int] = {
     "/tactile/left/state": 1,                   # tactile restructurer
     "/tactile/right/state": 1,
 }
-DEFAULT_TIMEOUT_S = 5.0
+DEFAULT_TIMEOUT_S = 10.0
 DEFAULT_SETTLE_S = 0.5
 EXPLICIT_TIMEOUT_S = 30.0
 

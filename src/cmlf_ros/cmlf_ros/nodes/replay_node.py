@@ -14,7 +14,7 @@ this workspace, which has no rosbag2_py).
   that per topic), paced on wall time (a monotonic clock), and publishes
   ``/clock`` (rosgraph_msgs/Clock) at ``--clock-rate`` Hz (default 100; 0 = off) with
   the current bag time - also while paused and during ``--delay``.
-* Before playing it waits, by default at most 5 s, until the bag's topics have the
+* Before playing it waits, by default at most 10 s, until the bag's topics have the
   subscribers the four processing nodes make (cmlf_ros.bagio.subscriber_wait), and says
   what had too few; ``--wait-for-subscribers`` names other topics / counts, ``--no-wait``
   starts at once.
@@ -139,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="before playing, wait until each of these topics (played ones, or /clock) has a "
                         "subscriber; TOPIC:N waits for at least N subscribers (e.g. /gripper/action:4 when "
                         "four nodes listen). Default: the subscribers the four processing nodes make "
-                        "(see bagio/subscriber_wait.py), at most 5 s")
+                        "(see bagio/subscriber_wait.py), at most 10 s")
     p.add_argument("--no-wait", action="store_true",
                    help="start playing at once, without the default wait for the nodes' subscribers")
     p.add_argument("--drain-timeout", type=float, default=60.0, metavar="S",
@@ -147,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default 60; returns as soon as they have)")
     p.add_argument("--wait-timeout", type=float, default=None, metavar="S",
                    help="give up waiting for subscribers after S s and play anyway (default 30 with "
-                        "--wait-for-subscribers, 5 for the default wait)")
+                        "--wait-for-subscribers, 10 for the default wait)")
     p.add_argument("--realtime", type=int, nargs="?", const=10, default=None, metavar="PRIO",
                    help="run the paced playback thread with SCHED_RR priority PRIO (default 10) for sub-ms "
                         "timing on a loaded machine (needs CAP_SYS_NICE / root; ignored at max rate)")
