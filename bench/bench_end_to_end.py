@@ -103,7 +103,7 @@ def floor_subscriber(node_name: str, bag: Path) -> int:
     def cb(_raw):
         count[0] += 1
 
-    from cmlf_ros.nodes.replay_node import import_msg_class
+    from cmlf_ros.bagio.msg_types import import_msg_class
 
     for topic, kind in FLOOR_SUBSCRIPTIONS[node_name].items():
         if topic not in types:  # e.g. raw color in a bag with compressed color only

@@ -33,7 +33,7 @@ SUBSCRIBER = textwrap.dedent('''
     import json, sys, time
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy
-    from cmlf_ros.nodes.replay_node import import_msg_class
+    from cmlf_ros.bagio.msg_types import import_msg_class
     topics = json.loads(sys.argv[1]); out = sys.argv[2]
     rclpy.init()
     node = rclpy.create_node("bench_sub")
@@ -222,7 +222,7 @@ def main() -> int:
         with BagReader(bag) as r:
             topics = {n: (t.msgtype, replay_qos(t.qos).reliable, replay_qos(t.qos).latched)
                       for n, t in r.topics.items()}
-        from cmlf_ros.nodes.replay_node import import_msg_class
+        from cmlf_ros.bagio.msg_types import import_msg_class
 
         for n in list(topics):  # the replay skips topics of unknown type; so does the subscriber
             try:

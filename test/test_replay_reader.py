@@ -110,7 +110,7 @@ def test_directory_with_broken_metadata_falls_back(tmp_path):
 
 
 def test_process_prefetch_same_messages(bags, tmp_path):
-    from cmlf_ros.bagio.reader import ProcessPrefetch
+    from cmlf_ros.bagio.prefetch import ProcessPrefetch
     d, m, _ = bags
     p = ProcessPrefetch(d / "m", topics=["/chatter", "/tactile/*"], exclude=["/tactile/right/state"],
                         start_ns=T0 + 200_000_000)

@@ -181,7 +181,7 @@ def _probe_main(out: str, spec_json: str) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    from cmlf_ros.nodes.replay_node import import_msg_class
+    from cmlf_ros.bagio.msg_types import import_msg_class
 
     spec = json.loads(spec_json)
     rclpy.init()

@@ -110,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
     from cmlf_ros.bagio.typestore import typestore
-    from cmlf_ros.nodes.replay_node import import_msg_class
+    from cmlf_ros.bagio.msg_types import import_msg_class
 
     store = typestore()
     writer = Writer(out, version=9,

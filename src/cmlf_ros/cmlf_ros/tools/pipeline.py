@@ -435,7 +435,7 @@ class GraphWatcher:
         self.last = time.monotonic()
 
     def _discover(self) -> None:
-        from cmlf_ros.nodes.replay_node import import_msg_class
+        from cmlf_ros.bagio.msg_types import import_msg_class
 
         types = dict(self._node.get_topic_names_and_types())
         for t in self.topics:
