@@ -1,4 +1,4 @@
-"""The nodes' raw CDR readers (nodes/cdr.py, the restructurer's batch decoder) against
+"""The nodes' raw CDR readers (cmlf_ros.cdr, the restructurer's batch decoder) against
 rclpy's own serialization: the same numbers as the typed messages, and specific errors on
 truncated or foreign bytes."""
 from __future__ import annotations
@@ -12,7 +12,7 @@ from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CompressedImage, Image
 
 from cmlf_ros.core.tactile_restructure import TactileRestructurer
-from cmlf_ros.nodes import cdr
+from cmlf_ros import cdr
 from cmlf_ros.nodes.tactile_restructurer_node import TactileCdrDecoder, decode_typed
 
 

@@ -1,4 +1,4 @@
-"""Bulk decoder of serialized TactileSensorState (bagio.tactile_cdr): field for field what rosbags
+"""Bulk decoder of serialized TactileSensorState (cmlf_ros.cdr.tactile): field for field what rosbags
 deserializes, for every frame_id alignment; errors that name the message; read_episode's fallback."""
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 from cmlf_ros.bagio.episode_reader import _tactile_stream
 from cmlf_ros.bagio.reader import BagReader
-from cmlf_ros.bagio.tactile_cdr import TactileCdrError, decode_tactile, tactile_layout
+from cmlf_ros.cdr import TactileCdrError, decode_tactile, tactile_layout
 from cmlf_ros.bagio.typestore import typestore
 from cmlf_ros.sim import bag_writer as bw
 from cmlf_ros.core.catalog import get_object

@@ -11,7 +11,7 @@ Topics read (DESIGN.md section 3): /camera/color/image_raw (rgb8/bgr8/mono8) or
 /gripper/action, /tactile/{left,right}/state, /mocap/object_pose and
 /ground_truth/object_properties (matched to the catalog to name the object).
 
-The ~40 k tactile messages are decoded in bulk (:mod:`.tactile_cdr`, the layout the tactile
+The ~40 k tactile messages are decoded in bulk (:mod:`cmlf_ros.cdr.tactile`, the layout the tactile
 restructurer node reads): 0.03 s per sensor instead of ~1 s through rosbags' message
 objects. Frames go straight into one array per image topic (:class:`FrameStore`). Together:
 read_episode of a bundled bag 4.7-6.1 -> 2.0-2.3 s, peak RSS 2.35 -> 1.26 GB, identical arrays.
@@ -31,7 +31,7 @@ from ..core.episode import CameraModel, Episode, TactileStream
 from .episode_check import EpisodeCoverage, episode_coverage
 from .errors import EpisodeBagError
 from .reader import BagReader
-from .tactile_cdr import TactileCdrError, decode_tactile
+from ..cdr import TactileCdrError, decode_tactile
 from .typestore import typestore
 
 COLOR_TOPICS = ("/camera/color/image_raw", "/camera/color/image_raw/compressed")
@@ -339,7 +339,7 @@ def read_episode_checked(path: str | Path, allow_partial: bool = False) -> Episo
         st = _Streams(bag, color_topic)
         for topic, t_log, raw in bag.messages(topics=read):
             last_read = t_log if last_read is None else max(last_read, t_log)
-            if topic in TACTILE_TOPICS:            # decoded per sensor after the loop (bagio.tactile_cdr)
+            if topic in TACTILE_TOPICS:            # decoded per sensor after the loop (cdr.tactile)
                 st.tac_raw[topic.split("/")[2]].append(raw)
                 continue
             try:
@@ -384,7 +384,7 @@ def read_episode_checked(path: str | Path, allow_partial: bool = False) -> Episo
 
 def _tactile_stream(sensor_id: int, side: str, raws: list[bytes], msgtype: str, store, path,
                     malformed: dict[str, int] | None = None) -> TactileStream:
-    """One sensor's serialized messages -> TactileStream: decoded in bulk (bagio.tactile_cdr), or
+    """One sensor's serialized messages -> TactileStream: decoded in bulk (cdr.tactile), or
     message by message with rosbags for what the bulk decoder does not read (big-endian CDR,
     a damaged message: dropped and counted in `malformed` by topic)."""
     try:

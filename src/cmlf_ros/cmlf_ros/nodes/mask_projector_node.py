@@ -49,7 +49,7 @@ from ..core.stamped_buffer import StampedBuffer
 from ..core.step_grid import NS_PER_S, NUM_STEPS
 from ..core.visual_observer import EpisodeVisualObserver, VisualObserverConfig
 from ..core.visual_preproc import invalid_observation
-from . import cdr
+from .. import cdr
 from . import common as c
 from .superquadric_node import msg_to_fit
 

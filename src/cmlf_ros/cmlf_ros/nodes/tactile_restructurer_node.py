@@ -27,11 +27,11 @@ from rclpy.node import Node
 
 from cmlf_msgs.msg import InteractionAction, TactileObservation, TactileSensorState
 
-from ..bagio.tactile_cdr import TactileLayout, read_prefix, tactile_layout
+from ..cdr import TactileLayout, read_prefix, tactile_layout
 from ..core.step_grid import NUM_STEPS
 from ..core.tactile_channels import CHANNEL_NAMES, SENSOR_SAMPLE_SIZE
 from ..core.tactile_restructure import INPUT_PERIOD_NS, LOOKAHEAD_NS, TactileRestructurer
-from . import cdr
+from .. import cdr
 from . import common as c
 
 _U32 = struct.Struct("<I")

@@ -23,12 +23,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ENCAPSULATION_BYTES = 4
+from .reader import ENCAPSULATION_BYTES, CdrError
+
+__all__ = ["TactileArrays", "TactileCdrError", "TactileLayout", "decode_tactile", "read_prefix", "tactile_layout"]
+
 _I32U32 = struct.Struct("<iI")
 _U32 = struct.Struct("<I")
 
 
-class TactileCdrError(ValueError):
+class TactileCdrError(CdrError):
     """A serialized TactileSensorState that cannot be read (big endian, truncated, ...)."""
 
 
