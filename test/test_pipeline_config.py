@@ -22,12 +22,12 @@ def test_default_config_is_valid():
     assert doc["pipeline"]["record"]["topics"] == ["/object_properties"]
     # the default run stops 1 s after the filter published every step of the bag
     _, settings = pl.build_processes(doc, None, opts())
-    assert settings["flush_complete_topic"] == "/object_properties" and settings["flush_settle"] == 1.0
-    assert settings["flush_complete_bag"] == doc["pipeline"]["replay"]["bag"]
+    assert settings.flush_complete_topic == "/object_properties" and settings.flush_settle == 1.0
+    assert settings.flush_complete_bag == doc["pipeline"]["replay"]["bag"]
 
 
 def test_build_processes(tmp_path, monkeypatch):
-    monkeypatch.setattr(pl, "resolve_executable", lambda pkg, exe: [f"/x/{pkg}/{exe}"])
+    monkeypatch.setattr(pl.config, "resolve_executable", lambda pkg, exe: [f"/x/{pkg}/{exe}"])
     doc = {
         "pipeline": {
             "grace_period": 1.0,
@@ -59,7 +59,7 @@ def test_build_processes(tmp_path, monkeypatch):
     procs, _ = pl.build_processes(doc, "/tmp/params.yaml", opts(record="out", disable=["n2"]))
     replay = [p for p in procs if p.name == "replay"][0]
     assert replay.command[replay.command.index("--wait-for-subscribers") + 1:][:2] == ["/a", "/clock:2"]  # n4, record
-    assert settings["grace_period"] == 1.0
+    assert settings.grace_period == 1.0
 
 
 @pytest.mark.parametrize("text, msg", [
@@ -86,7 +86,7 @@ def test_config_errors(tmp_path, text, msg):
 def test_source_tree_entry_points():
     cmd = pl.resolve_executable("cmlf_ros", "replay")
     assert cmd[0].endswith("replay") or "cmlf_ros.nodes.replay_node" in " ".join(cmd)
-    assert pl._source_entry_point("cmlf_ros", "pipeline") == "cmlf_ros.tools.pipeline:main"
+    assert pl.source_entry_point("cmlf_ros", "pipeline") == "cmlf_ros.tools.pipeline:main"
 
 
 def test_params_file_written_is_a_ros_params_file(tmp_path, capsys):

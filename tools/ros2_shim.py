@@ -14,6 +14,11 @@ import shlex
 import sys
 from pathlib import Path
 
+# The lookup rule lives in the package (cmlf_ros.tools.ament_index, also what the pipeline uses);
+# it needs only the standard library, so the source tree's copy serves before any build.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "cmlf_ros"))
+from cmlf_ros.tools.ament_index import all_packages, executables, package_prefix  # noqa: E402
+
 HELP = """usage: ros2 <command> ...
 
 This is cmlf's minimal ros2 shim, NOT ros2cli: no ros2cli exists on this machine
@@ -25,34 +30,6 @@ This is cmlf's minimal ros2 shim, NOT ros2cli: no ros2cli exists on this machine
 Packages are looked up in the ament index on AMENT_PREFIX_PATH, like ros2cli.
 With a full ROS 2 Jazzy install, the real ros2 command is used instead.
 """
-
-
-def prefixes() -> list[Path]:
-    return [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-
-
-def package_prefix(package: str) -> Path | None:
-    for prefix in prefixes():
-        if (prefix / "share" / "ament_index" / "resource_index" / "packages" / package).is_file():
-            return prefix
-    return None
-
-
-def all_packages() -> dict[str, Path]:
-    found: dict[str, Path] = {}
-    for prefix in prefixes():
-        index = prefix / "share" / "ament_index" / "resource_index" / "packages"
-        if index.is_dir():
-            for entry in sorted(index.iterdir()):
-                found.setdefault(entry.name, prefix)
-    return found
-
-
-def executables(package: str, prefix: Path) -> list[str]:
-    lib = prefix / "lib" / package
-    if not lib.is_dir():
-        return []
-    return sorted(p.name for p in lib.iterdir() if p.is_file() and os.access(p, os.X_OK))
 
 
 def err(msg: str) -> int:

@@ -53,25 +53,26 @@ class BeliefTrace:
 
 
 def read_properties(path: str | Path, topic: str) -> list:
-    """Every ObjectProperties message on `topic` in the bag, in time order."""
-    return read_properties_checked(path, topic)[0]
+    """Every message on `topic` in the bag (of its recorded type), in time order."""
+    return read_properties_checked(path, topic, None)[0]
 
 
-def read_properties_checked(path: str | Path, topic: str) -> tuple[list, list[str]]:
-    """(every ObjectProperties message on `topic` in time order, what the reader could not
-    read). EpisodeBagError if `topic` has another type; malformed messages are dropped and
-    listed."""
+def read_properties_checked(path: str | Path, topic: str,
+                            msgtype: str | None = PROPERTIES_TYPE) -> tuple[list, list[str]]:
+    """(every message on `topic` in time order, what the reader could not read).
+    EpisodeBagError if `topic` has another type than `msgtype` (None: any type the typestore
+    knows); malformed messages are dropped and listed."""
     store = typestore()
     with BagReader(path) as bag:
         info = bag.topics.get(topic)
         if info is None:
             return [], [str(x) for x in bag.skipped]
-        if info.msgtype != PROPERTIES_TYPE:
-            raise EpisodeBagError(f"{path}: {topic} has type {info.msgtype}, expected {PROPERTIES_TYPE}")
+        if (msgtype is not None and info.msgtype != msgtype) or info.msgtype not in store.types:
+            raise EpisodeBagError(f"{path}: {topic} has type {info.msgtype}, expected {msgtype or 'a known type'}")
         msgs, bad = [], 0
         for _, _, raw in bag.messages(topics=[topic]):
             try:
-                msgs.append(store.deserialize_cdr(raw, PROPERTIES_TYPE))
+                msgs.append(store.deserialize_cdr(raw, info.msgtype))
             except Exception:  # noqa: BLE001 - a damaged message of any kind is dropped and counted
                 bad += 1
         damage = [str(x) for x in bag.skipped] + ([f"{topic}: {bad} malformed messages dropped"] if bad else [])
