@@ -3,7 +3,7 @@ running nodes, as a user runs them (the four nodes started once with their defau
 parameters, then plain ``replay BAG --rate 1`` after ``replay BAG --rate 1``).
 
     python bench/bench_soak.py --minutes N [--bags BAG ...] [--params FILE] [--lossless]
-                               [--out bench/results/soak.json]
+                               [--dds-profile XML] [--out bench/results/soak.json]
 
 The first half of the time plays the bags one after another (cycling through them), the
 second half one ``replay --loop`` of the first bag. Reported:
@@ -12,7 +12,8 @@ second half one ``replay --loop`` of the first bag. Reported:
   against offline batch inference on the same bag, ``infer_bag``), and the largest difference
   from offline of a property's mean or std, as a fraction of the property's range. An episode
   counts as *complete and equal* when it has 99 beliefs, the offline observation counts, and
-  differences <= 1e-4 (issue 16's target);
+  differences <= 1e-4 (issue 16's target); and the tactile samples the restructurer gap-filled
+  (lost in transport: a cause of a difference);
 * the RSS of every node over time (sampled every ``--sample-period`` s), and its growth from
   the end of the first episode to the end (target <= 20 MB);
 * the CPU share: CPU seconds / wall seconds of every node and of the replays (1.0 = one core),
@@ -86,21 +87,26 @@ class Sampler(threading.Thread):
 
 class BeliefLog:
     """/object_properties received by an rclpy node spun in a thread: (monotonic s, step, mean
-    (6,), std (6,), visual_observed, tactile_observed)."""
+    (6,), std (6,), visual_observed, tactile_observed), and the gap-filled samples of every
+    /cmlf/tactile_obs window (samples the restructurer did not receive)."""
 
     def __init__(self):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        from cmlf_msgs.msg import ObjectProperties
+        from cmlf_msgs.msg import ObjectProperties, TactileObservation
 
         rclpy.init()
         self.node = rclpy.create_node("soak_belief_log")
         self.rows: list = []
+        self.windows: list = []      # (monotonic s, missing_samples) of every tactile window
         self.lock = threading.Lock()
-        self.node.create_subscription(ObjectProperties, "/object_properties", self._on,
-                                      QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.node.create_subscription(ObjectProperties, "/object_properties", self._on, reliable)
+        self.node.create_subscription(TactileObservation, "/cmlf/tactile_obs",
+                                      lambda m: self.windows.append((time.monotonic(), int(m.missing_samples))),
+                                      reliable)
         self.ex = SingleThreadedExecutor()
         self.ex.add_node(self.node)
         self.running = True
@@ -270,11 +276,12 @@ def cpu_report(samples: list, plays: list, cores: int) -> dict:
 
 
 def print_tables(episodes: list, rss: dict, cpu: dict) -> None:
-    print(f"\n{'#':>3} {'mode':5} {'bag':34} {'beliefs':>8} {'visual':>9} {'tactile':>9} {'max diff':>9}  ok")
+    print(f"\n{'#':>3} {'mode':5} {'bag':34} {'beliefs':>8} {'visual':>9} {'tactile':>9} {'gaps':>6} {'max diff':>9}  ok")
     for i, e in enumerate(episodes):
         d = "-" if e["max_norm_diff"] is None else f"{e['max_norm_diff']:.2g}"
         print(f"{i + 1:3d} {e['mode']:5} {Path(e['bag']).name[:34]:34} {e['beliefs']:5d}/99 "
-              f"{e['visual']:4d}/{e['visual_offline']:<4d} {e['tactile']:4d}/{e['tactile_offline']:<4d} {d:>9}  "
+              f"{e['visual']:4d}/{e['visual_offline']:<4d} {e['tactile']:4d}/{e['tactile_offline']:<4d} "
+              f"{e['tactile_gap_filled']:6d} {d:>9}  "
               f"{'yes' if e['ok'] else 'NO'}")
     print(f"\n{'node':28} {'RSS start':>10} {'after ep1':>10} {'end':>8} {'max':>8} {'growth':>8} {'CPU':>6}")
     for n, r in rss.items():
@@ -292,12 +299,17 @@ def main() -> int:
     ap.add_argument("--model", default=None, help="model for the offline reference (the filter's default)")
     ap.add_argument("--params", default=None, help="a params file for the nodes (default: their defaults)")
     ap.add_argument("--lossless", action="store_true", help="replay with config/replay_qos_lossless.yaml")
+    ap.add_argument("--dds-profile", default=None, metavar="XML",
+                    help="export this Fast DDS profile to every process (e.g. "
+                         "src/cmlf_ros/config/fastdds_lossless_replay.xml; default: Fast DDS's defaults)")
     ap.add_argument("--sample-period", type=float, default=5.0, help="RSS / CPU sampling period, s")
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "soak.json")
     args = ap.parse_args()
 
     print(f"offline reference for {len(args.bags)} bags ...", flush=True)
     ref, ranges = offline_reference(args.bags, args.model)
+    if args.dds_profile:
+        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(Path(args.dds_profile).resolve())
     env = child_env(150 + os.getpid() % 80)
     os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -351,8 +363,10 @@ def main() -> int:
         want = pl.get("loop_episodes", 1)
         eps = (eps + [[]] * want)[:want]
         for e in eps:
+            t_lo, t_hi = (e[0][0] - 0.5, e[-1][0] + 0.5) if e else (0.0, -1.0)
+            gaps = sum(n for t, n in log.windows if t_lo <= t <= t_hi)
             episodes.append({"mode": "loop" if pl["loop"] else "seq", "bag": pl["bag"],
-                             **score(e, ref[pl["bag"]], ranges)})
+                             **score(e, ref[pl["bag"]], ranges), "tactile_gap_filled": gaps})
     first_end = plays[0]["t1"]
     rss = rss_report(sampler.samples, first_end, t_start)
     cpu = cpu_report(sampler.samples, plays, os.cpu_count() or 1)
@@ -365,6 +379,7 @@ def main() -> int:
     doc = {
         "benchmark": "soak", "machine": machine_info.machine(), "minutes": args.minutes,
         "bags": [str(b) for b in args.bags], "params": args.params, "lossless": args.lossless,
+        "dds_profile": os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"),
         "wall_s": round(sampler.samples[-1][0], 1), "node_startup_s": startup_s,
         "targets": {"episodes_ok": "all", "rss_growth_after_first_mb": RSS_GROWTH_TARGET_MB,
                     "equal_tolerance": EQUAL_TOL},
