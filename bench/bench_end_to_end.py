@@ -64,7 +64,8 @@ def raw_read(bag: Path) -> dict:
 def replay_alone(bag: Path) -> dict:
     stats = Path(tempfile.mkdtemp()) / "stats.json"
     t = time.perf_counter()
-    subprocess.run(["ros2", "run", "cmlf_ros", "replay", str(bag), "--rate", "0", "--no-wait", "--stats-json", str(stats)],
+    subprocess.run(["ros2", "run", "cmlf_ros", "replay", str(bag), "--rate", "0", "--no-wait",
+                    "--stats-json", str(stats)],
                    check=True, capture_output=True, timeout=600, env=DDS_ENV)
     wall = time.perf_counter() - t
     s = json.loads(stats.read_text())

@@ -276,7 +276,8 @@ def cpu_report(samples: list, plays: list, cores: int) -> dict:
 
 
 def print_tables(episodes: list, rss: dict, cpu: dict) -> None:
-    print(f"\n{'#':>3} {'mode':5} {'bag':34} {'beliefs':>8} {'visual':>9} {'tactile':>9} {'gaps':>6} {'max diff':>9}  ok")
+    print(f"\n{'#':>3} {'mode':5} {'bag':34} {'beliefs':>8} {'visual':>9} {'tactile':>9} {'gaps':>6} "
+          f"{'max diff':>9}  ok")
     for i, e in enumerate(episodes):
         d = "-" if e["max_norm_diff"] is None else f"{e['max_norm_diff']:.2g}"
         print(f"{i + 1:3d} {e['mode']:5} {Path(e['bag']).name[:34]:34} {e['beliefs']:5d}/99 "

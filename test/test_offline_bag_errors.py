@@ -12,22 +12,22 @@ import pytest
 
 pytest.importorskip("cmlf_ros.sim.episode")
 
-from rosbags.rosbag2 import StoragePlugin  # noqa: E402
-from rosbags.rosbag2.enums import CompressionFormat, CompressionMode  # noqa: E402
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from cmlf_ros.bagio.episode_check import check_episode_bag, episode_coverage  # noqa: E402
-from cmlf_ros.bagio.episode_reader import EPISODE_TOPICS, read_episode_checked  # noqa: E402
-from cmlf_ros.bagio.errors import EpisodeIncompleteError  # noqa: E402
-from cmlf_ros.bagio.mcap_chunks import chunk_plan  # noqa: E402
-from cmlf_ros.bagio.reader import BagReader  # noqa: E402
-from cmlf_ros.bagio.typestore import typestore  # noqa: E402
-from cmlf_ros.sim import bag_writer as bw  # noqa: E402
-from cmlf_ros.core.catalog import get_object  # noqa: E402
-from cmlf_ros.sim.episode import simulate_episode  # noqa: E402
-from cmlf_ros.sim.protocol import get_config  # noqa: E402
-from cmlf_ros.tools import belief_report, infer_bag  # noqa: E402
-from cmlf_ros.training import build_dataset  # noqa: E402
+from cmlf_ros.bagio.episode_check import check_episode_bag, episode_coverage
+from cmlf_ros.bagio.episode_reader import EPISODE_TOPICS, read_episode_checked
+from cmlf_ros.bagio.errors import EpisodeIncompleteError
+from cmlf_ros.bagio.mcap_chunks import chunk_plan
+from cmlf_ros.bagio.reader import BagReader
+from cmlf_ros.bagio.typestore import typestore
+from cmlf_ros.sim import bag_writer as bw
+from cmlf_ros.core.catalog import get_object
+from cmlf_ros.sim.episode import simulate_episode
+from cmlf_ros.sim.protocol import get_config
+from cmlf_ros.tools import belief_report, infer_bag
+from cmlf_ros.training import build_dataset
 
 FOREIGN = "foreign_msgs/msg/Gadget"   # a type no package here provides
 

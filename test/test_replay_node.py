@@ -189,7 +189,8 @@ def test_corrupt_and_truncated_bags_never_hang(tmp_path):
     data = single_file(tmp_path / "big").read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) // 2])
-    res = run_module(MOD, str(cut), "--max-rate", "-q", "--no-wait", "--stats-json", str(tmp_path / "s.json"), timeout=60)
+    res = run_module(MOD, str(cut), "--max-rate", "-q", "--no-wait", "--stats-json", str(tmp_path / "s.json"),
+                     timeout=60)
     assert res.returncode == 0, res.stderr
     assert "damaged MCAP" in res.stderr and "skipped" in res.stderr
     stats = json.loads((tmp_path / "s.json").read_text())

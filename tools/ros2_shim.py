@@ -17,7 +17,7 @@ from pathlib import Path
 # The lookup rule lives in the package (cmlf_ros.tools.ament_index, also what the pipeline uses);
 # it needs only the standard library, so the source tree's copy serves before any build.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "cmlf_ros"))
-from cmlf_ros.tools.ament_index import all_packages, executables, package_prefix  # noqa: E402
+from cmlf_ros.tools.ament_index import all_packages, executables, package_prefix
 
 HELP = """usage: ros2 <command> ...
 

@@ -56,7 +56,7 @@ def publish_with_backpressure(publish: Callable[[bytes], None], raw: bytes, refu
             publish(raw)
             waits[0] += time_fn() - t
             return True
-        except Exception as exc:  # noqa: BLE001 - rclpy raises RCLError; `refused` decides
+        except Exception as exc:  # rclpy raises RCLError; `refused` tells a refused sample
             if not refused(exc):
                 raise
             waits[1] += 1

@@ -76,7 +76,8 @@ class BagReader:
             for name, info in src.topics.items():
                 have = self.topics.get(name)
                 if have is None:
-                    self.topics[name] = TopicInfo(name, info.msgtype, info.count, list(info.qos), info.serialization_format)
+                    self.topics[name] = TopicInfo(name, info.msgtype, info.count, list(info.qos),
+                                                  info.serialization_format)
                 else:
                     have.count += info.count
                     have.qos.extend(q for q in info.qos if q not in have.qos)
@@ -104,7 +105,8 @@ class BagReader:
                 if (p / "metadata.yaml").is_file():
                     raise BagCorruptError(f"{p}: cannot read the bag ({reason}) and it holds no .mcap/.db3 file")
                 raise BagFormatError(f"{p}: not a rosbag2 directory (no metadata.yaml, no .mcap or .db3 file)")
-            self.skipped.append(Skipped(str(p / "metadata.yaml"), f"unusable ({reason}); reading the storage files directly"))
+            self.skipped.append(Skipped(str(p / "metadata.yaml"),
+                                        f"unusable ({reason}); reading the storage files directly"))
             hint = metadata_qos(p)
             errors = []
             for f in files:
@@ -117,7 +119,8 @@ class BagReader:
                 raise BagCorruptError(f"{p}: no readable storage file: " + "; ".join(errors))
             return
         if p.suffix not in (".mcap", ".db3"):
-            raise BagFormatError(f"{p}: unrecognised bag format {p.suffix!r} (expected a rosbag2 directory, .mcap or .db3)")
+            raise BagFormatError(f"{p}: unrecognised bag format {p.suffix!r} "
+                                 "(expected a rosbag2 directory, .mcap or .db3)")
         self._sources.append(self._open_file(p, None))
 
     def _open_file(self, f: Path, hint: dict | None):
@@ -129,7 +132,7 @@ class BagReader:
                     raise BagFormatError(f"{f}: not an MCAP file (it does not start with the MCAP magic bytes)")
         try:
             src = RosbagsSource(f)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # whatever rosbags raises for a damaged file: the scan says more
             reason = f"{type(exc).__name__}: {exc}"
             if f.suffix == ".mcap":
                 scan = McapScanSource(f, hint)  # raises BagCorruptError if nothing is readable

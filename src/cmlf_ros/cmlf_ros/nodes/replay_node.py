@@ -40,7 +40,15 @@ import sys
 from cmlf_ros.bagio.errors import BagCorruptError, BagError, BagFormatError, BagNotFoundError
 from cmlf_ros.bagio.qos import load_qos_overrides
 from cmlf_ros.bagio.reader import BagReader
-from cmlf_ros.bagio.replay_cli import EXIT_CORRUPT, EXIT_NOT_FOUND, EXIT_OK, EXIT_USAGE, build_parser, describe, strip_ros_args
+from cmlf_ros.bagio.replay_cli import (
+    EXIT_CORRUPT,
+    EXIT_NOT_FOUND,
+    EXIT_OK,
+    EXIT_USAGE,
+    build_parser,
+    describe,
+    strip_ros_args,
+)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -210,7 +210,8 @@ class ReplayNode(Node):
         else:
             wanted, timeout, settle = {}, 0.0, 0.0
         if wanted:
-            log.info(f"waiting up to {timeout:g} s for subscribers: " + ", ".join(f"{t}:{n}" for t, n in wanted.items()))
+            log.info(f"waiting up to {timeout:g} s for subscribers: "
+                     + ", ".join(f"{t}:{n}" for t, n in wanted.items()))
             waiter = SubscriberWait(wanted, lambda t: waitable[t].get_subscription_count(), timeout, settle)
             self.idle(None, waiter.done)
             res = waiter.result()

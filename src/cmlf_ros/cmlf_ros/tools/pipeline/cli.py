@@ -26,7 +26,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="Exit codes: 0 done, 1 a process died/failed, 2 config error, "
                                        "130 SIGINT, 143 SIGTERM.")
-    p.add_argument("-c", "--config", type=Path, default=None, help="pipeline YAML (default: the package's config/pipeline.yaml)")
+    p.add_argument("-c", "--config", type=Path, default=None,
+                   help="pipeline YAML (default: the package's config/pipeline.yaml)")
     p.add_argument("--bag", default=None, help="override pipeline.replay.bag")
     p.add_argument("--rate", type=float, default=None, help="override pipeline.replay.rate (0 = max rate)")
     p.add_argument("--record", metavar="OUTPUT", default=None, help="record to OUTPUT (enables pipeline.record)")

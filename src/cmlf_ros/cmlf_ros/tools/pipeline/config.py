@@ -211,8 +211,8 @@ def build_processes(doc: dict, params_file: str | None, opts) -> tuple[list[Proc
     if rec.get("enabled", False):
         if not rec.get("output"):
             raise ConfigError("pipeline.record.output is required when recording")
-        cmd = resolve_executable(PACKAGE, "record") + ["-o", str(rec["output"]), "--topics",
-                                                       *_as_list(rec.get("topics") or ["/object_properties"], "record.topics")]
+        topics = _as_list(rec.get("topics") or ["/object_properties"], "record.topics")
+        cmd = resolve_executable(PACKAGE, "record") + ["-o", str(rec["output"]), "--topics", *topics]
         if rec.get("overwrite", False):
             cmd.append("--overwrite")
         cmd += _as_list(rec.get("args"), "record.args") + ["--ros-args", *ros_params]
