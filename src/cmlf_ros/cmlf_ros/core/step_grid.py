@@ -41,12 +41,16 @@ class EpisodeTracker:
     """Step-grid bookkeeping from /gripper/action (docs/design.md §2), ROS-free.
 
     `update(stamp_ns, phase)` returns "start" when a non-IDLE action begins an episode
-    (t0 = its stamp), "end" when IDLE follows a running episode, else None.
+    (t0 = its stamp), "end" when IDLE follows a running episode, else None. A PALPATION
+    after the PLACE of a running episode also returns "start": it ends that episode and
+    starts the next one (a rig going on to the next trial without an IDLE in between).
     `due_steps(now_ns)` yields the step indices k (with t_k) that became due since the
     last call (t_k <= now_ns), capped at `num_steps` per episode.
     """
 
     IDLE = 0
+    PALPATION = 1
+    PLACE = 5
 
     def __init__(self, num_steps: int = NUM_STEPS):
         self._step_time_ns = step_time_ns
@@ -58,7 +62,12 @@ class EpisodeTracker:
         self.phase = self.IDLE
 
     def update(self, stamp_ns: int, phase: int) -> str | None:
-        self.phase = int(phase)
+        previous, self.phase = self.phase, int(phase)
+        if self.active and int(phase) == self.PALPATION and previous == self.PLACE:
+            self.t0_ns = int(stamp_ns)
+            self.next_k = 0
+            self.episode += 1
+            return "start"
         if int(phase) != self.IDLE and not self.active:
             self.active = True
             self.t0_ns = int(stamp_ns)
@@ -73,8 +82,9 @@ class EpisodeTracker:
     def on_action(self, stamp_ns: int, phase: int) -> tuple[str | None, list[tuple[int, int]]]:
         """:meth:`update` for one /gripper/action, and the steps its IDLE released: an IDLE that
         ends the episode makes every step up to its stamp due (no later stamp of the episode
-        will come). Returns (event, [(k, t_k), ...])."""
-        ended = self.due_steps(stamp_ns) if int(phase) == self.IDLE and self.active else []
+        will come); so does a PALPATION that restarts it. Returns (event, [(k, t_k), ...])."""
+        ends = int(phase) == self.IDLE or (int(phase) == self.PALPATION and self.phase == self.PLACE)
+        ended = self.due_steps(stamp_ns) if ends and self.active else []
         return self.update(stamp_ns, phase), ended
 
     def step_time(self, k: int) -> int:

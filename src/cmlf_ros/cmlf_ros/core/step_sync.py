@@ -2,12 +2,13 @@
 
 The mask projector and the tactile restructurer stamp the observation for step k
 with t_k exactly (``core.step_grid``), so the filter pairs them by stamp. A step is
-released when both modalities arrived, or when ``timeout_s`` (receive-clock
-seconds, normally wall time) passed since the first observation of that step or
-of any later step arrived and the missing modality's stream has been quiet that long
-(a stream still delivering is working through a backlog); what is still missing
-then is reported as missing and the filter runs predict-only for it. Steps are released strictly in order, so a
-slow modality delays the belief but never reorders it.
+released by the rule of ``core.step_gate`` with the two modalities as its streams: a
+modality has passed step k when its observation for step k arrived (or its stream moved on
+to a later episode epoch), and goes quiet after ``timeout_s`` (receive-clock seconds,
+normally wall time) counted from the first observation of that step or of any later step;
+what is still missing then is reported as missing and the filter runs predict-only for it.
+Steps are released strictly in order, so a slow modality delays the belief but never
+reorders it.
 
 The action for step k is the latest ``InteractionAction`` stamped at or before t_k. When
 the caller reports action arrival times (``add_action(..., now_s=...)``), a step is also
@@ -23,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from .step_gate import StepGate
 from .step_grid import NS_PER_S, NUM_STEPS, STEP_RATE_HZ, step_time_ns
 
 # Stamps within this distance of t_k count as step k (float seconds in some message
@@ -74,9 +76,12 @@ class StepSynchronizer:
         self.t0_ns: int | None = None
         self._next_k = 0
         self._pending: dict[int, _Pending] = {}
-        self._last_arrival: dict[str, float] = {}   # receive time of each modality's latest observation
+        # receive time of each modality's latest observation, and which moved on to a later epoch
+        self._gate = StepGate(("visual", "tactile"), self.timeout_s)
+        # the action stream has passed t_k once an action stamped at or after t_k (within the
+        # stamp tolerance) arrived; only gated when the caller reports arrival times
+        self._action_gate = StepGate(("action",), self.timeout_s, {"action": -STAMP_TOLERANCE_NS})
         self._action_stamps: list[int] = []
-        self._action_arrival_s: float | None = None     # None: the caller does not report arrivals
         self._action_hold_k = -1
         self._actions: list[np.ndarray] = []
 
@@ -86,6 +91,15 @@ class StepSynchronizer:
         self.t0_ns = int(t0_ns)
         self._next_k = 0
         self._pending.clear()
+
+    def move_on(self, modality: str, now_s: float) -> None:
+        """``modality``'s stream started delivering a later episode epoch: nothing more of this
+        episode will come on it, so steps no longer wait for it."""
+        self._gate.move_on(modality, now_s)
+
+    @property
+    def moved_on(self) -> set[str]:
+        return self._gate.moved_on
 
     @property
     def next_step(self) -> int:
@@ -111,9 +125,9 @@ class StepSynchronizer:
     def add_action(self, stamp_ns: int, action: np.ndarray, now_s: float | None = None) -> None:
         """Record an action; `now_s` (its arrival, receive clock) also gates steps on the
         action stream having reached t_k (see the module doc)."""
-        if now_s is not None:
-            self._action_arrival_s = float(now_s)
         stamp_ns = int(stamp_ns)
+        if now_s is not None:
+            self._action_gate.arrived("action", stamp_ns, float(now_s))
         i = bisect.bisect_right(self._action_stamps, stamp_ns)
         self._action_stamps.insert(i, stamp_ns)
         self._actions.insert(i, np.asarray(action, dtype=np.float32).reshape(3))
@@ -145,7 +159,7 @@ class StepSynchronizer:
             self.counters.duplicate += 1
             return False
         setattr(entry, modality, obs)
-        self._last_arrival[modality] = float(now_s)
+        self._gate.arrived(modality, stamp_ns, float(now_s))
         return True
 
     # ------------------------------------------------------------------ output
@@ -167,14 +181,13 @@ class StepSynchronizer:
                 # The oldest arrival of this or any later step starts the clock; a missing
                 # modality whose stream is still delivering (a backlog) is waited for.
                 first = max(min(p.first_arrival_s for p in self._pending.values()), busy_until_s)
-                missing = [m for m in ("visual", "tactile") if entry is None or getattr(entry, m) is None]
-                if any(now_s - max(first, self._last_arrival.get(m, first)) < self.timeout_s for m in missing):
+                behind = [m for m in ("visual", "tactile") if (entry is None or getattr(entry, m) is None)
+                          and m not in self._gate.moved_on]
+                if not all(self._gate.quiet(m, first, now_s) for m in behind):
                     break
             t_k = step_time_ns(self.t0_ns, k)
-            # _action_stamps is sorted: its last entry is the newest action
-            if (self._action_arrival_s is not None and self._action_stamps
-                    and self._action_stamps[-1] < t_k - STAMP_TOLERANCE_NS
-                    and now_s - max(self._action_arrival_s, busy_until_s) < self.timeout_s):
+            ag = self._action_gate
+            if "action" in ag.arrival and not ag.releasable(t_k, busy_until_s, now_s):
                 if self._action_hold_k != k:
                     self.counters.action_waits += 1
                     self._action_hold_k = k

@@ -15,6 +15,12 @@ gated prior), with ``belief:=paper`` the CMLF read-out itself; the
 object pose follows the superquadric, rigidly attached to the gripper from grasp
 onset and left where the gripper released it (``core.visual_observer.EpisodeObjectPose``,
 the rule of the mask projector and the dataset builder).
+
+Episodes: a stream whose stamps go back in time (a new bag, a replay --loop) delivers a new
+episode epoch (``core.step_gate.EpisodeEpochs``); its messages are held until the current
+episode's steps are out, then the step pairing, actions, poses and the superquadric are reset
+and the held messages processed. Each reset is logged and counted (``episode_resets``);
+late messages of a finished epoch are counted as ``stale``.
 """
 from __future__ import annotations
 
@@ -38,6 +44,7 @@ from ..core.belief import BeliefTracker, prior_std_floor, superquadric_vector
 from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
 from ..core.stamped_buffer import StampedBuffer
+from ..core.step_gate import EpisodeEpochs
 from ..core.step_grid import step_time_ns
 from ..core.step_sync import StepSynchronizer
 from ..core.superquadric import SHAPE_CLASSES
@@ -86,11 +93,16 @@ class FilterNode(Node):
         self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
         self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
         self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
-                                                  "visual_missing", "tactile_missing", "episodes"))
+                                                  "visual_missing", "tactile_missing", "episodes",
+                                                  "episode_resets", "stale"))
         self.warn = c.ThrottledWarner(self)
         self.latency_ms: list[float] = []
         self._busy_until = float("-inf")
         self._early: list = []   # observations that arrived before their episode's first action
+        self.epochs = EpisodeEpochs()
+        self._replaying = False
+        self.next_sq: Superquadric | None = None   # a fit for the episode after the current one
+        self._episode_has_visual = False           # a fit arriving after this is the next episode's
 
         self.sq: Superquadric | None = None
         self.T_world_obj0: np.ndarray | None = None
@@ -115,12 +127,75 @@ class FilterNode(Node):
             f"step_timeout={self.p.step_timeout} s, warm-up {warm_s * 1e3:.0f} ms")
 
     # ------------------------------------------------------------------ inputs
+    # ------------------------------------------------------------------ episode epochs
+    def _admit(self, stream: str, stamp_ns: int, handler, *args) -> bool:
+        """True to process this message now; otherwise it was held for the next episode epoch
+        (handler(*args) runs it then) or dropped as stale."""
+        if self._replaying:
+            return True
+        got = self.epochs.classify(stream, stamp_ns)
+        if got == "current":
+            return True
+        if got == "stale":
+            self.diag.inc("stale")
+            self.warn.warn(f"stale_{stream}", f"{stream} message stamped {stamp_ns} ns belongs to a finished "
+                                              f"episode epoch: ignored (counted as stale)")
+            return False
+        if stream in ("visual", "tactile") and stream not in self.sync.moved_on:
+            self.sync.move_on(stream, time.monotonic())
+            self.get_logger().info(f"/cmlf/{stream}_obs went back in time (stamp {stamp_ns} ns): a new episode "
+                                   f"epoch; finishing the current episode first")
+        if not self.epochs.hold(stream, (handler, args)):
+            self.diag.inc("dropped")
+            self.warn.warn("hold_full", "too many messages of the next episode held: dropped")
+        self._maybe_advance()
+        return False
+
+    def _maybe_advance(self) -> None:
+        """Start the held episode epoch once the current episode is out: every step released,
+        or both observation streams moved on (what is left is released predict-only)."""
+        while (self.epochs.pending and not self._replaying
+               and (self.sync.finished or self.sync.t0_ns is None or {"visual", "tactile"} <= self.sync.moved_on)):
+            self._finish_episode()
+            items = self.epochs.advance()
+            episode = self.tracker.episode
+            self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
+            self.tracker.episode = episode
+            self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
+            self._early = []
+            self.episode_actions = []
+            self.pose_track = None
+            self.tool_poses.clear()
+            if self.next_sq is not None:
+                self._set_superquadric(self.next_sq)
+            elif self._episode_has_visual:
+                self.sq, self.T_world_obj0 = None, None   # the finished episode's fit
+            self.next_sq = None
+            self._episode_has_visual = False
+            self.reset_belief()
+            self.diag.inc("episode_resets")
+            self.get_logger().info(f"episode epoch {self.epochs.epoch}: step pairing, actions, poses and "
+                                   f"belief reset, {len(items)} held messages")
+            self._replaying = True
+            try:
+                for handler, args in items:
+                    handler(*args)
+            finally:
+                self._replaying = False
+
+    # ------------------------------------------------------------------ inputs
     def on_action(self, msg: InteractionAction) -> None:
         stamp = c.stamp_to_ns(msg.header.stamp)
+        if not self._admit("action", stamp, self.on_action, msg):
+            return
         event = self.tracker.update(stamp, msg.phase)
         if event == "start":
             self._finish_episode()
             self.reset_belief()
+            if self.next_sq is not None:
+                self._set_superquadric(self.next_sq)
+                self.next_sq = None
+            self._episode_has_visual = False
             self.episode_actions = []
             self.pose_track = None
             self.sync.start_episode(stamp)
@@ -144,7 +219,10 @@ class FilterNode(Node):
         self.tick()
 
     def on_visual(self, msg: VisualObservation) -> None:
+        if not self._admit("visual", c.stamp_to_ns(msg.header.stamp), self.on_visual, msg):
+            return
         self.diag.inc("received")
+        self._episode_has_visual = True
         obs = None
         if msg.valid:
             try:
@@ -158,6 +236,8 @@ class FilterNode(Node):
         self._add("visual", c.stamp_to_ns(msg.header.stamp), obs)
 
     def on_tactile(self, msg: TactileObservation) -> None:
+        if not self._admit("tactile", c.stamp_to_ns(msg.header.stamp), self.on_tactile, msg):
+            return
         self.diag.inc("received")
         obs = None
         n = int(msg.rows) * int(msg.cols)
@@ -196,6 +276,12 @@ class FilterNode(Node):
             self.diag.inc("rejected")
             self.warn.warn("sqvalue", f"/object/superquadric rejected: its pose: {bad}")
             return
+        if self.epochs.pending or self._episode_has_visual:
+            self.next_sq = msg   # this episode's steps already use the fit they had
+            return
+        self._set_superquadric(msg)
+
+    def _set_superquadric(self, msg: Superquadric) -> None:
         self.sq = msg
         self.T_world_obj0 = c.pose_msg_to_matrix(msg.pose)
         if self.belief is not None:
@@ -206,7 +292,7 @@ class FilterNode(Node):
 
     def on_gripper_pose(self, raw: bytes) -> None:
         got = c.read_tool_pose(raw, self.p.frame_id, self.diag, self.warn)
-        if got is not None:
+        if got is not None and self._admit("gripper", got[0], self.on_gripper_pose, raw):
             self.tool_poses.add(*got)   # (7,); a matrix only when a step looks it up
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -230,6 +316,8 @@ class FilterNode(Node):
             self.run_step(inputs)
         if steps:
             self._busy_until = time.monotonic()
+        if self.epochs.pending:
+            self._maybe_advance()
 
     def _finish_episode(self) -> None:
         for inputs in self.sync.flush():

@@ -31,6 +31,14 @@ for in-grasp slip from the depth image (`refine_slip`), frozen when the fingers 
 PLACE; while held, mask pixels on the fingers are dropped (`drop_finger_pixels`,
 core.inhand_pose). /diagnostics reports the current slip correction (slip_mm, slip_deg)
 and its fit residual (slip_rms_mm). The crop is fixed per episode (see core.visual_preproc).
+
+Episodes: a stream whose stamps go back in time (a new bag, a replay --loop) delivers a new
+episode epoch (``core.step_gate.EpisodeEpochs``). Its messages are held until every step of
+the current episode is out (a stream that moved on has passed all of them), then the node
+resets (frames, poses, step grid, the superquadric unless a new one arrived) and processes
+the held messages; each reset is logged and counted (``episode_resets``), late messages of a
+finished epoch are counted as ``stale``. An episode whose start was missed (its first action
+seen is not IDLE) is counted as ``missed_starts``.
 """
 from __future__ import annotations
 
@@ -46,6 +54,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, RegionOfInterest
 from cmlf_msgs.msg import InteractionAction, Superquadric, VisualObservation
 
 from ..core.stamped_buffer import StampedBuffer
+from ..core.step_gate import EpisodeEpochs, StepGate
 from ..core.step_grid import NS_PER_S, NUM_STEPS
 from ..core.visual_observer import EpisodeVisualObserver, VisualObserverConfig
 from ..core.visual_preproc import invalid_observation
@@ -100,7 +109,7 @@ class MaskProjectorNode(Node):
                          min=-5.0, max=5.0),
         })
         self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
-                                                  "invalid_steps"))
+                                                  "invalid_steps", "episode_resets", "stale", "missed_starts"))
         self.warn = c.ThrottledWarner(self)
         nb = int(self.p.frame_buffer)
         self.color = StampedBuffer(nb)
@@ -118,11 +127,15 @@ class MaskProjectorNode(Node):
         self.prev_episode_end_ns = None   # a superquadric for the new episode is stamped after this
         self.episode_wall = None
         self.pending: deque = deque()
-        # newest stamp and wall time of the last arrival per stream: a step waits until every
-        # stream has passed t_k, and gives a stream up only when it went quiet (a backlog of
-        # queued messages at max-rate replay is not a dead stream)
-        self.newest: dict[str, int] = {}
-        self.arrival: dict[str, float] = {}
+        # a step waits until every stream has passed t_k, and gives a stream up only when it
+        # went quiet (a backlog of queued messages at max-rate replay is not a dead stream)
+        self.gate = StepGate(self.STEP_STREAMS, float(self.p.step_timeout_s))
+        self.epochs = EpisodeEpochs(max_held=4 * nb + 20000)
+        self._replaying = False
+        self.fit_wall = None              # when self.fit arrived (wall)
+        self.observer_wall = None         # when this episode's observer was built from self.fit
+        self.next_fit = None              # a superquadric that arrived while the old epoch drained
+        self.seen_idle = False            # an IDLE action was seen in this epoch: t0 is the real start
         self.cfg = VisualObserverConfig(
             crop_size_px=int(self.p.crop_size_px), lift_margin_m=float(self.p.lift_margin_m),
             dilate_px=int(self.p.dilate_px), refine_with_depth=bool(self.p.refine_with_depth),
@@ -188,12 +201,20 @@ class MaskProjectorNode(Node):
             self.diag.inc("rejected")
             self.warn.warn("sqvalue", f"superquadric rejected: its pose: {bad}")
             return
+        stamp = c.stamp_to_ns(msg.header.stamp)
+        now = time.monotonic()
+        if self.fit_wall is not None and stamp == self.fit_stamp and now - self.fit_wall < 1.0:
+            return   # the same sample through the second (latched / volatile) subscription
+        if self.epochs.pending:
+            self.next_fit = (msg_to_fit(msg), stamp, now)   # for the episode epoch to come
+            return
         self.fit = msg_to_fit(msg)
-        self.fit_stamp = c.stamp_to_ns(msg.header.stamp)
+        self.fit_stamp = stamp
+        self.fit_wall = now
 
     def on_gripper(self, raw: bytes) -> None:
         got = c.read_tool_pose(raw, self.p.world_frame, self.diag, self.warn)
-        if got is not None:
+        if got is not None and self._admit("gripper", got[0], self.on_gripper, raw):
             self.gripper.add(*got)   # (7,); made a matrix only when a step looks it up
             self._arrived("gripper", got[0])
 
@@ -209,6 +230,8 @@ class MaskProjectorNode(Node):
         """Keep a (still serialized) frame of `stream` ("color" / "depth") if its frame_id is the
         camera's, count an eviction from a full buffer, then process what became due."""
         if not self._check_frame(kind, frame_id):
+            return
+        if not self._admit(stream, stamp_ns, lambda: self._add_frame(kind, stream, stamp_ns, frame_id, value)):
             return
         if (self.color if stream == "color" else self.depth).add(stamp_ns, value):
             self.diag.inc("dropped")
@@ -255,11 +278,20 @@ class MaskProjectorNode(Node):
 
     def on_action(self, msg: InteractionAction) -> None:
         stamp = c.stamp_to_ns(msg.header.stamp)
+        if not self._admit("action", stamp, self.on_action, msg):
+            return
         phase = int(msg.phase)
         self._arrived("action", stamp)
+        was_active = self.tracker.active
+        if phase == InteractionAction.IDLE:
+            self.seen_idle = True
+        elif not was_active and not self.seen_idle:
+            self.diag.inc("missed_starts")
+            self.warn.warn("missed_start", f"first action seen is phase {phase}, not IDLE: the start of this "
+                                           f"episode may have been missed (t0 = {stamp} ns taken from it)")
         ev, ended = self.tracker.on_action(stamp, phase)
         self._enqueue(ended)
-        if ev == "end":
+        if ev == "end" or (ev == "start" and was_active):
             self.prev_episode_end_ns = stamp
         if ev == "start":
             self._flush_pending(force=True)
@@ -273,11 +305,74 @@ class MaskProjectorNode(Node):
         self._process()
 
     def _arrived(self, stream: str, stamp: int) -> None:
-        self.newest[stream] = max(stamp, self.newest.get(stream, stamp))
-        self.arrival[stream] = time.monotonic()
+        self.gate.arrived(stream, stamp, time.monotonic())
 
     def on_timer(self) -> None:
         self._process(timer=True)
+
+    # ----------------------------------------------------------------- episode epochs
+    def _admit(self, stream: str, stamp_ns: int, handler, *args) -> bool:
+        """True to process this message now; otherwise it was held for the next episode epoch
+        (handler(*args) runs it then) or dropped as stale."""
+        if self._replaying:
+            return True
+        got = self.epochs.classify(stream, stamp_ns)
+        if got == "current":
+            return True
+        if got == "stale":
+            self.diag.inc("stale")
+            self.warn.warn(f"stale_{stream}", f"{stream} message stamped {stamp_ns} ns belongs to a finished "
+                                              f"episode epoch: ignored (counted as stale)")
+            return False
+        if stream not in self.gate.moved_on:
+            self.gate.move_on(stream, time.monotonic())
+            self.get_logger().info(f"{stream} stream went back in time (stamp {stamp_ns} ns): a new episode epoch; "
+                                   f"finishing the current episode first")
+            if stream == "action" and self.tracker.active:
+                # the old episode gets no more actions: every step up to its last one is due
+                _, ended = self.tracker.on_action(self.gate.newest.get("action", stamp_ns), InteractionAction.IDLE)
+                self._enqueue(ended)
+        if not self.epochs.hold(stream, (handler, args)):
+            self.diag.inc("dropped")
+            self.warn.warn("hold_full", "too many messages of the next episode held: dropped")
+        self._process()
+        return False
+
+    def _maybe_advance(self) -> None:
+        """Start the held episode epoch once the current episode has nothing left to emit."""
+        while self.epochs.pending and not self.pending and not self.tracker.active and not self._replaying:
+            items = self.epochs.advance()
+            self._reset_episode_epoch()
+            self._replaying = True
+            try:
+                for handler, args in items:
+                    handler(*args)
+            finally:
+                self._replaying = False
+            self._process()
+
+    def _reset_episode_epoch(self) -> None:
+        """Nothing of the finished epoch carries over: frames, poses, grid, gate, superquadric."""
+        self.color.clear()
+        self.depth.clear()
+        self.gripper.clear()
+        self.gate.reset()
+        episode = self.tracker.episode
+        self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
+        self.tracker.episode = episode
+        self.prev_episode_end_ns = None
+        self.episode_wall = None
+        self.seen_idle = False
+        if self.next_fit is not None:
+            self.fit, self.fit_stamp, self.fit_wall = self.next_fit
+        elif self.fit is not None and self.observer_wall is not None and self.fit_wall <= self.observer_wall:
+            self.fit = self.fit_stamp = self.fit_wall = None   # the finished episode's: not this one's
+        self.next_fit = None
+        self.observer_wall = None
+        self._new_episode_state()
+        self.diag.inc("episode_resets")
+        self.get_logger().info(f"episode epoch {self.epochs.epoch}: state reset "
+                               f"({'a new' if self.fit is not None else 'no'} superquadric yet)")
 
     # ----------------------------------------------------------------- steps
     def _enqueue(self, steps) -> None:
@@ -290,24 +385,27 @@ class MaskProjectorNode(Node):
     STEP_STREAMS = ("color", "depth", "action", "gripper")
 
     def _process(self, timer: bool = False) -> None:
-        nc = self.newest.get("color")
+        self._process_steps()
+        self._maybe_advance()
+
+    def _process_steps(self) -> None:
+        nc = self.gate.newest.get("color") if "color" not in self.gate.moved_on else None
         if nc is not None and self.tracker.active:
             self._enqueue(self.tracker.due_steps(nc))
-        if not self.pending and not self.tracker.active and "action" in self.newest:
+        if not self.pending and not self.tracker.active and "action" in self.gate.newest:
             # Between episodes: the next t0 is after the newest (IDLE) action, so frames older
             # than that minus the frame age window can never be used.
-            horizon = self.newest["action"] - int(float(self.p.max_frame_age_s) * NS_PER_S)
+            horizon = self.gate.newest["action"] - int(float(self.p.max_frame_age_s) * NS_PER_S)
             self.color.drop_before(horizon)
             self.depth.drop_before(horizon)
         if self.pending and self.observer is None and not self._superquadric_ready():
             return
         now = time.monotonic()
-        to = float(self.p.step_timeout_s)
+        self.gate.timeout_s = float(self.p.step_timeout_s)
         while self.pending:
             k, t_k, since = self.pending[0]
-            behind = [s for s in self.STEP_STREAMS if self.newest.get(s, -1) < t_k]
-            # give a lagging stream up only once it has been quiet for the timeout
-            if any(now - max(since, self.arrival.get(s, since)) < to for s in behind):
+            # every stream a step needs has passed t_k, or went quiet (core.step_gate)
+            if not self.gate.releasable(t_k, since, now):
                 return
             self.pending.popleft()
             self._emit(k, t_k)
@@ -372,6 +470,7 @@ class MaskProjectorNode(Node):
         W, H = self.cam_size
         if self.observer is None:
             self.observer = EpisodeVisualObserver(self.fit, self.K, self.T_world_cam, W, H, self.cfg)
+            self.observer_wall = time.monotonic()
             for a in self.episode_actions:
                 self.observer.on_action(*a)
         got = self.color.at_or_before(t_k)

@@ -13,6 +13,12 @@ The views of one exploration phase are accumulated; the fit runs when the first 
 action arrives (palpation onset) or when no new view came for `quiet_time_s` (node clock,
 so sim time under replay; a wall-clock fallback fires too if /clock stops). Views that
 arrive after a fit, outside an episode, start a new exploration.
+
+Episodes: a cloud or action stamped back in time (a new bag, a replay --loop) starts a new
+episode epoch (``core.step_gate.EpisodeEpochs``): the views, the fit state and the phase are
+reset, logged and counted (``episode_resets``); late messages of the old epoch are dropped
+and counted (``stale``). A fit from fewer views than ``exploration_views``, or an episode
+joined after its exploration, is logged and counted (``missed_views``, ``missed_explorations``).
 """
 from __future__ import annotations
 
@@ -28,6 +34,7 @@ from visualization_msgs.msg import Marker
 
 from cmlf_msgs.msg import InteractionAction, Superquadric
 
+from ..core.step_gate import EpisodeEpochs
 from ..core.superquadric import superquadric_mesh
 from ..core.visual_observer import fit_exploration_clouds
 from . import common as c
@@ -98,17 +105,11 @@ class SuperquadricNode(Node):
             "marker_alpha": P(0.6, "RViz mesh transparency", min=0.0, max=1.0),
             "seed": P(0, "subsampling seed (deterministic fits)", min=0, max=2**31 - 1),
         })
-        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "fits", "fit_failures"))
+        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "fits", "fit_failures",
+                                                  "episode_resets", "stale", "missed_views", "missed_explorations"))
         self.warn = c.ThrottledWarner(self)
-        self.views: list[np.ndarray] = []
-        self.last_view_ns = None
-        self.last_view_wall = None
-        self.last_stamp_ns = 0
-        self.fitted = False          # the current exploration has been fitted
-        self.episode_active = False
-        self.interaction_over = False   # the fitted exploration's episode has ended (IDLE again)
-        self.onset_wall: float | None = None
-        self.fit = None
+        self.epochs = EpisodeEpochs()
+        self._reset_state()
         self.pub_sq = self.create_publisher(Superquadric, "/object/superquadric", c.latched_qos(1))
         self.pub_marker = self.create_publisher(Marker, "/object/superquadric/marker", c.latched_qos(1))
         self.pub_pose = self.create_publisher(PoseStamped, "/object/initial_pose", c.latched_qos(1))
@@ -118,9 +119,41 @@ class SuperquadricNode(Node):
                                  c.action_qos(bool(self.p.reliable_inputs)))
         c.create_wall_timer(self, 0.05, self.on_timer)
 
+    def _reset_state(self) -> None:
+        """Everything one episode leaves behind."""
+        self.views: list[np.ndarray] = []
+        self.last_view_ns = None
+        self.last_view_wall = None
+        self.last_stamp_ns = 0
+        self.fitted = False          # the current exploration has been fitted
+        self.episode_active = False
+        self.interaction_over = False   # the fitted exploration's episode has ended (IDLE again)
+        self.onset_wall: float | None = None
+        self.fit = None
+
+    # ----------------------------------------------------------------- episodes
+    def _current(self, stream: str, topic: str, stamp_ns: int) -> bool:
+        """Route a message by its episode epoch: True to use it. A stream gone back in time
+        starts a new epoch at once (this node has no step output to finish first)."""
+        got = self.epochs.classify(stream, stamp_ns)
+        if got == "stale":
+            self.diag.inc("stale")
+            self.warn.warn(f"stale_{stream}", f"{topic} stamped {stamp_ns} ns belongs to an episode before the "
+                                              f"current one: ignored (counted as stale)")
+            return False
+        if got == "next":
+            self.epochs.advance()
+            self._reset_state()
+            self.diag.inc("episode_resets")
+            self.get_logger().info(f"{topic} went back in time (stamp {stamp_ns} ns): new episode epoch "
+                                   f"{self.epochs.epoch}, views and fit state reset")
+        return True
+
     # ----------------------------------------------------------------- callbacks
     def on_points(self, msg: PointCloud2) -> None:
         self.diag.inc("received")
+        if not self._current("points", "/camera/points", c.stamp_to_ns(msg.header.stamp)):
+            return
         if msg.header.frame_id != self.p.world_frame:
             self.diag.inc("rejected")
             self.warn.warn("frame", f"/camera/points frame_id '{msg.header.frame_id}' != world_frame "
@@ -158,9 +191,15 @@ class SuperquadricNode(Node):
             self.do_fit("exploration complete")
 
     def on_action(self, msg: InteractionAction) -> None:
+        if not self._current("action", self.p.action_topic, c.stamp_to_ns(msg.header.stamp)):
+            return
         if msg.phase != InteractionAction.IDLE:
             if not self.episode_active:
                 self.episode_active = True
+                if not self.views and not self.fitted:
+                    self.diag.inc("missed_explorations")
+                    self.warn.warn("missed", f"episode under way (phase {msg.phase}) with no exploration view "
+                                             f"received: its exploration was missed, no superquadric for it")
                 # Topics arrive out of step with each other (max-rate replay): views published
                 # just before the onset may still be in flight, so fit a moment later.
                 self.onset_wall = time.monotonic()
@@ -201,6 +240,11 @@ class SuperquadricNode(Node):
             self.warn.error("fitfail", f"superquadric fit failed: {e}")
             return
         ms = (time.perf_counter() - t) * 1e3
+        expected = int(self.p.exploration_views)
+        if expected and len(self.views) < expected:
+            self.diag.inc("missed_views", expected - len(self.views))
+            self.warn.warn("fewviews", f"superquadric from {len(self.views)} of the {expected} exploration views "
+                                       f"({reason}): {expected - len(self.views)} missed")
         self.fit = fit
         self.diag.set_error(None)
         self.diag.inc("fits")

@@ -14,6 +14,12 @@ Publishes
 A window is published as soon as both sensors delivered a sample at or beyond
 t_k + lookahead (the FIR half-length, 23 ms), or after `step_timeout_s` of node time if a
 sensor stays silent. Spins on the EventsExecutor (never the multi-threaded one).
+
+Episodes: a sensor or action stream whose stamps go back in time (a new bag, a replay
+--loop) delivers a new episode epoch (``core.step_gate.EpisodeEpochs``); its messages are
+held until every window of the current episode is out, then the sample rings and the step
+grid are reset and the held messages processed. Each reset is logged and counted
+(``episode_resets``); late messages of a finished epoch are counted as ``stale``.
 """
 from __future__ import annotations
 
@@ -28,6 +34,7 @@ from rclpy.node import Node
 from cmlf_msgs.msg import InteractionAction, TactileObservation, TactileSensorState
 
 from ..bagio.tactile_cdr import TactileLayout, read_prefix, tactile_layout
+from ..core.step_gate import EpisodeEpochs, StepGate
 from ..core.step_grid import NUM_STEPS
 from ..core.tactile_channels import CHANNEL_NAMES, SENSOR_SAMPLE_SIZE
 from ..core.tactile_restructure import INPUT_PERIOD_NS, LOOKAHEAD_NS, TactileRestructurer
@@ -146,17 +153,19 @@ class TactileRestructurerNode(Node):
                                       "scheduling (needs CAP_SYS_NICE or an rtprio limit)",
                                    min=0, max=99, read_only=True),
         })
-        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows"))
+        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows",
+                                                  "episode_resets", "stale"))
         self.warn = c.ThrottledWarner(self)
-        self.rs = TactileRestructurer(capacity=int(self.p.buffer_s * 600))
         self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
         self.pending: deque[tuple[int, int]] = deque()
         self.decoder = TactileCdrDecoder()
-        self.last_stamp = [None, None]        # newest stamp pushed to the restructurer, per sensor
-        self.newest = [-1, -1]                # newest stamp received (staged or pushed), per sensor
-        self.stage: list[list[bytes]] = [[], []]
-        self._need_ns = 0                     # both sensors past this stamp: a window may complete
-        self.sensor_arrival_wall: list[float | None] = [None, None]   # wall time of each sensor's last sample
+        # a window waits until both sensors passed t_k + lookahead, or went quiet (core.step_gate)
+        self.gate = StepGate(("0", "1"), float(self.p.step_timeout_s), {"0": LOOKAHEAD_NS, "1": LOOKAHEAD_NS})
+        self.epochs = EpisodeEpochs(max_held=int(self.p.buffer_s * 1200))
+        self._replaying = False
+        self._reset_samples()
+        self.epochs_action_moved = False      # the action stream already delivers the next epoch
+        self.last_action_ns = 0
         self.latency_ms: deque[float] = deque(maxlen=2000)  # publish - arrival of the sample that completed it
         self.arrival_wall: float | None = None
         self.names = list(CHANNEL_NAMES)
@@ -187,6 +196,66 @@ class TactileRestructurerNode(Node):
     # (the window's latency); 64 samples already amortise the per-batch cost.
     STAGE_MAX = 64
 
+    def _reset_samples(self) -> None:
+        """The sample rings and everything derived from them (a new episode epoch)."""
+        self.rs = TactileRestructurer(capacity=int(self.p.buffer_s * 600))
+        self.last_stamp = [None, None]        # newest stamp pushed to the restructurer, per sensor
+        self.newest = [-1, -1]                # newest stamp received (staged or pushed), per sensor
+        self.stage: list[list[bytes]] = [[], []]
+        self._need_ns = 0                     # both sensors past this stamp: a window may complete
+
+    # ----------------------------------------------------------------- episode epochs
+    def _admit(self, stream: str, stamp_ns: int, handler, *args) -> bool:
+        """True to process this message now; otherwise it was held for the next episode epoch
+        (handler(*args) runs it then) or dropped as stale."""
+        if self._replaying:
+            return True
+        got = self.epochs.classify(stream, stamp_ns)
+        if got == "current":
+            return True
+        if got == "stale":
+            self.diag.inc("stale")
+            self.warn.warn(f"stale_{stream}", f"{stream} message stamped {stamp_ns} ns belongs to a finished "
+                                              f"episode epoch: ignored (counted as stale)")
+            return False
+        gate_stream = "0" if stream == "tactile0" else "1" if stream == "tactile1" else None
+        if stream == "action" and not self.epochs_action_moved:
+            self.epochs_action_moved = True
+            self.get_logger().info(f"/gripper/action went back in time (stamp {stamp_ns} ns): a new episode "
+                                   f"epoch; finishing the current episode first")
+            if self.tracker.active:
+                # the old episode gets no more actions: every step up to its last one is due
+                _, ended = self.tracker.on_action(self.last_action_ns, 0)
+                self._enqueue(ended)
+        elif gate_stream is not None and gate_stream not in self.gate.moved_on:
+            self._flush()   # this sensor's samples of the old epoch go in first
+            self.gate.move_on(gate_stream, time.monotonic())
+        if not self.epochs.hold(stream, (handler, args)):
+            self.diag.inc("dropped")
+            self.warn.warn("hold_full", "too many messages of the next episode held: dropped")
+        return False
+
+    def _maybe_advance(self) -> None:
+        """Start the held episode epoch once the current episode has nothing left to publish."""
+        while self.epochs.pending and not self.pending and not self.tracker.active and not self._replaying:
+            items = self.epochs.advance()
+            self._reset_samples()
+            self.gate.reset()
+            self.epochs_action_moved = False
+            episode = self.tracker.episode
+            self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
+            self.tracker.episode = episode
+            self.diag.inc("episode_resets")
+            self.get_logger().info(f"episode epoch {self.epochs.epoch}: sample rings and step grid reset, "
+                                   f"{len(items)} held messages")
+            self._replaying = True
+            try:
+                for handler, args in items:
+                    handler(*args)
+            finally:
+                self._replaying = False
+            self._emit_ready()
+
     def on_raw(self, sid: int, raw: bytes) -> None:
         if len(raw) < 12:
             self.diag.inc("received")
@@ -195,12 +264,14 @@ class TactileRestructurerNode(Node):
             return
         sec, nsec = _I32U32.unpack_from(raw, 4)
         stamp = sec * 1_000_000_000 + nsec
+        if not self._replaying and not self._admit(f"tactile{sid}", stamp, self.on_raw, sid, raw):
+            return
         stage = self.stage[sid]
         stage.append(raw)
         if stamp > self.newest[sid]:
             self.newest[sid] = stamp
         now = time.monotonic()
-        self.sensor_arrival_wall[sid] = now
+        self.gate.arrived(str(sid), stamp, now)
         self.arrival_wall = now
         if len(stage) >= self.STAGE_MAX or min(self.newest) >= self._need_ns:
             self._emit_ready()
@@ -212,8 +283,11 @@ class TactileRestructurerNode(Node):
             self.warn.warn(f"pillars{sid}", f"tactile sensor {sid}: {len(msg.pillars)} pillars, expected 9")
             return
         stamp, msg_sid, sample = decode_typed(msg)
+        if not self._admit(f"tactile{sid}", stamp, self.on_typed, sid, msg):
+            return
         self.newest[sid] = max(self.newest[sid], stamp)
-        self.sensor_arrival_wall[sid] = self.arrival_wall = time.monotonic()
+        self.arrival_wall = time.monotonic()
+        self.gate.arrived(str(sid), stamp, self.arrival_wall)
         self._push(sid, np.array([stamp], np.int64), np.array([msg_sid]), sample[None])
         self._emit_ready()
 
@@ -262,6 +336,10 @@ class TactileRestructurerNode(Node):
 
     def on_action(self, msg: InteractionAction) -> None:
         stamp = c.stamp_to_ns(msg.header.stamp)
+        if not self._admit("action", stamp, self.on_action, msg):
+            self._emit_ready()
+            return
+        self.last_action_ns = stamp
         ev, ended = self.tracker.on_action(stamp, int(msg.phase))
         self._enqueue(ended)
         if ev == "start":
@@ -286,6 +364,7 @@ class TactileRestructurerNode(Node):
             self._emit_windows()
         finally:
             self._need_ns = self._next_need_ns()
+        self._maybe_advance()
 
     def _next_need_ns(self) -> int:
         """Stamp both sensors must pass before the next window can complete (on_raw flushes then)."""
@@ -304,15 +383,11 @@ class TactileRestructurerNode(Node):
             k, t_k, since = self.pending[0]
             w = self.rs.window(t_k)
             if w is None:
-                to_s = float(self.p.step_timeout_s)
-                now = time.monotonic()
-                # A sensor that has not reached t_k yet is given up only once it has been quiet
-                # for the timeout: one still delivering is working through a backlog (max-rate
-                # replay), not dead.
-                behind = [sid for sid in (0, 1)
-                          if self.last_stamp[sid] is None or self.last_stamp[sid] < t_k + LOOKAHEAD_NS]
-                late = all(now - max(since, self.sensor_arrival_wall[sid] or since) >= to_s for sid in behind)
-                if not late:
+                # A sensor that has not reached t_k + lookahead yet is given up only once it has
+                # been quiet for the timeout: one still delivering is working through a backlog
+                # (max-rate replay), not dead; one delivering the next epoch has passed (core.step_gate).
+                self.gate.timeout_s = float(self.p.step_timeout_s)
+                if not self.gate.releasable(t_k, since, time.monotonic()):
                     return
                 w = self.rs.window(t_k, force=True)
                 self.warn.warn("timeout", f"step {k}: tactile input incomplete after the step timeout; window "
