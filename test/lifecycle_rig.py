@@ -127,7 +127,7 @@ class Rig:
         for name in NODES:
             log = open(self.workdir / f"{name}.log", "w")
             self.procs[name] = (subprocess.Popen(
-                [sys.executable, "-m", f"cmlf_ros.nodes.{name}", "--ros-args", "--params-file", str(params)],
+                [sys.executable, "-m", "cmlf_ros.nodes.launch", name, "--ros-args", "--params-file", str(params)],
                 env=self.env, stdout=log, stderr=subprocess.STDOUT), log)
         self.collector = Collector()
         self.replays = 0

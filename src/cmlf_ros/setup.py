@@ -23,16 +23,16 @@ def tree(src: Path, dest: str) -> list[tuple[str, list[str]]]:
 
 # One line per executable, added with the issue that implements it.
 EXECUTABLES: list[str] = [
-    "superquadric_node = cmlf_ros.nodes.superquadric_node:main",
-    "mask_projector_node = cmlf_ros.nodes.mask_projector_node:main",
-    "tactile_restructurer_node = cmlf_ros.nodes.tactile_restructurer_node:main",
+    "superquadric_node = cmlf_ros.nodes.launch:superquadric_node",
+    "mask_projector_node = cmlf_ros.nodes.launch:mask_projector_node",
+    "tactile_restructurer_node = cmlf_ros.nodes.launch:tactile_restructurer_node",
     "replay = cmlf_ros.nodes.replay_node:main",
     "record = cmlf_ros.nodes.record_node:main",
     "pipeline = cmlf_ros.tools.pipeline:main",
     "build_dataset = cmlf_ros.training.build_dataset:main",
     "train = cmlf_ros.training.trainer:main",
     "evaluate = cmlf_ros.training.evaluate:main",
-    "filter_node = cmlf_ros.nodes.filter_node:main",
+    "filter_node = cmlf_ros.nodes.launch:filter_node",
     "belief_report = cmlf_ros.tools.belief_report:main",
     "infer_bag = cmlf_ros.tools.infer_bag:main",
     "simulate = cmlf_ros.tools.simulate:main",

@@ -700,7 +700,17 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *, 
     rclpy.init(args=args)
     node = None
     try:
-        node = factory()
+        try:
+            node = factory()
+        except KeyboardInterrupt:
+            return 0
+        except Exception as e:  # noqa: BLE001
+            if rclpy.ok():
+                raise
+            # a signal shut the context down while the node was being built: a clean stop
+            print(f"[{getattr(factory, '__name__', 'node')}] stopped during start-up ({type(e).__name__})",
+                  file=sys.stderr)
+            return 0
         prime_log_caller_lookup()
         ex = make_executor(executor)
         ex.add_node(node)
@@ -733,7 +743,12 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *, 
             except Exception:
                 pass
         if rclpy.ok():
-            rclpy.try_shutdown()
+            from rclpy.impl.implementation_singleton import rclpy_implementation
+
+            try:
+                rclpy.try_shutdown()
+            except rclpy_implementation.RCLError:
+                pass   # rclpy's signal thread shut the context down between ok() and here
     return 0
 
 
