@@ -20,7 +20,10 @@ Episodes: a stream whose stamps go back in time (a new bag, a replay --loop) del
 episode epoch (``core.step_gate.EpisodeEpochs``); its messages are held until the current
 episode's steps are out, then the step pairing, actions, poses and the superquadric are reset
 and the held messages processed. Each reset is logged and counted (``episode_resets``);
-late messages of a finished epoch are counted as ``stale``.
+late messages of a finished epoch are counted as ``stale``. An episode whose
+start was missed (its first action seen is not IDLE) is counted as ``missed_starts``.
+Observations that arrive before their episode's first action are held until the actions
+pass their stamp (``core.step_gate``), then used or dropped (counted).
 """
 from __future__ import annotations
 
@@ -44,7 +47,7 @@ from ..core.belief import BeliefTracker, prior_std_floor, superquadric_vector
 from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
 from ..core.stamped_buffer import StampedBuffer
-from ..core.step_gate import EpisodeEpochs
+from ..core.step_gate import EpisodeEpochs, StepGate
 from ..core.step_grid import step_time_ns
 from ..core.step_sync import StepSynchronizer
 from ..core.superquadric import SHAPE_CLASSES
@@ -94,11 +97,15 @@ class FilterNode(Node):
         self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
         self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
                                                   "visual_missing", "tactile_missing", "episodes",
-                                                  "episode_resets", "stale"))
+                                                  "episode_resets", "stale", "missed_starts"))
         self.warn = c.ThrottledWarner(self)
         self.latency_ms: list[float] = []
         self._busy_until = float("-inf")
         self._early: list = []   # observations that arrived before their episode's first action
+        # an early observation waits until the actions passed its stamp (its episode has
+        # started by then, if it ever does) or went quiet (core.step_gate)
+        self._early_gate = StepGate(("action",), float(self.p.step_timeout))
+        self._seen_idle = False  # an IDLE action in this epoch: the episode start was seen
         self.epochs = EpisodeEpochs()
         self._replaying = False
         self.next_sq: Superquadric | None = None   # a fit for the episode after the current one
@@ -163,6 +170,8 @@ class FilterNode(Node):
             self.tracker.episode = episode
             self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
             self._early = []
+            self._early_gate.reset()
+            self._seen_idle = False
             self.episode_actions = []
             self.pose_track = None
             self.tool_poses.clear()
@@ -188,6 +197,13 @@ class FilterNode(Node):
         stamp = c.stamp_to_ns(msg.header.stamp)
         if not self._admit("action", stamp, self.on_action, msg):
             return
+        self._early_gate.arrived("action", stamp, time.monotonic())
+        if msg.phase == InteractionAction.IDLE:
+            self._seen_idle = True
+        elif not self.tracker.active and not self._seen_idle:
+            self.diag.inc("missed_starts")
+            self.warn.warn("missed_start", f"first action seen is phase {msg.phase}, not IDLE: the start of this "
+                                           f"episode may have been missed (t0 = {stamp} ns taken from it)")
         event = self.tracker.update(stamp, msg.phase)
         if event == "start":
             self._finish_episode()
@@ -200,13 +216,8 @@ class FilterNode(Node):
             self.pose_track = None
             self.sync.start_episode(stamp)
             self.diag.inc("episodes")
-            early, self._early = self._early, []
-            for modality, obs_stamp, obs in early:
-                if obs_stamp >= stamp:
-                    self._add(modality, obs_stamp, obs)
-                else:
-                    self.diag.inc("dropped")
             self.get_logger().info(f"episode {self.tracker.episode}: t0 = {stamp} ns")
+        self._release_early()
         # An IDLE "end" does not flush: at max-rate replay the last observations can still
         # be in flight behind it; they complete normally (or time out).
         if self.tracker.active:
@@ -258,8 +269,9 @@ class FilterNode(Node):
         if t0 is None or stamp_ns >= step_time_ns(t0, self.sync.num_steps):
             # Its episode's first action has not been processed yet (topics arrive out of
             # order at max-rate replay): hold it until that episode starts.
-            self._early.append((modality, stamp_ns, obs))
-            del self._early[:-EARLY_OBSERVATIONS_KEPT]
+            self._early.append((modality, stamp_ns, obs, time.monotonic()))
+            if len(self._early) > EARLY_OBSERVATIONS_KEPT:
+                self._drop_early(self._early.pop(0), "too many observations held")
             return
         add = self.sync.add_visual if modality == "visual" else self.sync.add_tactile
         if not add(stamp_ns, obs if obs is not None else _MISSING, time.monotonic()):
@@ -269,6 +281,27 @@ class FilterNode(Node):
                    f"not on the step grid of t0 = {self.sync.t0_ns} ns" if k is None else
                    f"step {k} was already released or this step has one already")
             self.warn.warn(f"drop_{modality}", f"{modality} observation stamped {stamp_ns} ns dropped: {why}")
+
+    def _release_early(self) -> None:
+        """Held observations: into the episode that covers them once it started; dropped once
+        the actions passed their stamp (or went quiet) with no episode covering them."""
+        if not self._early:
+            return
+        now = time.monotonic()
+        held, self._early = self._early, []
+        for item in held:
+            modality, stamp_ns, obs, since = item
+            t0 = self.sync.t0_ns
+            if t0 is not None and t0 <= stamp_ns < step_time_ns(t0, self.sync.num_steps):
+                self._add(modality, stamp_ns, obs)
+            elif self._early_gate.releasable(stamp_ns, since, now):
+                self._drop_early(item, "no episode covers it")
+            else:
+                self._early.append(item)
+
+    def _drop_early(self, item, why: str) -> None:
+        self.diag.inc("dropped")
+        self.warn.warn("drop_early", f"{item[0]} observation stamped {item[1]} ns dropped: {why}")
 
     def on_superquadric(self, msg: Superquadric) -> None:
         bad = c.pose_msg_problem(msg.pose)
@@ -316,6 +349,8 @@ class FilterNode(Node):
             self.run_step(inputs)
         if steps:
             self._busy_until = time.monotonic()
+        if self._early:
+            self._release_early()
         if self.epochs.pending:
             self._maybe_advance()
 

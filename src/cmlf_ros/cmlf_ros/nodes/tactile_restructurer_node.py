@@ -19,7 +19,8 @@ Episodes: a sensor or action stream whose stamps go back in time (a new bag, a r
 --loop) delivers a new episode epoch (``core.step_gate.EpisodeEpochs``); its messages are
 held until every window of the current episode is out, then the sample rings and the step
 grid are reset and the held messages processed. Each reset is logged and counted
-(``episode_resets``); late messages of a finished epoch are counted as ``stale``.
+(``episode_resets``); late messages of a finished epoch are counted as ``stale``. An episode whose
+start was missed (its first action seen is not IDLE) is counted as ``missed_starts``.
 """
 from __future__ import annotations
 
@@ -154,7 +155,7 @@ class TactileRestructurerNode(Node):
                                    min=0, max=99, read_only=True),
         })
         self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows",
-                                                  "episode_resets", "stale"))
+                                                  "episode_resets", "stale", "missed_starts"))
         self.warn = c.ThrottledWarner(self)
         self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
         self.pending: deque[tuple[int, int]] = deque()
@@ -165,6 +166,7 @@ class TactileRestructurerNode(Node):
         self._replaying = False
         self._reset_samples()
         self.epochs_action_moved = False      # the action stream already delivers the next epoch
+        self.seen_idle = False                # an IDLE action in this epoch: the episode start was seen
         self.last_action_ns = 0
         self.latency_ms: deque[float] = deque(maxlen=2000)  # publish - arrival of the sample that completed it
         self.arrival_wall: float | None = None
@@ -242,6 +244,7 @@ class TactileRestructurerNode(Node):
             self._reset_samples()
             self.gate.reset()
             self.epochs_action_moved = False
+            self.seen_idle = False
             episode = self.tracker.episode
             self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
             self.tracker.episode = episode
@@ -340,6 +343,12 @@ class TactileRestructurerNode(Node):
             self._emit_ready()
             return
         self.last_action_ns = stamp
+        if msg.phase == InteractionAction.IDLE:
+            self.seen_idle = True
+        elif not self.tracker.active and not self.seen_idle:
+            self.diag.inc("missed_starts")
+            self.warn.warn("missed_start", f"first action seen is phase {msg.phase}, not IDLE: the start of this "
+                                           f"episode may have been missed (t0 = {stamp} ns taken from it)")
         ev, ended = self.tracker.on_action(stamp, int(msg.phase))
         self._enqueue(ended)
         if ev == "start":
