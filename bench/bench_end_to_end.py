@@ -92,7 +92,7 @@ def floor_subscriber(node_name: str, bag: Path) -> int:
     import rclpy
     from rclpy.experimental import EventsExecutor
 
-    from cmlf_ros.nodes import common as c
+    from cmlf_ros.nodes.qos import action_qos, input_qos
 
     rclpy.init()
     node = rclpy.create_node(f"floor_{node_name}")
@@ -108,7 +108,7 @@ def floor_subscriber(node_name: str, bag: Path) -> int:
     for topic, kind in FLOOR_SUBSCRIPTIONS[node_name].items():
         if topic not in types:  # e.g. raw color in a bag with compressed color only
             continue
-        qos = c.input_qos(True, 10) if kind == "sensor" else c.action_qos(True)
+        qos = input_qos(True, 10) if kind == "sensor" else action_qos(True)
         node.create_subscription(import_msg_class(types[topic]), topic, cb, qos, raw=True)
     ex = EventsExecutor()
     ex.add_node(node)

@@ -43,13 +43,15 @@ PUBLISHER = textwrap.dedent('''
     import rclpy
     from rclpy.serialization import serialize_message
     from cmlf_msgs.msg import InteractionAction, PillarState, TactileSensorState
-    from cmlf_ros.nodes import common as c
+    from cmlf_ros.nodes.conversions import ns_to_stamp, stamp_to_ns
+    from cmlf_ros.nodes.qos import reliable_qos, sensor_qos
+    from cmlf_ros.nodes.runtime import make_executor
     seconds, out, rate = float(sys.argv[1]), sys.argv[2], 600.0
     rclpy.init()
     node = rclpy.create_node("bench_tactile_pub")
-    pubs = [node.create_publisher(TactileSensorState, t, c.sensor_qos(1000))
+    pubs = [node.create_publisher(TactileSensorState, t, sensor_qos(1000))
             for t in ("/tactile/left/state", "/tactile/right/state")]
-    pa = node.create_publisher(InteractionAction, "/gripper/action", c.reliable_qos(100))
+    pa = node.create_publisher(InteractionAction, "/gripper/action", reliable_qos(100))
     tmpl = []
     for sid, fid in ((0, "tactile_left"), (1, "tactile_right")):
         m = TactileSensorState(); m.header.frame_id = fid; m.sensor_id = sid
@@ -70,7 +72,7 @@ PUBLISHER = textwrap.dedent('''
             break
         if now >= next_action:
             a = InteractionAction(); ns = time.time_ns()
-            a.header.stamp = c.ns_to_stamp(ns); a.header.frame_id = "tool0"; a.phase = 1; a.gripper_width = 0.08
+            a.header.stamp = ns_to_stamp(ns); a.header.frame_id = "tool0"; a.phase = 1; a.gripper_width = 0.08
             pa.publish(a); next_action += 1.0 / 30.0
         target = start + i / rate
         if now < target:
@@ -82,7 +84,7 @@ PUBLISHER = textwrap.dedent('''
         for p, b in zip(pubs, tmpl):
             p.publish(bytes(b))
         stamps.append(ns); sent.append(time.time_ns()); i += 1
-    a = InteractionAction(); ns = time.time_ns(); a.header.stamp = c.ns_to_stamp(ns); a.phase = 0
+    a = InteractionAction(); ns = time.time_ns(); a.header.stamp = ns_to_stamp(ns); a.phase = 0
     pa.publish(a)
     time.sleep(1.0)
     np.save(out, np.array([stamps, sent], dtype=np.int64))
@@ -93,7 +95,9 @@ BARE = textwrap.dedent('''
     import sys, time, json
     import rclpy
     from cmlf_msgs.msg import TactileSensorState
-    from cmlf_ros.nodes import common as c
+    from cmlf_ros.nodes.conversions import ns_to_stamp, stamp_to_ns
+    from cmlf_ros.nodes.qos import reliable_qos, sensor_qos
+    from cmlf_ros.nodes.runtime import make_executor
     raw = sys.argv[1] == "raw"; out = sys.argv[2]
     rclpy.init()
     node = rclpy.create_node("bench_bare_" + sys.argv[1])
@@ -101,8 +105,8 @@ BARE = textwrap.dedent('''
     def cb(_m):
         count[0] += 1
     for t in ("/tactile/left/state", "/tactile/right/state"):
-        node.create_subscription(TactileSensorState, t, cb, c.sensor_qos(1000), raw=raw)
-    ex = c.make_executor("events" if raw else "single"); ex.add_node(node)
+        node.create_subscription(TactileSensorState, t, cb, sensor_qos(1000), raw=raw)
+    ex = make_executor("events" if raw else "single"); ex.add_node(node)
     try:
         while rclpy.ok():
             ex.spin_once(timeout_sec=0.1)
@@ -142,7 +146,9 @@ def main(argv=None) -> int:
     import rclpy
     from cmlf_msgs.msg import TactileObservation
     from cmlf_ros.core.tactile_restructure import LOOKAHEAD_NS
-    from cmlf_ros.nodes import common as c
+    from cmlf_ros.nodes.conversions import ns_to_stamp, stamp_to_ns
+    from cmlf_ros.nodes.qos import reliable_qos, sensor_qos
+    from cmlf_ros.nodes.runtime import make_executor
 
     rclpy.init()
     col = rclpy.create_node("bench_tactile_collector")
@@ -155,12 +161,12 @@ def main(argv=None) -> int:
             if st.name == "tactile_restructurer_node":
                 diag.update({kv.key: kv.value for kv in st.values})
 
-    col.create_subscription(DiagnosticArray, "/diagnostics", on_diag, c.reliable_qos(100))
+    col.create_subscription(DiagnosticArray, "/diagnostics", on_diag, reliable_qos(100))
     col.create_subscription(TactileObservation, "/cmlf/tactile_obs",
-                            lambda m: windows.append((time.time_ns(), c.stamp_to_ns(m.header.stamp),
+                            lambda m: windows.append((time.time_ns(), stamp_to_ns(m.header.stamp),
                                                       m.missing_samples)),
-                            c.reliable_qos(1000))
-    ex = c.make_executor("single")
+                            reliable_qos(1000))
+    ex = make_executor("single")
     ex.add_node(col)
     stop = threading.Event()
 

@@ -20,7 +20,9 @@ from tiny_model import NAMES, UNITS, make_tiny_model
 
 from cmlf_ros.core.model import CMLFFilter, load_model
 from cmlf_ros.core.step_grid import step_time_ns
-from cmlf_ros.nodes import common as c
+from cmlf_ros.nodes.arrays import numpy_to_image
+from cmlf_ros.nodes.conversions import ns_to_stamp, stamp_to_ns
+from cmlf_ros.nodes.qos import reliable_qos
 
 T0 = 1_765_000_000_000_000_000
 N_STEPS = 6
@@ -38,17 +40,17 @@ def observations(seed: int):
 
 def visual_msg(k, img):
     m = VisualObservation()
-    m.header.stamp = c.ns_to_stamp(step_time_ns(T0, k))
+    m.header.stamp = ns_to_stamp(step_time_ns(T0, k))
     m.header.frame_id = "camera_color_optical_frame"
-    m.gray = c.numpy_to_image(img[0], "32FC1")
-    m.depth = c.numpy_to_image(img[1], "32FC1")
+    m.gray = numpy_to_image(img[0], "32FC1")
+    m.depth = numpy_to_image(img[1], "32FC1")
     m.valid = True
     return m
 
 
 def tactile_msg(k, win):
     m = TactileObservation()
-    m.header.stamp = c.ns_to_stamp(step_time_ns(T0, k))
+    m.header.stamp = ns_to_stamp(step_time_ns(T0, k))
     m.rows, m.cols = 80, 80
     m.data = win.ravel().tolist()
     return m
@@ -56,7 +58,7 @@ def tactile_msg(k, win):
 
 def action_msg(stamp_ns, act, phase):
     m = InteractionAction()
-    m.header.stamp = c.ns_to_stamp(stamp_ns)
+    m.header.stamp = ns_to_stamp(stamp_ns)
     m.gripper_width, m.lift_velocity, m.rotation_velocity = (float(x) for x in act)
     m.phase = phase
     return m
@@ -82,10 +84,10 @@ def ros():
 def wire(node):
     """The test's side of the filter's topics: (received beliefs, visual, tactile, action publishers)."""
     got: list[ObjectProperties] = []
-    node.create_subscription(ObjectProperties, "/object_properties", got.append, c.reliable_qos(100))
-    pv = node.create_publisher(VisualObservation, "/cmlf/visual_obs", c.reliable_qos(100))
-    pt = node.create_publisher(TactileObservation, "/cmlf/tactile_obs", c.reliable_qos(100))
-    pa = node.create_publisher(InteractionAction, "/gripper/action", c.reliable_qos(100))
+    node.create_subscription(ObjectProperties, "/object_properties", got.append, reliable_qos(100))
+    pv = node.create_publisher(VisualObservation, "/cmlf/visual_obs", reliable_qos(100))
+    pt = node.create_publisher(TactileObservation, "/cmlf/tactile_obs", reliable_qos(100))
+    pa = node.create_publisher(InteractionAction, "/gripper/action", reliable_qos(100))
     return got, pv, pt, pa
 
 
@@ -142,7 +144,7 @@ def test_filter_node_steps_pairs_and_matches_offline_filter(model_dir, ros):
         assert [m.step for m in got] == list(range(N_STEPS))
         assert [m.visual_observed for m in got] == [k not in SKIP_VISUAL for k in range(N_STEPS)]
         assert all(m.tactile_observed for m in got), [m.tactile_observed for m in got]
-        assert [c.stamp_to_ns(m.header.stamp) for m in got] == [step_time_ns(T0, k) for k in range(N_STEPS)]
+        assert [stamp_to_ns(m.header.stamp) for m in got] == [step_time_ns(T0, k) for k in range(N_STEPS)]
         assert [p.name for p in got[0].properties] == list(NAMES)
         assert [p.unit for p in got[0].properties] == list(UNITS)
         assert got[0].model_id == "tiny-w-cm"

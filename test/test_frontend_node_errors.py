@@ -25,8 +25,10 @@ def test_mask_projector_camera_info_errors(tmp_path):
     from sensor_msgs.msg import CameraInfo, Image
     from cmlf_msgs.msg import InteractionAction, Superquadric, VisualObservation
     from cmlf_ros.core.superquadric import SuperquadricFit
-    from cmlf_ros.nodes import common as c
-    from cmlf_ros.nodes.superquadric_node import fit_to_msg
+    from cmlf_ros.nodes.arrays import numpy_to_image
+    from cmlf_ros.nodes.conversions import matrix_to_pose_stamped, ns_to_stamp, stamp_to_ns
+    from cmlf_ros.nodes.qos import action_qos, latched_qos, reliable_qos
+    from cmlf_ros.nodes.conversions import fit_to_msg
 
     env = dict(os.environ)
     env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
@@ -39,19 +41,19 @@ def test_mask_projector_camera_info_errors(tmp_path):
     rclpy.init()
     node = Node("frontend_error_test")
     got = []
-    node.create_subscription(VisualObservation, "/cmlf/visual_obs", got.append, c.reliable_qos(50))
+    node.create_subscription(VisualObservation, "/cmlf/visual_obs", got.append, reliable_qos(50))
     ex = rclpy.executors.SingleThreadedExecutor()
     ex.add_node(node)
     th = threading.Thread(target=ex.spin, daemon=True)
     th.start()
     try:
-        pub_sq = node.create_publisher(Superquadric, "/object/superquadric", c.latched_qos(1))
-        pub_cp = node.create_publisher(PoseStamped, "/camera/pose", c.latched_qos(1))
-        pub_ci = node.create_publisher(CameraInfo, "/camera/color/camera_info", c.latched_qos(1))
-        pub_a = node.create_publisher(InteractionAction, "/gripper/action", c.action_qos())
-        pub_g = node.create_publisher(PoseStamped, "/gripper/pose", c.reliable_qos(10))
-        pub_c = node.create_publisher(Image, "/camera/color/image_raw", c.reliable_qos(10))
-        pub_d = node.create_publisher(Image, "/camera/depth/image_raw", c.reliable_qos(10))
+        pub_sq = node.create_publisher(Superquadric, "/object/superquadric", latched_qos(1))
+        pub_cp = node.create_publisher(PoseStamped, "/camera/pose", latched_qos(1))
+        pub_ci = node.create_publisher(CameraInfo, "/camera/color/camera_info", latched_qos(1))
+        pub_a = node.create_publisher(InteractionAction, "/gripper/action", action_qos())
+        pub_g = node.create_publisher(PoseStamped, "/gripper/pose", reliable_qos(10))
+        pub_c = node.create_publisher(Image, "/camera/color/image_raw", reliable_qos(10))
+        pub_d = node.create_publisher(Image, "/camera/depth/image_raw", reliable_qos(10))
         t = time.time()
         pubs = (pub_sq, pub_cp, pub_ci, pub_a, pub_g, pub_c, pub_d)
         while min(p.get_subscription_count() for p in pubs) < 1 and time.time() - t < 30:
@@ -66,26 +68,26 @@ def test_mask_projector_camera_info_errors(tmp_path):
         Twc = np.eye(4)
         Twc[:3, :3] = np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]])
         Twc[:3, 3] = [0.0, 0.0, 0.1]
-        pub_cp.publish(c.matrix_to_pose_stamped(Twc, T - 10**9, "world"))
+        pub_cp.publish(matrix_to_pose_stamped(Twc, T - 10**9, "world"))
         time.sleep(0.5)
 
         def step_inputs(stamp):
             a = InteractionAction()
-            a.header.stamp = c.ns_to_stamp(stamp)
+            a.header.stamp = ns_to_stamp(stamp)
             a.phase = 1
             a.gripper_width = 0.08
             pub_a.publish(a)
-            pub_g.publish(c.matrix_to_pose_stamped(np.eye(4), stamp, "world"))
-            pub_c.publish(c.numpy_to_image(np.full((24, 64, 3), 128, np.uint8), "rgb8", stamp_ns=stamp,
+            pub_g.publish(matrix_to_pose_stamped(np.eye(4), stamp, "world"))
+            pub_c.publish(numpy_to_image(np.full((24, 64, 3), 128, np.uint8), "rgb8", stamp_ns=stamp,
                                            frame_id="camera_color_optical_frame"))
-            pub_d.publish(c.numpy_to_image(np.full((24, 64), 0.55, np.float32), "32FC1", stamp_ns=stamp,
+            pub_d.publish(numpy_to_image(np.full((24, 64), 0.55, np.float32), "32FC1", stamp_ns=stamp,
                                            frame_id="camera_color_optical_frame"))
 
         step_inputs(T)  # step 0: no camera_info yet
         t = time.time()
         while len(got) < 1 and time.time() - t < 12:
             time.sleep(0.05)
-        assert len(got) == 1 and not got[0].valid and c.stamp_to_ns(got[0].header.stamp) == T
+        assert len(got) == 1 and not got[0].valid and stamp_to_ns(got[0].header.stamp) == T
         ci = CameraInfo()
         ci.header.frame_id = "camera_color_optical_frame"
         ci.width, ci.height = 32, 12  # does not match the 64x24 images (small: no DDS fragmentation)
@@ -98,11 +100,11 @@ def test_mask_projector_camera_info_errors(tmp_path):
             time.sleep(0.05)
         assert len(got) == 2 and not got[1].valid
         # poses that are no rigid transform: rejected with a warning, the node keeps going
-        bad_cam = c.matrix_to_pose_stamped(Twc, T, "world")
+        bad_cam = matrix_to_pose_stamped(Twc, T, "world")
         bad_cam.pose.orientation.x = bad_cam.pose.orientation.y = 0.0
         bad_cam.pose.orientation.z = bad_cam.pose.orientation.w = 0.0
         pub_cp.publish(bad_cam)
-        bad_tool = c.matrix_to_pose_stamped(np.eye(4), T + 600_000_000, "world")
+        bad_tool = matrix_to_pose_stamped(np.eye(4), T + 600_000_000, "world")
         bad_tool.pose.position.x = float("nan")
         pub_g.publish(bad_tool)
         time.sleep(0.5)

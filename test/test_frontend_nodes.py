@@ -58,25 +58,26 @@ class Collector:
         from geometry_msgs.msg import PoseStamped
         from visualization_msgs.msg import Marker
         from cmlf_msgs.msg import Superquadric, TactileObservation, VisualObservation
-        from cmlf_ros.nodes import common as c
+        from cmlf_ros.nodes.arrays import numpy_to_image, xyz_to_pointcloud2
+        from cmlf_ros.nodes.qos import latched_qos, reliable_qos
 
         rclpy.init()
         self.node = Node("frontend_test_collector")
         self.got = {k: [] for k in ("sq", "marker", "pose", "vo", "to", "mask", "diag")}
         n = self.node
         n.create_subscription(Superquadric, "/object/superquadric", lambda m: self.got["sq"].append(m),
-                              c.latched_qos(1))
+                              latched_qos(1))
         n.create_subscription(Marker, "/object/superquadric/marker", lambda m: self.got["marker"].append(m),
-                              c.latched_qos(1))
+                              latched_qos(1))
         n.create_subscription(PoseStamped, "/object/initial_pose", lambda m: self.got["pose"].append(m),
-                              c.latched_qos(1))
+                              latched_qos(1))
         n.create_subscription(VisualObservation, "/cmlf/visual_obs", lambda m: self.got["vo"].append(m),
-                              c.reliable_qos(200))
+                              reliable_qos(200))
         n.create_subscription(TactileObservation, "/cmlf/tactile_obs", lambda m: self.got["to"].append(m),
-                              c.reliable_qos(200))
-        n.create_subscription(Image, "/object/mask", lambda m: self.got["mask"].append(m), c.reliable_qos(200))
+                              reliable_qos(200))
+        n.create_subscription(Image, "/object/mask", lambda m: self.got["mask"].append(m), reliable_qos(200))
         n.create_subscription(DiagnosticArray, "/diagnostics", lambda m: self.got["diag"].append(m),
-                              c.reliable_qos(100))
+                              reliable_qos(100))
         self.ex = rclpy.executors.SingleThreadedExecutor()
         self.ex.add_node(n)
         self.th = threading.Thread(target=self.ex.spin, daemon=True)
@@ -176,7 +177,7 @@ def test_tactile_node_equals_batch(pipeline):
     ep, col, _, _ = pipeline
     from cmlf_ros.core.tactile_channels import CHANNEL_NAMES, pack_sensor_sample
     from cmlf_ros.core.tactile_restructure import restructure_window
-    from cmlf_ros.nodes.common import stamp_to_ns
+    from cmlf_ros.nodes.conversions import stamp_to_ns
 
     steps = expected_steps(ep)
     got = col.got["to"]
@@ -199,7 +200,8 @@ def test_tactile_node_equals_batch(pipeline):
 def test_mask_projector_node_output(pipeline):
     ep, col, _, _ = pipeline
     from cmlf_ros.core.mask_projection import mask_iou
-    from cmlf_ros.nodes.common import image_to_numpy, stamp_to_ns
+    from cmlf_ros.nodes.arrays import image_to_numpy
+from cmlf_ros.nodes.conversions import stamp_to_ns
 
     steps = expected_steps(ep)
     vo, masks = col.got["vo"], col.got["mask"]
@@ -224,15 +226,16 @@ def test_nodes_survive_bad_input(pipeline):
     ep, col, procs, logs = pipeline
     from sensor_msgs.msg import Image, PointCloud2
     from cmlf_msgs.msg import PillarState, TactileSensorState
-    from cmlf_ros.nodes import common as c
+    from cmlf_ros.nodes.arrays import numpy_to_image, xyz_to_pointcloud2
+    from cmlf_ros.nodes.qos import latched_qos, reliable_qos
 
     n = col.node
-    pub_img = n.create_publisher(Image, "/camera/color/image_raw", c.reliable_qos(10))
-    pub_pts = n.create_publisher(PointCloud2, "/camera/points", c.reliable_qos(10))
-    pub_tac = n.create_publisher(TactileSensorState, "/tactile/left/state", c.reliable_qos(10))
+    pub_img = n.create_publisher(Image, "/camera/color/image_raw", reliable_qos(10))
+    pub_pts = n.create_publisher(PointCloud2, "/camera/points", reliable_qos(10))
+    pub_tac = n.create_publisher(TactileSensorState, "/tactile/left/state", reliable_qos(10))
     time.sleep(1.0)
-    bad = c.numpy_to_image(np.zeros((4, 4), np.uint16), "mono16", stamp_ns=1, frame_id=ep.camera.frame_id)
-    cloud = c.xyz_to_pointcloud2(np.zeros((10, 3)), frame_id="camera_link")
+    bad = numpy_to_image(np.zeros((4, 4), np.uint16), "mono16", stamp_ns=1, frame_id=ep.camera.frame_id)
+    cloud = xyz_to_pointcloud2(np.zeros((10, 3)), frame_id="camera_link")
     tac = TactileSensorState()
     tac.pillars = [PillarState(id=i) for i in range(3)]
     for _ in range(3):

@@ -23,7 +23,7 @@ def test_fits_on_the_configured_view_count_and_drops_later_views(tmp_path):
 
     from cmlf_msgs.msg import Superquadric
     from cmlf_ros.bagio.reader import BagReader
-    from cmlf_ros.nodes import common as c
+    from cmlf_ros.nodes.qos import input_qos, latched_qos
 
     with BagReader(BAG) as b:
         views = [bytes(raw) for _, _, raw in b.messages(topics=["/camera/points"])]
@@ -46,9 +46,9 @@ def test_fits_on_the_configured_view_count_and_drops_later_views(tmp_path):
             if st.name.endswith("superquadric_node"):
                 diag.update({kv.key: kv.value for kv in st.values})
 
-    node.create_subscription(Superquadric, "/object/superquadric", fits.append, c.latched_qos(1))
+    node.create_subscription(Superquadric, "/object/superquadric", fits.append, latched_qos(1))
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
-    pub = node.create_publisher(PointCloud2, "/camera/points", c.input_qos(True, 10))
+    pub = node.create_publisher(PointCloud2, "/camera/points", input_qos(True, 10))
     ex = rclpy.executors.SingleThreadedExecutor()
     ex.add_node(node)
     th = threading.Thread(target=ex.spin, daemon=True)

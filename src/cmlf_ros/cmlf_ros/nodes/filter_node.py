@@ -48,12 +48,18 @@ from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
 from ..core.stamped_buffer import StampedBuffer
 from ..core.step_gate import EpisodeEpochs, StepGate
-from ..core.step_grid import step_time_ns
+from ..core.step_grid import EpisodeTracker, step_time_ns
 from ..core.step_sync import StepSynchronizer
 from ..core.superquadric import SHAPE_CLASSES
 from ..core.tactile_restructure import WINDOW_INPUT_SAMPLES
 from ..core.visual_observer import EpisodeObjectPose
-from . import common as c
+from .arrays import ImageFormatError, image_to_numpy
+from .conversions import (matrix_to_pose_msg, ns_to_stamp, pose_msg_problem, pose_msg_to_matrix, read_tool_pose,
+                          stamp_to_ns, tool_pose_at)
+from .diagnostics import Diagnostics, ThrottledWarner
+from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
+from .qos import action_qos, input_qos, latched_qos, reliable_qos
+from .runtime import create_wall_timer, run_node
 
 # Position/orientation std of the pose estimate before grasp comes from the fit
 # residual; after grasp the no-slip attachment adds this much per second of holding.
@@ -65,20 +71,20 @@ EARLY_OBSERVATIONS_KEPT = 400
 class FilterNode(Node):
     def __init__(self) -> None:
         super().__init__("filter_node")
-        self.p = c.declare_parameters(self, {
-            "model": c.Param("", "model directory (config.json, weights.pt, alignment.npz); "
+        self.p = declare_parameters(self, {
+            "model": Param("", "model directory (config.json, weights.pt, alignment.npz); "
                                  "empty = the default model shipped in models/"),
-            "cross_modal": c.Param(True, "use the cross-modal prior connections (w-cm models only)"),
-            "threads": c.Param(1, "torch CPU threads for the filter step", min=1, max=64),
-            "step_timeout": c.Param(1.0, "seconds (wall) to wait for the second modality of a step "
+            "cross_modal": Param(True, "use the cross-modal prior connections (w-cm models only)"),
+            "threads": Param(1, "torch CPU threads for the filter step", min=1, max=64),
+            "step_timeout": Param(1.0, "seconds (wall) to wait for the second modality of a step "
                                          "before stepping predict-only for it", min=0.01, max=60.0),
-            "num_steps": c.Param(99, "filter steps per episode (3 Hz)", min=1, max=10000),
-            "frame_id": c.Param("world", "frame of the published belief and pose", read_only=True),
-            "reliable_inputs": c.RELIABLE_INPUTS_PARAM,
-            "belief": c.Param("sensing", "published belief: 'sensing' (evidence with the CMLF read-out as a "
+            "num_steps": Param(99, "filter steps per episode (3 Hz)", min=1, max=10000),
+            "frame_id": Param("world", "frame of the published belief and pose", read_only=True),
+            "reliable_inputs": RELIABLE_INPUTS_PARAM,
+            "belief": Param("sensing", "published belief: 'sensing' (evidence with the CMLF read-out as a "
                                          "gated prior; needs the model's belief.npz) or 'paper' (the CMLF "
                                          "read-out alone, as in the paper)", read_only=True),
-            "release_open_margin_m": c.Param(0.003, "finger opening in PLACE that releases the object (m); "
+            "release_open_margin_m": Param(0.003, "finger opening in PLACE that releases the object (m); "
                                                     "as the mask projector's", min=0.0, max=0.1),
         })
         model_path = self.p.model or None
@@ -94,11 +100,11 @@ class FilterNode(Node):
         warm_s = self.filter.warm_up()
         self.model_id = loaded.model_id
         self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
-        self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
-        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
+        self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
+        self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
                                                   "visual_missing", "tactile_missing", "episodes",
                                                   "episode_resets", "stale", "missed_starts"))
-        self.warn = c.ThrottledWarner(self)
+        self.warn = ThrottledWarner(self)
         self.latency_ms: list[float] = []
         self._busy_until = float("-inf")
         self._early: list = []   # observations that arrived before their episode's first action
@@ -106,7 +112,9 @@ class FilterNode(Node):
         # started by then, if it ever does) or went quiet (core.step_gate)
         self._early_gate = StepGate(("action",), float(self.p.step_timeout))
         self._seen_idle = False  # an IDLE action in this epoch: the episode start was seen
-        self.epochs = EpisodeEpochs()
+        # Observations may arrive out of stamp order within an episode (the step pairing takes
+        # them in any order): only a step back of more than half an episode is a new epoch.
+        self.epochs = EpisodeEpochs(back_tolerance_ns=step_time_ns(0, int(self.p.num_steps)) // 2)
         self._replaying = False
         self.next_sq: Superquadric | None = None   # a fit for the episode after the current one
         self._episode_has_visual = False           # a fit arriving after this is the next episode's
@@ -117,18 +125,18 @@ class FilterNode(Node):
         self.episode_actions: list[tuple[int, int, float]] = []   # (stamp, phase, width) of this episode
         self.pose_track: EpisodeObjectPose | None = None          # built from self.sq when a step needs it
 
-        self.pub = self.create_publisher(ObjectProperties, "/object_properties", c.reliable_qos(100))
-        obs_qos = c.reliable_qos(100)
+        self.pub = self.create_publisher(ObjectProperties, "/object_properties", reliable_qos(100))
+        obs_qos = reliable_qos(100)
         self.create_subscription(VisualObservation, "/cmlf/visual_obs", self.on_visual, obs_qos)
         self.create_subscription(TactileObservation, "/cmlf/tactile_obs", self.on_tactile, obs_qos)
         self.create_subscription(InteractionAction, "/gripper/action", self.on_action,
-                                 c.action_qos(bool(self.p.reliable_inputs)))
-        self.create_subscription(Superquadric, "/object/superquadric", self.on_superquadric, c.latched_qos())
+                                 action_qos(bool(self.p.reliable_inputs)))
+        self.create_subscription(Superquadric, "/object/superquadric", self.on_superquadric, latched_qos())
         # raw: ~100 Hz of poses, of which one per step is used (nodes/cdr.py)
         self.create_subscription(PoseStamped, "/gripper/pose", self.on_gripper_pose,
-                                 c.input_qos(bool(self.p.reliable_inputs), 2000), raw=True)
+                                 input_qos(bool(self.p.reliable_inputs), 2000), raw=True)
         self.create_service(Trigger, "~/reset", self.on_reset)
-        c.create_wall_timer(self, 0.02, self.tick)  # wall clock: sim time stops with the replay
+        create_wall_timer(self, 0.02, self.tick)  # wall clock: sim time stops with the replay
         self.get_logger().info(
             f"model '{self.model_id}' ({self.filter.config.variant}), cross_modal={bool(self.p.cross_modal)}, "
             f"step_timeout={self.p.step_timeout} s, warm-up {warm_s * 1e3:.0f} ms")
@@ -166,7 +174,7 @@ class FilterNode(Node):
             self._finish_episode()
             items = self.epochs.advance()
             episode = self.tracker.episode
-            self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
+            self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
             self.tracker.episode = episode
             self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
             self._early = []
@@ -194,7 +202,7 @@ class FilterNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def on_action(self, msg: InteractionAction) -> None:
-        stamp = c.stamp_to_ns(msg.header.stamp)
+        stamp = stamp_to_ns(msg.header.stamp)
         if not self._admit("action", stamp, self.on_action, msg):
             return
         self._early_gate.arrived("action", stamp, time.monotonic())
@@ -230,24 +238,24 @@ class FilterNode(Node):
         self.tick()
 
     def on_visual(self, msg: VisualObservation) -> None:
-        if not self._admit("visual", c.stamp_to_ns(msg.header.stamp), self.on_visual, msg):
+        if not self._admit("visual", stamp_to_ns(msg.header.stamp), self.on_visual, msg):
             return
         self.diag.inc("received")
         self._episode_has_visual = True
         obs = None
         if msg.valid:
             try:
-                gray = c.image_to_numpy(msg.gray, expected=("32FC1",))
-                depth = c.image_to_numpy(msg.depth, expected=("32FC1",))
+                gray = image_to_numpy(msg.gray, expected=("32FC1",))
+                depth = image_to_numpy(msg.depth, expected=("32FC1",))
                 obs = np.stack([gray, depth]).astype(np.float32)
-            except c.ImageFormatError as e:
+            except ImageFormatError as e:
                 self.diag.inc("rejected")
                 self.warn.warn("visual_format", f"/cmlf/visual_obs rejected: {e}; stepping predict-only for vision")
         # an invalid or unreadable observation still marks the step as answered (predict-only)
-        self._add("visual", c.stamp_to_ns(msg.header.stamp), obs)
+        self._add("visual", stamp_to_ns(msg.header.stamp), obs)
 
     def on_tactile(self, msg: TactileObservation) -> None:
-        if not self._admit("tactile", c.stamp_to_ns(msg.header.stamp), self.on_tactile, msg):
+        if not self._admit("tactile", stamp_to_ns(msg.header.stamp), self.on_tactile, msg):
             return
         self.diag.inc("received")
         obs = None
@@ -262,7 +270,7 @@ class FilterNode(Node):
             self.diag.inc("repaired", int(msg.missing_samples))
         if msg.missing_samples >= 2 * WINDOW_INPUT_SAMPLES:
             obs = None  # no sample of either sensor in the window: nothing was observed
-        self._add("tactile", c.stamp_to_ns(msg.header.stamp), obs)
+        self._add("tactile", stamp_to_ns(msg.header.stamp), obs)
 
     def _add(self, modality: str, stamp_ns: int, obs) -> None:
         t0 = self.sync.t0_ns
@@ -304,7 +312,7 @@ class FilterNode(Node):
         self.warn.warn("drop_early", f"{item[0]} observation stamped {item[1]} ns dropped: {why}")
 
     def on_superquadric(self, msg: Superquadric) -> None:
-        bad = c.pose_msg_problem(msg.pose)
+        bad = pose_msg_problem(msg.pose)
         if bad:
             self.diag.inc("rejected")
             self.warn.warn("sqvalue", f"/object/superquadric rejected: its pose: {bad}")
@@ -316,7 +324,7 @@ class FilterNode(Node):
 
     def _set_superquadric(self, msg: Superquadric) -> None:
         self.sq = msg
-        self.T_world_obj0 = c.pose_msg_to_matrix(msg.pose)
+        self.T_world_obj0 = pose_msg_to_matrix(msg.pose)
         if self.belief is not None:
             cls = SHAPE_CLASSES.index(msg.shape_class) if msg.shape_class in SHAPE_CLASSES else float("nan")
             self.belief.set_superquadric(superquadric_vector((msg.a1, msg.a2, msg.a3), (msg.epsilon1, msg.epsilon2),
@@ -324,7 +332,7 @@ class FilterNode(Node):
         self.pose_track = None   # rebuilt on this fit, with the episode's actions so far
 
     def on_gripper_pose(self, raw: bytes) -> None:
-        got = c.read_tool_pose(raw, self.p.frame_id, self.diag, self.warn)
+        got = read_tool_pose(raw, self.p.frame_id, self.diag, self.warn)
         if got is not None and self._admit("gripper", got[0], self.on_gripper_pose, raw):
             self.tool_poses.add(*got)   # (7,); a matrix only when a step looks it up
 
@@ -397,7 +405,7 @@ class FilterNode(Node):
 
     def to_msg(self, k: int, t_k_ns: int, out, belief=None) -> ObjectProperties:
         msg = ObjectProperties()
-        msg.header.stamp = c.ns_to_stamp(t_k_ns)
+        msg.header.stamp = ns_to_stamp(t_k_ns)
         msg.header.frame_id = self.p.frame_id
         msg.step = int(k)
         msg.model_id = self.model_id
@@ -431,9 +439,9 @@ class FilterNode(Node):
             self.pose_track = EpisodeObjectPose(self.T_world_obj0, float(self.p.release_open_margin_m))
             for a in self.episode_actions:
                 self.pose_track.on_action(*a)
-        T = self.pose_track.pose(t_k_ns, lambda t: c.tool_pose_at(self.tool_poses, t))
+        T = self.pose_track.pose(t_k_ns, lambda t: tool_pose_at(self.tool_poses, t))
         sigma = max(float(self.sq.fit_rmse), 1e-4) + ATTACHED_POSE_DRIFT_M_PER_S * self.pose_track.held_s(t_k_ns)
-        pwc.pose = c.matrix_to_pose_msg(T)
+        pwc.pose = matrix_to_pose_msg(T)
         ang = sigma / max(float(min(self.sq.a1, self.sq.a2, self.sq.a3)), 1e-3)
         np.fill_diagonal(cov, [sigma**2] * 3 + [ang**2] * 3)
         pwc.covariance = cov.ravel().tolist()
@@ -451,7 +459,7 @@ _MISSING = _Missing()
 
 
 def main(args=None) -> int:
-    return c.run_node(FilterNode, args, executor="events")
+    return run_node(FilterNode, args, executor="events")
 
 
 if __name__ == "__main__":

@@ -55,19 +55,24 @@ from cmlf_msgs.msg import InteractionAction, Superquadric, VisualObservation
 
 from ..core.stamped_buffer import StampedBuffer
 from ..core.step_gate import EpisodeEpochs, StepGate
-from ..core.step_grid import NS_PER_S, NUM_STEPS
+from ..core.step_grid import NS_PER_S, NUM_STEPS, EpisodeTracker
 from ..core.visual_observer import EpisodeVisualObserver, VisualObserverConfig
 from ..core.visual_preproc import invalid_observation
 from . import cdr
-from . import common as c
-from .superquadric_node import msg_to_fit
+from .arrays import ImageFormatError, compressed_to_numpy, depth_image_to_metres, image_to_rgb, numpy_to_image
+from .conversions import (msg_to_fit, ns_to_stamp, pose_msg_problem, pose_stamped_to_matrix, read_tool_pose,
+                          stamp_to_ns, tool_pose_at)
+from .diagnostics import Diagnostics, ThrottledWarner
+from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
+from .qos import action_qos, input_qos, reliable_qos, subscribe_latched
+from .runtime import create_wall_timer, run_node
 
 
 class MaskProjectorNode(Node):
     def __init__(self):
         super().__init__("mask_projector_node")
-        P = c.Param
-        self.p = c.declare_parameters(self, {
+        P = Param
+        self.p = declare_parameters(self, {
             "color_topic": P("/camera/color/image_raw", "raw color images", read_only=True),
             "compressed_topic": P("/camera/color/image_raw/compressed", "compressed color images", read_only=True),
             "depth_topic": P("/camera/depth/image_raw", "depth images (32FC1 m or 16UC1 mm)", read_only=True),
@@ -91,7 +96,7 @@ class MaskProjectorNode(Node):
                                 min=0.0, max=30.0),
             "frame_buffer": P(1000, "at most this many frames kept per stream; frames too old for the next "
                                     "step are dropped as steps are processed", min=2, max=100000),
-            "reliable_inputs": c.RELIABLE_INPUTS_PARAM,
+            "reliable_inputs": RELIABLE_INPUTS_PARAM,
             "qos_depth": P(300, "image subscription queue depth", min=1, max=10000, read_only=True),
             "num_steps": P(NUM_STEPS, "steps per episode", min=1, max=100000),
             "superquadric_timeout_s": P(3.0, "wait this long (wall) for the episode's superquadric before "
@@ -108,9 +113,9 @@ class MaskProjectorNode(Node):
             "table_z": P(0.0, "height of the support plane in the world frame (m; as superquadric_node)",
                          min=-5.0, max=5.0),
         })
-        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
+        self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
                                                   "invalid_steps", "episode_resets", "stale", "missed_starts"))
-        self.warn = c.ThrottledWarner(self)
+        self.warn = ThrottledWarner(self)
         nb = int(self.p.frame_buffer)
         self.color = StampedBuffer(nb)
         self.depth = StampedBuffer(nb)
@@ -123,7 +128,7 @@ class MaskProjectorNode(Node):
         self.T_world_cam = None
         self.fit = None
         self.fit_stamp = None
-        self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
+        self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
         self.prev_episode_end_ns = None   # a superquadric for the new episode is stamped after this
         self.episode_wall = None
         self.pending: deque = deque()
@@ -148,20 +153,20 @@ class MaskProjectorNode(Node):
             table_z_m=float(self.p.table_z))
         self._new_episode_state()
 
-        self.pub_mask = self.create_publisher(Image, "/object/mask", c.reliable_qos(10))
-        self.pub_obs = self.create_publisher(VisualObservation, "/cmlf/visual_obs", c.reliable_qos(100))
-        sq = c.input_qos(bool(self.p.reliable_inputs), int(self.p.qos_depth))
+        self.pub_mask = self.create_publisher(Image, "/object/mask", reliable_qos(10))
+        self.pub_obs = self.create_publisher(VisualObservation, "/cmlf/visual_obs", reliable_qos(100))
+        sq = input_qos(bool(self.p.reliable_inputs), int(self.p.qos_depth))
         self.create_subscription(Image, self.p.color_topic, self.on_color, sq, raw=True)
         self.create_subscription(CompressedImage, self.p.compressed_topic, self.on_compressed, sq, raw=True)
         self.create_subscription(Image, self.p.depth_topic, self.on_depth, sq, raw=True)
-        c.subscribe_latched(self, CameraInfo, self.p.camera_info_topic, self.on_info)
-        c.subscribe_latched(self, PoseStamped, self.p.camera_pose_topic, self.on_cam_pose)
-        c.subscribe_latched(self, Superquadric, self.p.superquadric_topic, self.on_superquadric)
+        subscribe_latched(self, CameraInfo, self.p.camera_info_topic, self.on_info)
+        subscribe_latched(self, PoseStamped, self.p.camera_pose_topic, self.on_cam_pose)
+        subscribe_latched(self, Superquadric, self.p.superquadric_topic, self.on_superquadric)
         self.create_subscription(PoseStamped, self.p.gripper_pose_topic, self.on_gripper,
-                                 c.input_qos(bool(self.p.reliable_inputs), 2000), raw=True)
+                                 input_qos(bool(self.p.reliable_inputs), 2000), raw=True)
         self.create_subscription(InteractionAction, self.p.action_topic, self.on_action,
-                                 c.action_qos(bool(self.p.reliable_inputs)))
-        c.create_wall_timer(self, 0.05, self.on_timer)
+                                 action_qos(bool(self.p.reliable_inputs)))
+        create_wall_timer(self, 0.05, self.on_timer)
 
     def _new_episode_state(self) -> None:
         self.observer: EpisodeVisualObserver | None = None
@@ -184,24 +189,24 @@ class MaskProjectorNode(Node):
             self.warn.warn("campose", f"/camera/pose frame_id '{msg.header.frame_id}' != world_frame "
                                       f"'{self.p.world_frame}': ignored")
             return
-        bad = c.pose_msg_problem(msg.pose)
+        bad = pose_msg_problem(msg.pose)
         if bad:
             self.diag.inc("rejected")
             self.warn.warn("campose_value", f"/camera/pose rejected: {bad}; keeping the previous camera pose")
             return
-        self.T_world_cam = c.pose_stamped_to_matrix(msg)
+        self.T_world_cam = pose_stamped_to_matrix(msg)
 
     def on_superquadric(self, msg: Superquadric) -> None:
         if msg.header.frame_id and msg.header.frame_id != self.p.world_frame:
             self.diag.inc("rejected")
             self.warn.warn("sqframe", f"superquadric frame_id '{msg.header.frame_id}' != '{self.p.world_frame}'")
             return
-        bad = c.pose_msg_problem(msg.pose)
+        bad = pose_msg_problem(msg.pose)
         if bad:
             self.diag.inc("rejected")
             self.warn.warn("sqvalue", f"superquadric rejected: its pose: {bad}")
             return
-        stamp = c.stamp_to_ns(msg.header.stamp)
+        stamp = stamp_to_ns(msg.header.stamp)
         now = time.monotonic()
         if self.fit_wall is not None and stamp == self.fit_stamp and now - self.fit_wall < 1.0:
             return   # the same sample through the second (latched / volatile) subscription
@@ -213,7 +218,7 @@ class MaskProjectorNode(Node):
         self.fit_wall = now
 
     def on_gripper(self, raw: bytes) -> None:
-        got = c.read_tool_pose(raw, self.p.world_frame, self.diag, self.warn)
+        got = read_tool_pose(raw, self.p.world_frame, self.diag, self.warn)
         if got is not None and self._admit("gripper", got[0], self.on_gripper, raw):
             self.gripper.add(*got)   # (7,); made a matrix only when a step looks it up
             self._arrived("gripper", got[0])
@@ -277,7 +282,7 @@ class MaskProjectorNode(Node):
         self._add_frame("depth", "depth", h.stamp_ns, h.frame_id, raw)
 
     def on_action(self, msg: InteractionAction) -> None:
-        stamp = c.stamp_to_ns(msg.header.stamp)
+        stamp = stamp_to_ns(msg.header.stamp)
         if not self._admit("action", stamp, self.on_action, msg):
             return
         phase = int(msg.phase)
@@ -358,7 +363,7 @@ class MaskProjectorNode(Node):
         self.gripper.clear()
         self.gate.reset()
         episode = self.tracker.episode
-        self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
+        self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
         self.tracker.episode = episode
         self.prev_episode_end_ns = None
         self.episode_wall = None
@@ -431,18 +436,18 @@ class MaskProjectorNode(Node):
 
     def _emit(self, k: int, t_k: int) -> None:
         obs, mask, frame_id = self._observe(k, t_k)
-        stamp = c.ns_to_stamp(t_k)
+        stamp = ns_to_stamp(t_k)
         m = VisualObservation()
         m.header.stamp = stamp
         m.header.frame_id = frame_id
-        m.gray = c.numpy_to_image(obs.gray, "32FC1", stamp=stamp, frame_id=frame_id)
-        m.depth = c.numpy_to_image(obs.depth, "32FC1", stamp=stamp, frame_id=frame_id)
+        m.gray = numpy_to_image(obs.gray, "32FC1", stamp=stamp, frame_id=frame_id)
+        m.depth = numpy_to_image(obs.depth, "32FC1", stamp=stamp, frame_id=frame_id)
         x, y, w, h = (int(v) for v in obs.roi)
         m.roi = RegionOfInterest(x_offset=max(x, 0), y_offset=max(y, 0), width=w, height=h, do_rectify=False)
         m.mask_coverage = float(obs.mask_coverage)
         m.valid = bool(obs.valid)
         if mask is not None and self.pub_mask.get_subscription_count() > 0:  # a full-size image: only when wanted
-            self.pub_mask.publish(c.numpy_to_image(mask.astype(np.uint8) * 255, "mono8", stamp=stamp,
+            self.pub_mask.publish(numpy_to_image(mask.astype(np.uint8) * 255, "mono8", stamp=stamp,
                                                    frame_id=frame_id))
         self.pub_obs.publish(m)
         self.diag.inc("steps")
@@ -479,15 +484,15 @@ class MaskProjectorNode(Node):
             cs, citem = got
             try:
                 kind, raw = citem
-                rgb = (c.image_to_rgb(deserialize_message(raw, Image)) if kind == "raw" else
-                       c.compressed_to_numpy(deserialize_message(raw, CompressedImage)))
+                rgb = (image_to_rgb(deserialize_message(raw, Image)) if kind == "raw" else
+                       compressed_to_numpy(deserialize_message(raw, CompressedImage)))
                 if rgb.shape[:2] != (H, W):
                     self.diag.inc("rejected")
                     self.warn.warn("colorsize", f"step {k}: color frame {rgb.shape[1]}x{rgb.shape[0]} "
                                                 f"!= camera_info {W}x{H}")
                 else:
                     color = (cs, rgb)
-            except (c.ImageFormatError, ValueError) as e:
+            except (ImageFormatError, ValueError) as e:
                 self.diag.inc("rejected")
                 self.warn.warn("colordec", f"step {k}: color frame unusable: {e}")
         got = self.depth.at_or_before(t_k)
@@ -495,13 +500,13 @@ class MaskProjectorNode(Node):
         if got is not None:
             ds, draw = got
             try:
-                d = c.depth_image_to_metres(deserialize_message(draw, Image))
+                d = depth_image_to_metres(deserialize_message(draw, Image))
                 if d.shape != (H, W):
                     self.diag.inc("rejected")
                     self.warn.warn("depthsize", f"depth {d.shape[1]}x{d.shape[0]} != camera_info {W}x{H}")
                 else:
                     depth = (ds, d)
-            except c.ImageFormatError as e:
+            except ImageFormatError as e:
                 self.diag.inc("rejected")
                 self.warn.warn("depthdec", f"depth frame unusable: {e}")
         obs, mask, status = self.observer.observe(t_k, color, depth, self._tool_pose)
@@ -515,11 +520,11 @@ class MaskProjectorNode(Node):
         return obs, mask, frame_id
 
     def _tool_pose(self, t_ns: int):
-        return c.tool_pose_at(self.gripper, t_ns)
+        return tool_pose_at(self.gripper, t_ns)
 
 
 def main(args=None):
-    return c.run_node(MaskProjectorNode, args, executor="events")
+    return run_node(MaskProjectorNode, args, executor="events")
 
 
 if __name__ == "__main__":

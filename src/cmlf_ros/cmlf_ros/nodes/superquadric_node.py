@@ -37,7 +37,12 @@ from cmlf_msgs.msg import InteractionAction, Superquadric
 from ..core.step_gate import EpisodeEpochs
 from ..core.superquadric import superquadric_mesh
 from ..core.visual_observer import fit_exploration_clouds
-from . import common as c
+from .arrays import pointcloud2_to_xyz
+from .conversions import fit_to_msg, matrix_to_pose_msg, matrix_to_pose_stamped, ns_to_stamp, stamp_to_ns
+from .diagnostics import Diagnostics, ThrottledWarner
+from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
+from .qos import action_qos, input_qos, latched_qos
+from .runtime import create_wall_timer, now_ns, run_node
 
 CLASS_COLORS = {
     "cylinder": (0.2, 0.6, 1.0), "ellipsoid": (1.0, 0.6, 0.2), "cube": (0.3, 0.9, 0.3),
@@ -45,37 +50,15 @@ CLASS_COLORS = {
 }
 
 
-def fit_to_msg(fit, stamp_ns: int, frame_id: str) -> Superquadric:
-    m = Superquadric()
-    m.header.stamp = c.ns_to_stamp(stamp_ns)
-    m.header.frame_id = frame_id
-    m.a1, m.a2, m.a3 = (float(v) for v in fit.scale)
-    m.epsilon1, m.epsilon2 = (float(v) for v in fit.epsilon)
-    m.pose = c.matrix_to_pose_msg(fit.T_world_obj)
-    m.fit_rmse = float(fit.rmse)
-    m.num_points = int(fit.num_points)
-    m.shape_class = fit.shape_class
-    return m
-
-
-def msg_to_fit(m: Superquadric):
-    """cmlf_msgs/Superquadric -> core SuperquadricFit (for consumers such as the mask projector)."""
-    from ..core.superquadric import SuperquadricFit
-
-    return SuperquadricFit(scale=np.array([m.a1, m.a2, m.a3]), epsilon=np.array([m.epsilon1, m.epsilon2]),
-                           T_world_obj=c.pose_msg_to_matrix(m.pose), rmse=float(m.fit_rmse),
-                           num_points=int(m.num_points), shape_class=str(m.shape_class))
-
-
 def fit_to_marker(fit, stamp_ns: int, frame_id: str, alpha: float = 0.6) -> Marker:
     mk = Marker()
-    mk.header.stamp = c.ns_to_stamp(stamp_ns)
+    mk.header.stamp = ns_to_stamp(stamp_ns)
     mk.header.frame_id = frame_id
     mk.ns = "superquadric"
     mk.id = 0
     mk.type = Marker.TRIANGLE_LIST
     mk.action = Marker.ADD
-    mk.pose = c.matrix_to_pose_msg(fit.T_world_obj)
+    mk.pose = matrix_to_pose_msg(fit.T_world_obj)
     mk.scale.x = mk.scale.y = mk.scale.z = 1.0
     r, g, b = CLASS_COLORS.get(fit.shape_class, (0.7, 0.7, 0.7))
     mk.color = ColorRGBA(r=r, g=g, b=b, a=float(alpha))
@@ -87,10 +70,10 @@ def fit_to_marker(fit, stamp_ns: int, frame_id: str, alpha: float = 0.6) -> Mark
 class SuperquadricNode(Node):
     def __init__(self):
         super().__init__("superquadric_node")
-        P = c.Param
-        self.p = c.declare_parameters(self, {
+        P = Param
+        self.p = declare_parameters(self, {
             "points_topic": P("/camera/points", "input point clouds (world frame)", read_only=True),
-            "reliable_inputs": c.RELIABLE_INPUTS_PARAM,
+            "reliable_inputs": RELIABLE_INPUTS_PARAM,
             "action_topic": P("/gripper/action", "gripper actions (palpation onset ends the exploration)", read_only=True),
             "world_frame": P("world", "expected frame_id of the clouds and of the outputs"),
             "table_z": P(0.0, "height of the support plane in the world frame (m)", min=-5.0, max=5.0),
@@ -105,19 +88,19 @@ class SuperquadricNode(Node):
             "marker_alpha": P(0.6, "RViz mesh transparency", min=0.0, max=1.0),
             "seed": P(0, "subsampling seed (deterministic fits)", min=0, max=2**31 - 1),
         })
-        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "fits", "fit_failures",
+        self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "fits", "fit_failures",
                                                   "episode_resets", "stale", "missed_views", "missed_explorations"))
-        self.warn = c.ThrottledWarner(self)
+        self.warn = ThrottledWarner(self)
         self.epochs = EpisodeEpochs()
         self._reset_state()
-        self.pub_sq = self.create_publisher(Superquadric, "/object/superquadric", c.latched_qos(1))
-        self.pub_marker = self.create_publisher(Marker, "/object/superquadric/marker", c.latched_qos(1))
-        self.pub_pose = self.create_publisher(PoseStamped, "/object/initial_pose", c.latched_qos(1))
+        self.pub_sq = self.create_publisher(Superquadric, "/object/superquadric", latched_qos(1))
+        self.pub_marker = self.create_publisher(Marker, "/object/superquadric/marker", latched_qos(1))
+        self.pub_pose = self.create_publisher(PoseStamped, "/object/initial_pose", latched_qos(1))
         self.create_subscription(PointCloud2, self.p.points_topic, self.on_points,
-                                 c.input_qos(bool(self.p.reliable_inputs), 20))
+                                 input_qos(bool(self.p.reliable_inputs), 20))
         self.create_subscription(InteractionAction, self.p.action_topic, self.on_action,
-                                 c.action_qos(bool(self.p.reliable_inputs)))
-        c.create_wall_timer(self, 0.05, self.on_timer)
+                                 action_qos(bool(self.p.reliable_inputs)))
+        create_wall_timer(self, 0.05, self.on_timer)
 
     def _reset_state(self) -> None:
         """Everything one episode leaves behind."""
@@ -152,7 +135,7 @@ class SuperquadricNode(Node):
     # ----------------------------------------------------------------- callbacks
     def on_points(self, msg: PointCloud2) -> None:
         self.diag.inc("received")
-        if not self._current("points", "/camera/points", c.stamp_to_ns(msg.header.stamp)):
+        if not self._current("points", "/camera/points", stamp_to_ns(msg.header.stamp)):
             return
         if msg.header.frame_id != self.p.world_frame:
             self.diag.inc("rejected")
@@ -160,7 +143,7 @@ class SuperquadricNode(Node):
                                     f"'{self.p.world_frame}' (no tf2 here): view ignored")
             return
         try:
-            pts = c.pointcloud2_to_xyz(msg)
+            pts = pointcloud2_to_xyz(msg)
         except ValueError as e:
             self.diag.inc("rejected")
             self.warn.warn("fields", f"/camera/points unusable: {e}")
@@ -183,15 +166,15 @@ class SuperquadricNode(Node):
         self.views.append(pts)
         if len(self.views) > self.p.max_views:
             self.views.pop(0)
-        self.last_view_ns = c.now_ns(self)
+        self.last_view_ns = now_ns(self)
         self.last_view_wall = time.monotonic()
-        self.last_stamp_ns = max(self.last_stamp_ns, c.stamp_to_ns(msg.header.stamp))
+        self.last_stamp_ns = max(self.last_stamp_ns, stamp_to_ns(msg.header.stamp))
         n = int(self.p.exploration_views)
         if n and len(self.views) >= n:
             self.do_fit("exploration complete")
 
     def on_action(self, msg: InteractionAction) -> None:
-        if not self._current("action", self.p.action_topic, c.stamp_to_ns(msg.header.stamp)):
+        if not self._current("action", self.p.action_topic, stamp_to_ns(msg.header.stamp)):
             return
         if msg.phase != InteractionAction.IDLE:
             if not self.episode_active:
@@ -255,7 +238,7 @@ class SuperquadricNode(Node):
         stamp = self.last_stamp_ns
         frame = self.p.world_frame
         self.pub_sq.publish(fit_to_msg(fit, stamp, frame))
-        self.pub_pose.publish(c.matrix_to_pose_stamped(fit.T_world_obj, stamp, frame))
+        self.pub_pose.publish(matrix_to_pose_stamped(fit.T_world_obj, stamp, frame))
         self.pub_marker.publish(fit_to_marker(fit, stamp, frame, self.p.marker_alpha))
         self.get_logger().info(
             f"superquadric ({reason}, {len(self.views)} views, {pts.shape[0]} pts, {ms:.1f} ms): {fit.shape_class} "
@@ -264,7 +247,7 @@ class SuperquadricNode(Node):
 
 
 def main(args=None):
-    return c.run_node(SuperquadricNode, args, executor="events")
+    return run_node(SuperquadricNode, args, executor="events")
 
 
 if __name__ == "__main__":

@@ -36,11 +36,15 @@ from cmlf_msgs.msg import InteractionAction, TactileObservation, TactileSensorSt
 
 from ..bagio.tactile_cdr import TactileLayout, read_prefix, tactile_layout
 from ..core.step_gate import EpisodeEpochs, StepGate
-from ..core.step_grid import NUM_STEPS
+from ..core.step_grid import NUM_STEPS, EpisodeTracker
 from ..core.tactile_channels import CHANNEL_NAMES, SENSOR_SAMPLE_SIZE
 from ..core.tactile_restructure import INPUT_PERIOD_NS, LOOKAHEAD_NS, TactileRestructurer
 from . import cdr
-from . import common as c
+from .conversions import stamp_to_ns
+from .diagnostics import Diagnostics, ThrottledWarner
+from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
+from .qos import action_qos, input_qos, reliable_qos
+from .runtime import create_wall_timer, run_node, set_realtime_priority
 
 _U32 = struct.Struct("<I")
 _I32U32 = struct.Struct("<iI")
@@ -128,21 +132,21 @@ def decode_typed(msg: TactileSensorState) -> tuple[int, int, np.ndarray]:
         s[11 * a] = g[a]
         s[11 * a + 1: 11 * a + 10] = pf[:, a]
         s[11 * a + 10] = t[a]
-    return c.stamp_to_ns(msg.header.stamp), int(msg.sensor_id), s
+    return stamp_to_ns(msg.header.stamp), int(msg.sensor_id), s
 
 
 class TactileRestructurerNode(Node):
     def __init__(self):
         super().__init__("tactile_restructurer_node")
-        P = c.Param
-        self.p = c.declare_parameters(self, {
+        P = Param
+        self.p = declare_parameters(self, {
             "left_topic": P("/tactile/left/state", "left sensor (s0)", read_only=True),
             "right_topic": P("/tactile/right/state", "right sensor (s1)", read_only=True),
             "action_topic": P("/gripper/action", "gripper actions (step grid)", read_only=True),
             "output_topic": P("/cmlf/tactile_obs", "tactile observations", read_only=True),
             "raw_decode": P(True, "subscribe raw CDR and decode with the fast decoder", read_only=True),
             "qos_depth": P(10000, "subscription queue depth", min=1, max=100000, read_only=True),
-            "reliable_inputs": c.RELIABLE_INPUTS_PARAM,
+            "reliable_inputs": RELIABLE_INPUTS_PARAM,
             "step_timeout_s": P(0.5, "publish a window with what arrived this long after t_k + lookahead (s)",
                                 min=0.0, max=30.0),
             "num_steps": P(NUM_STEPS, "steps per episode", min=1, max=100000),
@@ -154,10 +158,10 @@ class TactileRestructurerNode(Node):
                                       "scheduling (needs CAP_SYS_NICE or an rtprio limit)",
                                    min=0, max=99, read_only=True),
         })
-        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows",
+        self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows",
                                                   "episode_resets", "stale", "missed_starts"))
-        self.warn = c.ThrottledWarner(self)
-        self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
+        self.warn = ThrottledWarner(self)
+        self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
         self.pending: deque[tuple[int, int]] = deque()
         self.decoder = TactileCdrDecoder()
         # a window waits until both sensors passed t_k + lookahead, or went quiet (core.step_gate)
@@ -171,24 +175,24 @@ class TactileRestructurerNode(Node):
         self.latency_ms: deque[float] = deque(maxlen=2000)  # publish - arrival of the sample that completed it
         self.arrival_wall: float | None = None
         self.names = list(CHANNEL_NAMES)
-        self.pub = self.create_publisher(TactileObservation, self.p.output_topic, c.reliable_qos(100))
+        self.pub = self.create_publisher(TactileObservation, self.p.output_topic, reliable_qos(100))
         self.writer = cdr.TactileObservationWriter(self.p.frame_id, self.names)
         self.diag.set_value("window_latency_p99_ms",
                             lambda: float(np.percentile(self.latency_ms, 99)) if self.latency_ms else float("nan"))
-        qos = c.input_qos(bool(self.p.reliable_inputs), int(self.p.qos_depth))
+        qos = input_qos(bool(self.p.reliable_inputs), int(self.p.qos_depth))
         raw = bool(self.p.raw_decode)
         for sid, topic in ((0, self.p.left_topic), (1, self.p.right_topic)):
             cb = (lambda m, s=sid: self.on_raw(s, m)) if raw else (lambda m, s=sid: self.on_typed(s, m))
             self.create_subscription(TactileSensorState, topic, cb, qos, raw=raw)
         self.create_subscription(InteractionAction, self.p.action_topic, self.on_action,
-                                 c.action_qos(bool(self.p.reliable_inputs)))
-        c.create_wall_timer(self, 0.05, self.on_timer)
+                                 action_qos(bool(self.p.reliable_inputs)))
+        create_wall_timer(self, 0.05, self.on_timer)
         # Objects made so far (modules, the 60 s rings, the filter) never die: moving them out of
         # the collector's generations keeps its full passes, which run inside a sample callback
         # at 1200 samples/s, from walking them.
         gc.collect()
         gc.freeze()
-        c.set_realtime_priority(self, int(self.p.realtime_priority))
+        set_realtime_priority(self, int(self.p.realtime_priority))
 
     # ----------------------------------------------------------------- inputs
     # Raw samples are staged as they arrive (one stamp read each) and decoded in batches
@@ -246,7 +250,7 @@ class TactileRestructurerNode(Node):
             self.epochs_action_moved = False
             self.seen_idle = False
             episode = self.tracker.episode
-            self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
+            self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
             self.tracker.episode = episode
             self.diag.inc("episode_resets")
             self.get_logger().info(f"episode epoch {self.epochs.epoch}: sample rings and step grid reset, "
@@ -338,7 +342,7 @@ class TactileRestructurerNode(Node):
         self.rs.push_many(sid, stamps, samples)
 
     def on_action(self, msg: InteractionAction) -> None:
-        stamp = c.stamp_to_ns(msg.header.stamp)
+        stamp = stamp_to_ns(msg.header.stamp)
         if not self._admit("action", stamp, self.on_action, msg):
             self._emit_ready()
             return
@@ -417,7 +421,7 @@ class TactileRestructurerNode(Node):
 
 
 def main(args=None):
-    return c.run_node(TactileRestructurerNode, args, executor="events")
+    return run_node(TactileRestructurerNode, args, executor="events")
 
 
 if __name__ == "__main__":

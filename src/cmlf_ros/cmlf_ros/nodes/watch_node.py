@@ -21,7 +21,7 @@ from rclpy.utilities import remove_ros_args
 from cmlf_msgs.msg import ObjectProperties
 
 from ..core.belief_table import LiveBeliefPrinter
-from . import common as c
+from .qos import reliable_qos
 
 TOPIC = "/object_properties"
 
@@ -33,7 +33,7 @@ class WatchNode(Node):
         super().__init__("watch")
         self.printer = LiveBeliefPrinter()
         self.out = out
-        self.create_subscription(ObjectProperties, topic, self.on_belief, c.reliable_qos(100))
+        self.create_subscription(ObjectProperties, topic, self.on_belief, reliable_qos(100))
 
     def on_belief(self, msg: ObjectProperties) -> None:
         props = msg.properties
