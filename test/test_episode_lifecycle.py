@@ -83,6 +83,7 @@ def test_bags_in_sequence_at_max_rate(rig, offline):
     diag = rig.collector.diag
     for name in NODE_NAMES:
         assert int(diag[name]["episode_resets"]) >= 3, (name, diag[name])
+        assert int(diag[name]["clock_jumps"]) >= 3, (name, diag[name])   # /clock went back with each bag
         assert "episode epoch" in rig.log(name), name
 
 

@@ -59,7 +59,7 @@ from .conversions import (matrix_to_pose_msg, ns_to_stamp, pose_msg_problem, pos
 from .diagnostics import Diagnostics, ThrottledWarner
 from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
 from .qos import action_qos, input_qos, latched_qos, reliable_qos
-from .runtime import create_wall_timer, run_node
+from .runtime import create_wall_timer, run_node, watch_clock_jumps
 
 # Position/orientation std of the pose estimate before grasp comes from the fit
 # residual; after grasp the no-slip attachment adds this much per second of holding.
@@ -103,8 +103,9 @@ class FilterNode(Node):
         self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
                                                   "visual_missing", "tactile_missing", "episodes",
-                                                  "episode_resets", "stale", "missed_starts"))
+                                                  "episode_resets", "stale", "clock_jumps", "missed_starts"))
         self.warn = ThrottledWarner(self)
+        self._clock_jumps = watch_clock_jumps(self, self.diag)
         self.latency_ms: list[float] = []
         self._busy_until = float("-inf")
         self._early: list = []   # observations that arrived before their episode's first action

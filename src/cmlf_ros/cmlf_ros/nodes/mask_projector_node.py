@@ -65,7 +65,7 @@ from .conversions import (msg_to_fit, ns_to_stamp, pose_msg_problem, pose_stampe
 from .diagnostics import Diagnostics, ThrottledWarner
 from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
 from .qos import action_qos, input_qos, reliable_qos, subscribe_latched
-from .runtime import create_wall_timer, run_node
+from .runtime import create_wall_timer, run_node, watch_clock_jumps
 
 
 class MaskProjectorNode(Node):
@@ -114,8 +114,9 @@ class MaskProjectorNode(Node):
                          min=-5.0, max=5.0),
         })
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
-                                                  "invalid_steps", "episode_resets", "stale", "missed_starts"))
+                                                  "invalid_steps", "episode_resets", "stale", "clock_jumps", "missed_starts"))
         self.warn = ThrottledWarner(self)
+        self._clock_jumps = watch_clock_jumps(self, self.diag)
         nb = int(self.p.frame_buffer)
         self.color = StampedBuffer(nb)
         self.depth = StampedBuffer(nb)

@@ -42,6 +42,36 @@ def now_ns(node: Node) -> int:
     return int(node.get_clock().now().nanoseconds)
 
 
+# A replayed /clock that moves back, or forward by more than this, is reported.
+CLOCK_JUMP_FORWARD_S = 60.0
+
+
+def watch_clock_jumps(node: Node, diag) -> object:
+    """Log and count (``clock_jumps`` in ``diag``) the node clock going back, or more than
+    CLOCK_JUMP_FORWARD_S forward (a replayed /clock under use_sim_time: a new bag or a loop).
+    The nodes' episode state follows the message stamps (``core.step_gate``), so this only
+    reports; the first /clock, which sets sim time from zero, is not a jump. Keep the
+    returned handle: the callback lives as long as it does."""
+    from rclpy.clock import JumpThreshold
+    from rclpy.duration import Duration
+
+    first = [True]
+
+    def on_jump(jump) -> None:
+        delta_s = jump.delta.nanoseconds / 1e9
+        if first[0] and delta_s > 0:
+            first[0] = False
+            return
+        first[0] = False
+        diag.inc("clock_jumps")
+        node.get_logger().info(f"node clock jumped {delta_s:+.3f} s (a new replay?); episodes follow the "
+                               f"message stamps")
+
+    threshold = JumpThreshold(min_forward=Duration(seconds=CLOCK_JUMP_FORWARD_S),
+                              min_backward=Duration(seconds=-1.0), on_clock_change=False)
+    return node.get_clock().create_jump_callback(threshold, post_callback=on_jump)
+
+
 def set_realtime_priority(node: Node, priority: int) -> bool:
     """SCHED_RR at `priority` (1-99) for every thread of this process, DDS receive threads
     included (they exist once the node does); 0 leaves the scheduling alone. Needs

@@ -17,7 +17,8 @@ arrive after a fit, outside an episode, start a new exploration.
 Episodes: a cloud or action stamped back in time (a new bag, a replay --loop) starts a new
 episode epoch (``core.step_gate.EpisodeEpochs``): the views, the fit state and the phase are
 reset, logged and counted (``episode_resets``); late messages of the old epoch are dropped
-and counted (``stale``). A fit from fewer views than ``exploration_views``, or an episode
+and counted (``stale``). A view stamped more than one episode after the fitted ones (stamps
+jumped forward: a later recording) starts a new exploration too. A fit from fewer views than ``exploration_views``, or an episode
 joined after its exploration, is logged and counted (``missed_views``, ``missed_explorations``).
 """
 from __future__ import annotations
@@ -35,6 +36,7 @@ from visualization_msgs.msg import Marker
 from cmlf_msgs.msg import InteractionAction, Superquadric
 
 from ..core.step_gate import EpisodeEpochs
+from ..core.step_grid import NUM_STEPS, step_time_ns
 from ..core.superquadric import superquadric_mesh
 from ..core.visual_observer import fit_exploration_clouds
 from .arrays import pointcloud2_to_xyz
@@ -42,7 +44,10 @@ from .conversions import fit_to_msg, matrix_to_pose_msg, matrix_to_pose_stamped,
 from .diagnostics import Diagnostics, ThrottledWarner
 from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
 from .qos import action_qos, input_qos, latched_qos
-from .runtime import create_wall_timer, now_ns, run_node
+from .runtime import create_wall_timer, now_ns, run_node, watch_clock_jumps
+
+# An exploration view stamped more than one episode after the last one starts a new exploration.
+EPISODE_SPAN_NS = step_time_ns(0, NUM_STEPS)
 
 CLASS_COLORS = {
     "cylinder": (0.2, 0.6, 1.0), "ellipsoid": (1.0, 0.6, 0.2), "cube": (0.3, 0.9, 0.3),
@@ -89,8 +94,9 @@ class SuperquadricNode(Node):
             "seed": P(0, "subsampling seed (deterministic fits)", min=0, max=2**31 - 1),
         })
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "fits", "fit_failures",
-                                                  "episode_resets", "stale", "missed_views", "missed_explorations"))
+                                                  "episode_resets", "stale", "clock_jumps", "missed_views", "missed_explorations"))
         self.warn = ThrottledWarner(self)
+        self._clock_jumps = watch_clock_jumps(self, self.diag)
         self.epochs = EpisodeEpochs()
         self._reset_state()
         self.pub_sq = self.create_publisher(Superquadric, "/object/superquadric", latched_qos(1))
@@ -108,6 +114,7 @@ class SuperquadricNode(Node):
         self.last_view_ns = None
         self.last_view_wall = None
         self.last_stamp_ns = 0
+        self.last_view_stamp: int | None = None   # stamp of the newest view (ns)
         self.fitted = False          # the current exploration has been fitted
         self.episode_active = False
         self.interaction_over = False   # the fitted exploration's episode has ended (IDLE again)
@@ -152,7 +159,11 @@ class SuperquadricNode(Node):
             self.diag.inc("rejected")
             self.warn.warn("empty", "/camera/points: empty cloud ignored")
             return
-        if self.fitted and (self.interaction_over or not self.episode_active and self.last_view_wall is not None
+        stamp = stamp_to_ns(msg.header.stamp)
+        # stamped an episode's length after the fitted views: a later recording (stamps jumped forward)
+        far_ahead = self.last_view_stamp is not None and stamp - self.last_view_stamp > EPISODE_SPAN_NS
+        if self.fitted and (self.interaction_over or far_ahead or not self.episode_active
+                            and self.last_view_wall is not None
                             and time.monotonic() - self.last_view_wall >= float(self.p.quiet_time_s)):
             # a new exploration: the next episode's lead-in, or views after a pause with no
             # interaction in between
@@ -168,7 +179,8 @@ class SuperquadricNode(Node):
             self.views.pop(0)
         self.last_view_ns = now_ns(self)
         self.last_view_wall = time.monotonic()
-        self.last_stamp_ns = max(self.last_stamp_ns, stamp_to_ns(msg.header.stamp))
+        self.last_stamp_ns = max(self.last_stamp_ns, stamp)
+        self.last_view_stamp = stamp
         n = int(self.p.exploration_views)
         if n and len(self.views) >= n:
             self.do_fit("exploration complete")

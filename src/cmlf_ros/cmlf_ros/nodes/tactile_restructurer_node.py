@@ -44,7 +44,7 @@ from .conversions import stamp_to_ns
 from .diagnostics import Diagnostics, ThrottledWarner
 from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
 from .qos import action_qos, input_qos, reliable_qos
-from .runtime import create_wall_timer, run_node, set_realtime_priority
+from .runtime import create_wall_timer, run_node, set_realtime_priority, watch_clock_jumps
 
 _U32 = struct.Struct("<I")
 _I32U32 = struct.Struct("<iI")
@@ -159,8 +159,9 @@ class TactileRestructurerNode(Node):
                                    min=0, max=99, read_only=True),
         })
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows",
-                                                  "episode_resets", "stale", "missed_starts"))
+                                                  "episode_resets", "stale", "clock_jumps", "missed_starts"))
         self.warn = ThrottledWarner(self)
+        self._clock_jumps = watch_clock_jumps(self, self.diag)
         self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
         self.pending: deque[tuple[int, int]] = deque()
         self.decoder = TactileCdrDecoder()
