@@ -146,8 +146,8 @@ def main(argv=None) -> int:
     import rclpy
     from cmlf_msgs.msg import TactileObservation
     from cmlf_ros.core.tactile_restructure import LOOKAHEAD_NS
-    from cmlf_ros.nodes.conversions import ns_to_stamp, stamp_to_ns
-    from cmlf_ros.nodes.qos import reliable_qos, sensor_qos
+    from cmlf_ros.nodes.conversions import stamp_to_ns
+    from cmlf_ros.nodes.qos import reliable_qos
     from cmlf_ros.nodes.runtime import make_executor
 
     rclpy.init()

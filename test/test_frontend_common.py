@@ -1,4 +1,5 @@
-"""Node helpers (nodes/arrays, conversions, params, diagnostics): image/pointcloud/pose/stamp round trips, episode tracker, params."""
+"""Node helpers (nodes/arrays, conversions, params, diagnostics): image, point cloud, pose and
+stamp round trips, the episode tracker, parameters."""
 from __future__ import annotations
 
 import numpy as np

@@ -79,9 +79,9 @@ def test_mask_projector_camera_info_errors(tmp_path):
             pub_a.publish(a)
             pub_g.publish(matrix_to_pose_stamped(np.eye(4), stamp, "world"))
             pub_c.publish(numpy_to_image(np.full((24, 64, 3), 128, np.uint8), "rgb8", stamp_ns=stamp,
-                                           frame_id="camera_color_optical_frame"))
+                                         frame_id="camera_color_optical_frame"))
             pub_d.publish(numpy_to_image(np.full((24, 64), 0.55, np.float32), "32FC1", stamp_ns=stamp,
-                                           frame_id="camera_color_optical_frame"))
+                                         frame_id="camera_color_optical_frame"))
 
         step_inputs(T)  # step 0: no camera_info yet
         t = time.time()

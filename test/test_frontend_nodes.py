@@ -58,7 +58,6 @@ class Collector:
         from geometry_msgs.msg import PoseStamped
         from visualization_msgs.msg import Marker
         from cmlf_msgs.msg import Superquadric, TactileObservation, VisualObservation
-        from cmlf_ros.nodes.arrays import numpy_to_image, xyz_to_pointcloud2
         from cmlf_ros.nodes.qos import latched_qos, reliable_qos
 
         rclpy.init()
@@ -201,7 +200,7 @@ def test_mask_projector_node_output(pipeline):
     ep, col, _, _ = pipeline
     from cmlf_ros.core.mask_projection import mask_iou
     from cmlf_ros.nodes.arrays import image_to_numpy
-from cmlf_ros.nodes.conversions import stamp_to_ns
+    from cmlf_ros.nodes.conversions import stamp_to_ns
 
     steps = expected_steps(ep)
     vo, masks = col.got["vo"], col.got["mask"]
@@ -227,7 +226,7 @@ def test_nodes_survive_bad_input(pipeline):
     from sensor_msgs.msg import Image, PointCloud2
     from cmlf_msgs.msg import PillarState, TactileSensorState
     from cmlf_ros.nodes.arrays import numpy_to_image, xyz_to_pointcloud2
-    from cmlf_ros.nodes.qos import latched_qos, reliable_qos
+    from cmlf_ros.nodes.qos import reliable_qos
 
     n = col.node
     pub_img = n.create_publisher(Image, "/camera/color/image_raw", reliable_qos(10))

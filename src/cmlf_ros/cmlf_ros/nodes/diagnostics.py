@@ -5,10 +5,13 @@ import time
 from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 
 from .qos import reliable_qos
 from .runtime import create_wall_timer
+
+RCLError = rclpy_implementation.RCLError
 
 
 class Diagnostics:
@@ -74,7 +77,7 @@ class Diagnostics:
     def publish(self) -> None:
         try:
             self._pub.publish(self.build())
-        except Exception:  # shutting down
+        except RCLError:  # the context is shutting down
             pass
 
 

@@ -73,19 +73,19 @@ class FilterNode(Node):
         super().__init__("filter_node")
         self.p = declare_parameters(self, {
             "model": Param("", "model directory (config.json, weights.pt, alignment.npz); "
-                                 "empty = the default model shipped in models/"),
+                               "empty = the default model shipped in models/"),
             "cross_modal": Param(True, "use the cross-modal prior connections (w-cm models only)"),
             "threads": Param(1, "torch CPU threads for the filter step", min=1, max=64),
             "step_timeout": Param(1.0, "seconds (wall) to wait for the second modality of a step "
-                                         "before stepping predict-only for it", min=0.01, max=60.0),
+                                       "before stepping predict-only for it", min=0.01, max=60.0),
             "num_steps": Param(99, "filter steps per episode (3 Hz)", min=1, max=10000),
             "frame_id": Param("world", "frame of the published belief and pose", read_only=True),
             "reliable_inputs": RELIABLE_INPUTS_PARAM,
             "belief": Param("sensing", "published belief: 'sensing' (evidence with the CMLF read-out as a "
-                                         "gated prior; needs the model's belief.npz) or 'paper' (the CMLF "
-                                         "read-out alone, as in the paper)", read_only=True),
+                                       "gated prior; needs the model's belief.npz) or 'paper' (the CMLF "
+                                       "read-out alone, as in the paper)", read_only=True),
             "release_open_margin_m": Param(0.003, "finger opening in PLACE that releases the object (m); "
-                                                    "as the mask projector's", min=0.0, max=0.1),
+                                                  "as the mask projector's", min=0.0, max=0.1),
         })
         model_path = self.p.model or None
         loaded = load_model(model_path, threads=int(self.p.threads))
@@ -102,8 +102,8 @@ class FilterNode(Node):
         self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
         self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
-                                                  "visual_missing", "tactile_missing", "episodes",
-                                                  "episode_resets", "stale", "clock_jumps", "missed_starts"))
+                                                "visual_missing", "tactile_missing", "episodes", "episode_resets",
+                                                "stale", "clock_jumps", "missed_starts"))
         self.warn = ThrottledWarner(self)
         self._clock_jumps = watch_clock_jumps(self, self.diag)
         self.latency_ms: list[float] = []

@@ -114,7 +114,8 @@ class MaskProjectorNode(Node):
                          min=-5.0, max=5.0),
         })
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
-                                                  "invalid_steps", "episode_resets", "stale", "clock_jumps", "missed_starts"))
+                                                "invalid_steps", "episode_resets", "stale", "clock_jumps",
+                                                "missed_starts"))
         self.warn = ThrottledWarner(self)
         self._clock_jumps = watch_clock_jumps(self, self.diag)
         nb = int(self.p.frame_buffer)
@@ -449,7 +450,7 @@ class MaskProjectorNode(Node):
         m.valid = bool(obs.valid)
         if mask is not None and self.pub_mask.get_subscription_count() > 0:  # a full-size image: only when wanted
             self.pub_mask.publish(numpy_to_image(mask.astype(np.uint8) * 255, "mono8", stamp=stamp,
-                                                   frame_id=frame_id))
+                                                 frame_id=frame_id))
         self.pub_obs.publish(m)
         self.diag.inc("steps")
         if not obs.valid:

@@ -98,7 +98,7 @@ def make_executor(kind: str = "single"):
             from rclpy.experimental import EventsExecutor
 
             return EventsExecutor()
-        except Exception:  # pragma: no cover - older rclpy
+        except ImportError:  # pragma: no cover - older rclpy
             pass
     return rclpy.executors.SingleThreadedExecutor()
 
@@ -120,7 +120,8 @@ def prime_log_caller_lookup() -> float:
 
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *, executor: str = "single") -> int:
     """rclpy.init, build the node, spin until Ctrl-C / shutdown, clean up. Returns 0."""
-    import rclpy.executors  # noqa: F401
+    import rclpy.executors
+    from rclpy.impl.implementation_singleton import rclpy_implementation
 
     rclpy.init(args=args)
     node = None
@@ -129,7 +130,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *, 
             node = factory()
         except KeyboardInterrupt:
             return 0
-        except Exception as e:  # noqa: BLE001
+        except Exception as e:
             if rclpy.ok():
                 raise
             # a signal shut the context down while the node was being built: a clean stop
@@ -155,7 +156,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *, 
                     ex.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             pass
-        except Exception as e:  # noqa: BLE001
+        except Exception as e:
             if rclpy.ok():
                 raise
             # SIGTERM shuts the context down under a running wait or callback; that is a clean stop
@@ -165,11 +166,9 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *, 
         if node is not None:
             try:
                 node.destroy_node()
-            except Exception:
-                pass
+            except (rclpy_implementation.RCLError, rclpy_implementation.InvalidHandle):
+                pass   # its handles went with the context
         if rclpy.ok():
-            from rclpy.impl.implementation_singleton import rclpy_implementation
-
             try:
                 rclpy.try_shutdown()
             except rclpy_implementation.RCLError:

@@ -94,7 +94,8 @@ class SuperquadricNode(Node):
             "seed": P(0, "subsampling seed (deterministic fits)", min=0, max=2**31 - 1),
         })
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "fits", "fit_failures",
-                                                  "episode_resets", "stale", "clock_jumps", "missed_views", "missed_explorations"))
+                                                "episode_resets", "stale", "clock_jumps", "missed_views",
+                                                "missed_explorations"))
         self.warn = ThrottledWarner(self)
         self._clock_jumps = watch_clock_jumps(self, self.diag)
         self.epochs = EpisodeEpochs()

@@ -159,7 +159,7 @@ class TactileRestructurerNode(Node):
                                    min=0, max=99, read_only=True),
         })
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows",
-                                                  "episode_resets", "stale", "clock_jumps", "missed_starts"))
+                                                "episode_resets", "stale", "clock_jumps", "missed_starts"))
         self.warn = ThrottledWarner(self)
         self._clock_jumps = watch_clock_jumps(self, self.diag)
         self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
