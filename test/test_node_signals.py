@@ -50,7 +50,9 @@ def test_signal_at_a_random_moment_of_start_up_or_idle():
                                     stderr=subprocess.STDOUT, text=True)
             time.sleep(delay)
             code, out = stop(proc, sig)
-            if code is None or code not in (0, 128 + sig) or "Traceback" in out:
+            # 0: stopped by rclpy; 128 + N: by the launcher during the imports; -N: by the signal
+            # itself, before the interpreter got to any handler
+            if code is None or code not in (0, 128 + sig, -sig) or "Traceback" in out:
                 failures.append(f"{name} {sig.name} after {delay:.2f} s: exit {code}\n{out[-2000:]}")
     assert not failures, "\n---\n".join(failures)
 
@@ -94,7 +96,8 @@ def test_signal_while_data_flows(tmp_path):
     finally:
         rig.close()
     logs = {name: rig.log(name) for name in NODES}
-    bad = {n: (sent[n].name, codes[n]) for n in NODES if codes[n] is None or codes[n] not in (0, 128 + sent[n])}
+    bad = {n: (sent[n].name, codes[n]) for n in NODES
+           if codes[n] is None or codes[n] not in (0, 128 + sent[n], -sent[n])}
     assert not bad, f"nodes that did not stop cleanly: {bad}\n" + "\n".join(logs[n][-2000:] for n in bad)
     tb = [n for n in NODES if "Traceback" in logs[n]]
     assert not tb, "\n".join(f"--- {n}\n{logs[n][-3000:]}" for n in tb)
