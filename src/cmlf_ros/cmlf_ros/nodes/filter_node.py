@@ -15,6 +15,15 @@ gated prior), with ``belief:=paper`` the CMLF read-out itself; the
 object pose follows the superquadric, rigidly attached to the gripper from grasp
 onset and left where the gripper released it (``core.visual_observer.EpisodeObjectPose``,
 the rule of the mask projector and the dataset builder).
+
+Episodes: a stream whose stamps go back in time (a new bag, a replay --loop) delivers a new
+episode epoch (``core.step_gate.EpisodeEpochs``); its messages are held until the current
+episode's steps are out, then the step pairing, actions, poses and the superquadric are reset
+and the held messages processed. Each reset is logged and counted (``episode_resets``);
+late messages of a finished epoch are counted as ``stale``. An episode whose
+start was missed (its first action seen is not IDLE) is counted as ``missed_starts``.
+Observations that arrive before their episode's first action are held until the actions
+pass their stamp (``core.step_gate``), then used or dropped (counted).
 """
 from __future__ import annotations
 
@@ -38,12 +47,19 @@ from ..core.belief import BeliefTracker, prior_std_floor, superquadric_vector
 from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
 from ..core.stamped_buffer import StampedBuffer
-from ..core.step_grid import step_time_ns
+from ..core.step_gate import EpisodeEpochs, StepGate
+from ..core.step_grid import EpisodeTracker, step_time_ns
 from ..core.step_sync import StepSynchronizer
 from ..core.superquadric import SHAPE_CLASSES
 from ..core.tactile_restructure import WINDOW_INPUT_SAMPLES
 from ..core.visual_observer import EpisodeObjectPose
-from . import common as c
+from .arrays import ImageFormatError, image_to_numpy
+from .conversions import (matrix_to_pose_msg, ns_to_stamp, pose_msg_problem, pose_msg_to_matrix, read_tool_pose,
+                          stamp_to_ns, tool_pose_at)
+from .diagnostics import Diagnostics, ThrottledWarner
+from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
+from .qos import action_qos, input_qos, latched_qos, reliable_qos
+from .runtime import create_wall_timer, run_node, watch_clock_jumps
 
 # Position/orientation std of the pose estimate before grasp comes from the fit
 # residual; after grasp the no-slip attachment adds this much per second of holding.
@@ -55,21 +71,21 @@ EARLY_OBSERVATIONS_KEPT = 400
 class FilterNode(Node):
     def __init__(self) -> None:
         super().__init__("filter_node")
-        self.p = c.declare_parameters(self, {
-            "model": c.Param("", "model directory (config.json, weights.pt, alignment.npz); "
-                                 "empty = the default model shipped in models/"),
-            "cross_modal": c.Param(True, "use the cross-modal prior connections (w-cm models only)"),
-            "threads": c.Param(1, "torch CPU threads for the filter step", min=1, max=64),
-            "step_timeout": c.Param(1.0, "seconds (wall) to wait for the second modality of a step "
-                                         "before stepping predict-only for it", min=0.01, max=60.0),
-            "num_steps": c.Param(99, "filter steps per episode (3 Hz)", min=1, max=10000),
-            "frame_id": c.Param("world", "frame of the published belief and pose", read_only=True),
-            "reliable_inputs": c.RELIABLE_INPUTS_PARAM,
-            "belief": c.Param("sensing", "published belief: 'sensing' (evidence with the CMLF read-out as a "
-                                         "gated prior; needs the model's belief.npz) or 'paper' (the CMLF "
-                                         "read-out alone, as in the paper)", read_only=True),
-            "release_open_margin_m": c.Param(0.003, "finger opening in PLACE that releases the object (m); "
-                                                    "as the mask projector's", min=0.0, max=0.1),
+        self.p = declare_parameters(self, {
+            "model": Param("", "model directory (config.json, weights.pt, alignment.npz); "
+                               "empty = the default model shipped in models/"),
+            "cross_modal": Param(True, "use the cross-modal prior connections (w-cm models only)"),
+            "threads": Param(1, "torch CPU threads for the filter step", min=1, max=64),
+            "step_timeout": Param(1.0, "seconds (wall) to wait for the second modality of a step "
+                                       "before stepping predict-only for it", min=0.01, max=60.0),
+            "num_steps": Param(99, "filter steps per episode (3 Hz)", min=1, max=10000),
+            "frame_id": Param("world", "frame of the published belief and pose", read_only=True),
+            "reliable_inputs": RELIABLE_INPUTS_PARAM,
+            "belief": Param("sensing", "published belief: 'sensing' (evidence with the CMLF read-out as a "
+                                       "gated prior; needs the model's belief.npz) or 'paper' (the CMLF "
+                                       "read-out alone, as in the paper)", read_only=True),
+            "release_open_margin_m": Param(0.003, "finger opening in PLACE that releases the object (m); "
+                                                  "as the mask projector's", min=0.0, max=0.1),
         })
         model_path = self.p.model or None
         loaded = load_model(model_path, threads=int(self.p.threads))
@@ -84,13 +100,25 @@ class FilterNode(Node):
         warm_s = self.filter.warm_up()
         self.model_id = loaded.model_id
         self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
-        self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
-        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
-                                                  "visual_missing", "tactile_missing", "episodes"))
-        self.warn = c.ThrottledWarner(self)
+        self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
+        self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
+                                                "visual_missing", "tactile_missing", "episodes", "episode_resets",
+                                                "stale", "clock_jumps", "missed_starts"))
+        self.warn = ThrottledWarner(self)
+        self._clock_jumps = watch_clock_jumps(self, self.diag)
         self.latency_ms: list[float] = []
         self._busy_until = float("-inf")
         self._early: list = []   # observations that arrived before their episode's first action
+        # an early observation waits until the actions passed its stamp (its episode has
+        # started by then, if it ever does) or went quiet (core.step_gate)
+        self._early_gate = StepGate(("action",), float(self.p.step_timeout))
+        self._seen_idle = False  # an IDLE action in this epoch: the episode start was seen
+        # Observations may arrive out of stamp order within an episode (the step pairing takes
+        # them in any order): only a step back of more than half an episode is a new epoch.
+        self.epochs = EpisodeEpochs(back_tolerance_ns=step_time_ns(0, int(self.p.num_steps)) // 2)
+        self._replaying = False
+        self.next_sq: Superquadric | None = None   # a fit for the episode after the current one
+        self._episode_has_visual = False           # a fit arriving after this is the next episode's
 
         self.sq: Superquadric | None = None
         self.T_world_obj0: np.ndarray | None = None
@@ -98,40 +126,107 @@ class FilterNode(Node):
         self.episode_actions: list[tuple[int, int, float]] = []   # (stamp, phase, width) of this episode
         self.pose_track: EpisodeObjectPose | None = None          # built from self.sq when a step needs it
 
-        self.pub = self.create_publisher(ObjectProperties, "/object_properties", c.reliable_qos(100))
-        obs_qos = c.reliable_qos(100)
+        self.pub = self.create_publisher(ObjectProperties, "/object_properties", reliable_qos(100))
+        obs_qos = reliable_qos(100)
         self.create_subscription(VisualObservation, "/cmlf/visual_obs", self.on_visual, obs_qos)
         self.create_subscription(TactileObservation, "/cmlf/tactile_obs", self.on_tactile, obs_qos)
         self.create_subscription(InteractionAction, "/gripper/action", self.on_action,
-                                 c.action_qos(bool(self.p.reliable_inputs)))
-        self.create_subscription(Superquadric, "/object/superquadric", self.on_superquadric, c.latched_qos())
-        # raw: ~100 Hz of poses, of which one per step is used (nodes/cdr.py)
+                                 action_qos(bool(self.p.reliable_inputs)))
+        self.create_subscription(Superquadric, "/object/superquadric", self.on_superquadric, latched_qos())
+        # raw: ~100 Hz of poses, of which one per step is used (cmlf_ros/cdr)
         self.create_subscription(PoseStamped, "/gripper/pose", self.on_gripper_pose,
-                                 c.input_qos(bool(self.p.reliable_inputs), 2000), raw=True)
+                                 input_qos(bool(self.p.reliable_inputs), 2000), raw=True)
         self.create_service(Trigger, "~/reset", self.on_reset)
-        c.create_wall_timer(self, 0.02, self.tick)  # wall clock: sim time stops with the replay
+        create_wall_timer(self, 0.02, self.tick)  # wall clock: sim time stops with the replay
         self.get_logger().info(
             f"model '{self.model_id}' ({self.filter.config.variant}), cross_modal={bool(self.p.cross_modal)}, "
             f"step_timeout={self.p.step_timeout} s, warm-up {warm_s * 1e3:.0f} ms")
 
     # ------------------------------------------------------------------ inputs
+    # ------------------------------------------------------------------ episode epochs
+    def _admit(self, stream: str, stamp_ns: int, handler, *args) -> bool:
+        """True to process this message now; otherwise it was held for the next episode epoch
+        (handler(*args) runs it then) or dropped as stale."""
+        if self._replaying:
+            return True
+        got = self.epochs.classify(stream, stamp_ns)
+        if got == "current":
+            return True
+        if got == "stale":
+            self.diag.inc("stale")
+            self.warn.warn(f"stale_{stream}", f"{stream} message stamped {stamp_ns} ns belongs to a finished "
+                                              f"episode epoch: ignored (counted as stale)")
+            return False
+        if stream in ("visual", "tactile") and stream not in self.sync.moved_on:
+            self.sync.move_on(stream, time.monotonic())
+            self.get_logger().info(f"/cmlf/{stream}_obs went back in time (stamp {stamp_ns} ns): a new episode "
+                                   f"epoch; finishing the current episode first")
+        if not self.epochs.hold(stream, (handler, args)):
+            self.diag.inc("dropped")
+            self.warn.warn("hold_full", "too many messages of the next episode held: dropped")
+        self._maybe_advance()
+        return False
+
+    def _maybe_advance(self) -> None:
+        """Start the held episode epoch once the current episode is out: every step released,
+        or both observation streams moved on (what is left is released predict-only)."""
+        while (self.epochs.pending and not self._replaying
+               and (self.sync.finished or self.sync.t0_ns is None or {"visual", "tactile"} <= self.sync.moved_on)):
+            self._finish_episode()
+            items = self.epochs.advance()
+            episode = self.tracker.episode
+            self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
+            self.tracker.episode = episode
+            self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
+            self._early = []
+            self._early_gate.reset()
+            self._seen_idle = False
+            self.episode_actions = []
+            self.pose_track = None
+            self.tool_poses.clear()
+            if self.next_sq is not None:
+                self._set_superquadric(self.next_sq)
+            elif self._episode_has_visual:
+                self.sq, self.T_world_obj0 = None, None   # the finished episode's fit
+            self.next_sq = None
+            self._episode_has_visual = False
+            self.reset_belief()
+            self.diag.inc("episode_resets")
+            self.get_logger().info(f"episode epoch {self.epochs.epoch}: step pairing, actions, poses and "
+                                   f"belief reset, {len(items)} held messages")
+            self._replaying = True
+            try:
+                for handler, args in items:
+                    handler(*args)
+            finally:
+                self._replaying = False
+
+    # ------------------------------------------------------------------ inputs
     def on_action(self, msg: InteractionAction) -> None:
-        stamp = c.stamp_to_ns(msg.header.stamp)
+        stamp = stamp_to_ns(msg.header.stamp)
+        if not self._admit("action", stamp, self.on_action, msg):
+            return
+        self._early_gate.arrived("action", stamp, time.monotonic())
+        if msg.phase == InteractionAction.IDLE:
+            self._seen_idle = True
+        elif not self.tracker.active and not self._seen_idle:
+            self.diag.inc("missed_starts")
+            self.warn.warn("missed_start", f"first action seen is phase {msg.phase}, not IDLE: the start of this "
+                                           f"episode may have been missed (t0 = {stamp} ns taken from it)")
         event = self.tracker.update(stamp, msg.phase)
         if event == "start":
             self._finish_episode()
             self.reset_belief()
+            if self.next_sq is not None:
+                self._set_superquadric(self.next_sq)
+                self.next_sq = None
+            self._episode_has_visual = False
             self.episode_actions = []
             self.pose_track = None
             self.sync.start_episode(stamp)
             self.diag.inc("episodes")
-            early, self._early = self._early, []
-            for modality, obs_stamp, obs in early:
-                if obs_stamp >= stamp:
-                    self._add(modality, obs_stamp, obs)
-                else:
-                    self.diag.inc("dropped")
             self.get_logger().info(f"episode {self.tracker.episode}: t0 = {stamp} ns")
+        self._release_early()
         # An IDLE "end" does not flush: at max-rate replay the last observations can still
         # be in flight behind it; they complete normally (or time out).
         if self.tracker.active:
@@ -144,20 +239,25 @@ class FilterNode(Node):
         self.tick()
 
     def on_visual(self, msg: VisualObservation) -> None:
+        if not self._admit("visual", stamp_to_ns(msg.header.stamp), self.on_visual, msg):
+            return
         self.diag.inc("received")
+        self._episode_has_visual = True
         obs = None
         if msg.valid:
             try:
-                gray = c.image_to_numpy(msg.gray, expected=("32FC1",))
-                depth = c.image_to_numpy(msg.depth, expected=("32FC1",))
+                gray = image_to_numpy(msg.gray, expected=("32FC1",))
+                depth = image_to_numpy(msg.depth, expected=("32FC1",))
                 obs = np.stack([gray, depth]).astype(np.float32)
-            except c.ImageFormatError as e:
+            except ImageFormatError as e:
                 self.diag.inc("rejected")
                 self.warn.warn("visual_format", f"/cmlf/visual_obs rejected: {e}; stepping predict-only for vision")
         # an invalid or unreadable observation still marks the step as answered (predict-only)
-        self._add("visual", c.stamp_to_ns(msg.header.stamp), obs)
+        self._add("visual", stamp_to_ns(msg.header.stamp), obs)
 
     def on_tactile(self, msg: TactileObservation) -> None:
+        if not self._admit("tactile", stamp_to_ns(msg.header.stamp), self.on_tactile, msg):
+            return
         self.diag.inc("received")
         obs = None
         n = int(msg.rows) * int(msg.cols)
@@ -171,15 +271,16 @@ class FilterNode(Node):
             self.diag.inc("repaired", int(msg.missing_samples))
         if msg.missing_samples >= 2 * WINDOW_INPUT_SAMPLES:
             obs = None  # no sample of either sensor in the window: nothing was observed
-        self._add("tactile", c.stamp_to_ns(msg.header.stamp), obs)
+        self._add("tactile", stamp_to_ns(msg.header.stamp), obs)
 
     def _add(self, modality: str, stamp_ns: int, obs) -> None:
         t0 = self.sync.t0_ns
         if t0 is None or stamp_ns >= step_time_ns(t0, self.sync.num_steps):
             # Its episode's first action has not been processed yet (topics arrive out of
             # order at max-rate replay): hold it until that episode starts.
-            self._early.append((modality, stamp_ns, obs))
-            del self._early[:-EARLY_OBSERVATIONS_KEPT]
+            self._early.append((modality, stamp_ns, obs, time.monotonic()))
+            if len(self._early) > EARLY_OBSERVATIONS_KEPT:
+                self._drop_early(self._early.pop(0), "too many observations held")
             return
         add = self.sync.add_visual if modality == "visual" else self.sync.add_tactile
         if not add(stamp_ns, obs if obs is not None else _MISSING, time.monotonic()):
@@ -190,14 +291,41 @@ class FilterNode(Node):
                    f"step {k} was already released or this step has one already")
             self.warn.warn(f"drop_{modality}", f"{modality} observation stamped {stamp_ns} ns dropped: {why}")
 
+    def _release_early(self) -> None:
+        """Held observations: into the episode that covers them once it started; dropped once
+        the actions passed their stamp (or went quiet) with no episode covering them."""
+        if not self._early:
+            return
+        now = time.monotonic()
+        held, self._early = self._early, []
+        for item in held:
+            modality, stamp_ns, obs, since = item
+            t0 = self.sync.t0_ns
+            if t0 is not None and t0 <= stamp_ns < step_time_ns(t0, self.sync.num_steps):
+                self._add(modality, stamp_ns, obs)
+            elif self._early_gate.releasable(stamp_ns, since, now):
+                self._drop_early(item, "no episode covers it")
+            else:
+                self._early.append(item)
+
+    def _drop_early(self, item, why: str) -> None:
+        self.diag.inc("dropped")
+        self.warn.warn("drop_early", f"{item[0]} observation stamped {item[1]} ns dropped: {why}")
+
     def on_superquadric(self, msg: Superquadric) -> None:
-        bad = c.pose_msg_problem(msg.pose)
+        bad = pose_msg_problem(msg.pose)
         if bad:
             self.diag.inc("rejected")
             self.warn.warn("sqvalue", f"/object/superquadric rejected: its pose: {bad}")
             return
+        if self.epochs.pending or self._episode_has_visual:
+            self.next_sq = msg   # this episode's steps already use the fit they had
+            return
+        self._set_superquadric(msg)
+
+    def _set_superquadric(self, msg: Superquadric) -> None:
         self.sq = msg
-        self.T_world_obj0 = c.pose_msg_to_matrix(msg.pose)
+        self.T_world_obj0 = pose_msg_to_matrix(msg.pose)
         if self.belief is not None:
             cls = SHAPE_CLASSES.index(msg.shape_class) if msg.shape_class in SHAPE_CLASSES else float("nan")
             self.belief.set_superquadric(superquadric_vector((msg.a1, msg.a2, msg.a3), (msg.epsilon1, msg.epsilon2),
@@ -205,8 +333,8 @@ class FilterNode(Node):
         self.pose_track = None   # rebuilt on this fit, with the episode's actions so far
 
     def on_gripper_pose(self, raw: bytes) -> None:
-        got = c.read_tool_pose(raw, self.p.frame_id, self.diag, self.warn)
-        if got is not None:
+        got = read_tool_pose(raw, self.p.frame_id, self.diag, self.warn)
+        if got is not None and self._admit("gripper", got[0], self.on_gripper_pose, raw):
             self.tool_poses.add(*got)   # (7,); a matrix only when a step looks it up
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -230,6 +358,10 @@ class FilterNode(Node):
             self.run_step(inputs)
         if steps:
             self._busy_until = time.monotonic()
+        if self._early:
+            self._release_early()
+        if self.epochs.pending:
+            self._maybe_advance()
 
     def _finish_episode(self) -> None:
         for inputs in self.sync.flush():
@@ -274,7 +406,7 @@ class FilterNode(Node):
 
     def to_msg(self, k: int, t_k_ns: int, out, belief=None) -> ObjectProperties:
         msg = ObjectProperties()
-        msg.header.stamp = c.ns_to_stamp(t_k_ns)
+        msg.header.stamp = ns_to_stamp(t_k_ns)
         msg.header.frame_id = self.p.frame_id
         msg.step = int(k)
         msg.model_id = self.model_id
@@ -308,9 +440,9 @@ class FilterNode(Node):
             self.pose_track = EpisodeObjectPose(self.T_world_obj0, float(self.p.release_open_margin_m))
             for a in self.episode_actions:
                 self.pose_track.on_action(*a)
-        T = self.pose_track.pose(t_k_ns, lambda t: c.tool_pose_at(self.tool_poses, t))
+        T = self.pose_track.pose(t_k_ns, lambda t: tool_pose_at(self.tool_poses, t))
         sigma = max(float(self.sq.fit_rmse), 1e-4) + ATTACHED_POSE_DRIFT_M_PER_S * self.pose_track.held_s(t_k_ns)
-        pwc.pose = c.matrix_to_pose_msg(T)
+        pwc.pose = matrix_to_pose_msg(T)
         ang = sigma / max(float(min(self.sq.a1, self.sq.a2, self.sq.a3)), 1e-3)
         np.fill_diagonal(cov, [sigma**2] * 3 + [ang**2] * 3)
         pwc.covariance = cov.ravel().tolist()
@@ -328,7 +460,7 @@ _MISSING = _Missing()
 
 
 def main(args=None) -> int:
-    return c.run_node(FilterNode, args, executor="events")
+    return run_node(FilterNode, args, executor="events")
 
 
 if __name__ == "__main__":

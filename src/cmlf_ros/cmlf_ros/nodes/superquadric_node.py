@@ -13,6 +13,13 @@ The views of one exploration phase are accumulated; the fit runs when the first 
 action arrives (palpation onset) or when no new view came for `quiet_time_s` (node clock,
 so sim time under replay; a wall-clock fallback fires too if /clock stops). Views that
 arrive after a fit, outside an episode, start a new exploration.
+
+Episodes: a cloud or action stamped back in time (a new bag, a replay --loop) starts a new
+episode epoch (``core.step_gate.EpisodeEpochs``): the views, the fit state and the phase are
+reset, logged and counted (``episode_resets``); late messages of the old epoch are dropped
+and counted (``stale``). A view stamped more than one episode after the fitted ones (stamps
+jumped forward: a later recording) starts a new exploration too. A fit from fewer views than ``exploration_views``, or an episode
+joined after its exploration, is logged and counted (``missed_views``, ``missed_explorations``).
 """
 from __future__ import annotations
 
@@ -28,9 +35,19 @@ from visualization_msgs.msg import Marker
 
 from cmlf_msgs.msg import InteractionAction, Superquadric
 
+from ..core.step_gate import EpisodeEpochs
+from ..core.step_grid import NUM_STEPS, step_time_ns
 from ..core.superquadric import superquadric_mesh
 from ..core.visual_observer import fit_exploration_clouds
-from . import common as c
+from .arrays import pointcloud2_to_xyz
+from .conversions import fit_to_msg, matrix_to_pose_msg, matrix_to_pose_stamped, ns_to_stamp, stamp_to_ns
+from .diagnostics import Diagnostics, ThrottledWarner
+from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
+from .qos import action_qos, input_qos, latched_qos
+from .runtime import create_wall_timer, now_ns, run_node, watch_clock_jumps
+
+# An exploration view stamped more than one episode after the last one starts a new exploration.
+EPISODE_SPAN_NS = step_time_ns(0, NUM_STEPS)
 
 CLASS_COLORS = {
     "cylinder": (0.2, 0.6, 1.0), "ellipsoid": (1.0, 0.6, 0.2), "cube": (0.3, 0.9, 0.3),
@@ -38,37 +55,15 @@ CLASS_COLORS = {
 }
 
 
-def fit_to_msg(fit, stamp_ns: int, frame_id: str) -> Superquadric:
-    m = Superquadric()
-    m.header.stamp = c.ns_to_stamp(stamp_ns)
-    m.header.frame_id = frame_id
-    m.a1, m.a2, m.a3 = (float(v) for v in fit.scale)
-    m.epsilon1, m.epsilon2 = (float(v) for v in fit.epsilon)
-    m.pose = c.matrix_to_pose_msg(fit.T_world_obj)
-    m.fit_rmse = float(fit.rmse)
-    m.num_points = int(fit.num_points)
-    m.shape_class = fit.shape_class
-    return m
-
-
-def msg_to_fit(m: Superquadric):
-    """cmlf_msgs/Superquadric -> core SuperquadricFit (for consumers such as the mask projector)."""
-    from ..core.superquadric import SuperquadricFit
-
-    return SuperquadricFit(scale=np.array([m.a1, m.a2, m.a3]), epsilon=np.array([m.epsilon1, m.epsilon2]),
-                           T_world_obj=c.pose_msg_to_matrix(m.pose), rmse=float(m.fit_rmse),
-                           num_points=int(m.num_points), shape_class=str(m.shape_class))
-
-
 def fit_to_marker(fit, stamp_ns: int, frame_id: str, alpha: float = 0.6) -> Marker:
     mk = Marker()
-    mk.header.stamp = c.ns_to_stamp(stamp_ns)
+    mk.header.stamp = ns_to_stamp(stamp_ns)
     mk.header.frame_id = frame_id
     mk.ns = "superquadric"
     mk.id = 0
     mk.type = Marker.TRIANGLE_LIST
     mk.action = Marker.ADD
-    mk.pose = c.matrix_to_pose_msg(fit.T_world_obj)
+    mk.pose = matrix_to_pose_msg(fit.T_world_obj)
     mk.scale.x = mk.scale.y = mk.scale.z = 1.0
     r, g, b = CLASS_COLORS.get(fit.shape_class, (0.7, 0.7, 0.7))
     mk.color = ColorRGBA(r=r, g=g, b=b, a=float(alpha))
@@ -80,10 +75,10 @@ def fit_to_marker(fit, stamp_ns: int, frame_id: str, alpha: float = 0.6) -> Mark
 class SuperquadricNode(Node):
     def __init__(self):
         super().__init__("superquadric_node")
-        P = c.Param
-        self.p = c.declare_parameters(self, {
+        P = Param
+        self.p = declare_parameters(self, {
             "points_topic": P("/camera/points", "input point clouds (world frame)", read_only=True),
-            "reliable_inputs": c.RELIABLE_INPUTS_PARAM,
+            "reliable_inputs": RELIABLE_INPUTS_PARAM,
             "action_topic": P("/gripper/action", "gripper actions (palpation onset ends the exploration)", read_only=True),
             "world_frame": P("world", "expected frame_id of the clouds and of the outputs"),
             "table_z": P(0.0, "height of the support plane in the world frame (m)", min=-5.0, max=5.0),
@@ -98,36 +93,65 @@ class SuperquadricNode(Node):
             "marker_alpha": P(0.6, "RViz mesh transparency", min=0.0, max=1.0),
             "seed": P(0, "subsampling seed (deterministic fits)", min=0, max=2**31 - 1),
         })
-        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "fits", "fit_failures"))
-        self.warn = c.ThrottledWarner(self)
+        self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "fits", "fit_failures",
+                                                "episode_resets", "stale", "clock_jumps", "missed_views",
+                                                "missed_explorations"))
+        self.warn = ThrottledWarner(self)
+        self._clock_jumps = watch_clock_jumps(self, self.diag)
+        self.epochs = EpisodeEpochs()
+        self._reset_state()
+        self.pub_sq = self.create_publisher(Superquadric, "/object/superquadric", latched_qos(1))
+        self.pub_marker = self.create_publisher(Marker, "/object/superquadric/marker", latched_qos(1))
+        self.pub_pose = self.create_publisher(PoseStamped, "/object/initial_pose", latched_qos(1))
+        self.create_subscription(PointCloud2, self.p.points_topic, self.on_points,
+                                 input_qos(bool(self.p.reliable_inputs), 20))
+        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action,
+                                 action_qos(bool(self.p.reliable_inputs)))
+        create_wall_timer(self, 0.05, self.on_timer)
+
+    def _reset_state(self) -> None:
+        """Everything one episode leaves behind."""
         self.views: list[np.ndarray] = []
         self.last_view_ns = None
         self.last_view_wall = None
         self.last_stamp_ns = 0
+        self.last_view_stamp: int | None = None   # stamp of the newest view (ns)
         self.fitted = False          # the current exploration has been fitted
         self.episode_active = False
         self.interaction_over = False   # the fitted exploration's episode has ended (IDLE again)
         self.onset_wall: float | None = None
         self.fit = None
-        self.pub_sq = self.create_publisher(Superquadric, "/object/superquadric", c.latched_qos(1))
-        self.pub_marker = self.create_publisher(Marker, "/object/superquadric/marker", c.latched_qos(1))
-        self.pub_pose = self.create_publisher(PoseStamped, "/object/initial_pose", c.latched_qos(1))
-        self.create_subscription(PointCloud2, self.p.points_topic, self.on_points,
-                                 c.input_qos(bool(self.p.reliable_inputs), 20))
-        self.create_subscription(InteractionAction, self.p.action_topic, self.on_action,
-                                 c.action_qos(bool(self.p.reliable_inputs)))
-        c.create_wall_timer(self, 0.05, self.on_timer)
+
+    # ----------------------------------------------------------------- episodes
+    def _current(self, stream: str, topic: str, stamp_ns: int) -> bool:
+        """Route a message by its episode epoch: True to use it. A stream gone back in time
+        starts a new epoch at once (this node has no step output to finish first)."""
+        got = self.epochs.classify(stream, stamp_ns)
+        if got == "stale":
+            self.diag.inc("stale")
+            self.warn.warn(f"stale_{stream}", f"{topic} stamped {stamp_ns} ns belongs to an episode before the "
+                                              f"current one: ignored (counted as stale)")
+            return False
+        if got == "next":
+            self.epochs.advance()
+            self._reset_state()
+            self.diag.inc("episode_resets")
+            self.get_logger().info(f"{topic} went back in time (stamp {stamp_ns} ns): new episode epoch "
+                                   f"{self.epochs.epoch}, views and fit state reset")
+        return True
 
     # ----------------------------------------------------------------- callbacks
     def on_points(self, msg: PointCloud2) -> None:
         self.diag.inc("received")
+        if not self._current("points", "/camera/points", stamp_to_ns(msg.header.stamp)):
+            return
         if msg.header.frame_id != self.p.world_frame:
             self.diag.inc("rejected")
             self.warn.warn("frame", f"/camera/points frame_id '{msg.header.frame_id}' != world_frame "
                                     f"'{self.p.world_frame}' (no tf2 here): view ignored")
             return
         try:
-            pts = c.pointcloud2_to_xyz(msg)
+            pts = pointcloud2_to_xyz(msg)
         except ValueError as e:
             self.diag.inc("rejected")
             self.warn.warn("fields", f"/camera/points unusable: {e}")
@@ -136,7 +160,11 @@ class SuperquadricNode(Node):
             self.diag.inc("rejected")
             self.warn.warn("empty", "/camera/points: empty cloud ignored")
             return
-        if self.fitted and (self.interaction_over or not self.episode_active and self.last_view_wall is not None
+        stamp = stamp_to_ns(msg.header.stamp)
+        # stamped an episode's length after the fitted views: a later recording (stamps jumped forward)
+        far_ahead = self.last_view_stamp is not None and stamp - self.last_view_stamp > EPISODE_SPAN_NS
+        if self.fitted and (self.interaction_over or far_ahead or not self.episode_active
+                            and self.last_view_wall is not None
                             and time.monotonic() - self.last_view_wall >= float(self.p.quiet_time_s)):
             # a new exploration: the next episode's lead-in, or views after a pause with no
             # interaction in between
@@ -150,17 +178,24 @@ class SuperquadricNode(Node):
         self.views.append(pts)
         if len(self.views) > self.p.max_views:
             self.views.pop(0)
-        self.last_view_ns = c.now_ns(self)
+        self.last_view_ns = now_ns(self)
         self.last_view_wall = time.monotonic()
-        self.last_stamp_ns = max(self.last_stamp_ns, c.stamp_to_ns(msg.header.stamp))
+        self.last_stamp_ns = max(self.last_stamp_ns, stamp)
+        self.last_view_stamp = stamp
         n = int(self.p.exploration_views)
         if n and len(self.views) >= n:
             self.do_fit("exploration complete")
 
     def on_action(self, msg: InteractionAction) -> None:
+        if not self._current("action", self.p.action_topic, stamp_to_ns(msg.header.stamp)):
+            return
         if msg.phase != InteractionAction.IDLE:
             if not self.episode_active:
                 self.episode_active = True
+                if not self.views and not self.fitted:
+                    self.diag.inc("missed_explorations")
+                    self.warn.warn("missed", f"episode under way (phase {msg.phase}) with no exploration view "
+                                             f"received: its exploration was missed, no superquadric for it")
                 # Topics arrive out of step with each other (max-rate replay): views published
                 # just before the onset may still be in flight, so fit a moment later.
                 self.onset_wall = time.monotonic()
@@ -201,6 +236,11 @@ class SuperquadricNode(Node):
             self.warn.error("fitfail", f"superquadric fit failed: {e}")
             return
         ms = (time.perf_counter() - t) * 1e3
+        expected = int(self.p.exploration_views)
+        if expected and len(self.views) < expected:
+            self.diag.inc("missed_views", expected - len(self.views))
+            self.warn.warn("fewviews", f"superquadric from {len(self.views)} of the {expected} exploration views "
+                                       f"({reason}): {expected - len(self.views)} missed")
         self.fit = fit
         self.diag.set_error(None)
         self.diag.inc("fits")
@@ -211,7 +251,7 @@ class SuperquadricNode(Node):
         stamp = self.last_stamp_ns
         frame = self.p.world_frame
         self.pub_sq.publish(fit_to_msg(fit, stamp, frame))
-        self.pub_pose.publish(c.matrix_to_pose_stamped(fit.T_world_obj, stamp, frame))
+        self.pub_pose.publish(matrix_to_pose_stamped(fit.T_world_obj, stamp, frame))
         self.pub_marker.publish(fit_to_marker(fit, stamp, frame, self.p.marker_alpha))
         self.get_logger().info(
             f"superquadric ({reason}, {len(self.views)} views, {pts.shape[0]} pts, {ms:.1f} ms): {fit.shape_class} "
@@ -220,7 +260,7 @@ class SuperquadricNode(Node):
 
 
 def main(args=None):
-    return c.run_node(SuperquadricNode, args, executor="events")
+    return run_node(SuperquadricNode, args, executor="events")
 
 
 if __name__ == "__main__":

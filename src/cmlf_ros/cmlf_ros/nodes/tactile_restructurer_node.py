@@ -14,6 +14,13 @@ Publishes
 A window is published as soon as both sensors delivered a sample at or beyond
 t_k + lookahead (the FIR half-length, 23 ms), or after `step_timeout_s` of node time if a
 sensor stays silent. Spins on the EventsExecutor (never the multi-threaded one).
+
+Episodes: a sensor or action stream whose stamps go back in time (a new bag, a replay
+--loop) delivers a new episode epoch (``core.step_gate.EpisodeEpochs``); its messages are
+held until every window of the current episode is out, then the sample rings and the step
+grid are reset and the held messages processed. Each reset is logged and counted
+(``episode_resets``); late messages of a finished epoch are counted as ``stale``. An episode whose
+start was missed (its first action seen is not IDLE) is counted as ``missed_starts``.
 """
 from __future__ import annotations
 
@@ -27,12 +34,17 @@ from rclpy.node import Node
 
 from cmlf_msgs.msg import InteractionAction, TactileObservation, TactileSensorState
 
+from .. import cdr
 from ..cdr import TactileLayout, read_prefix, tactile_layout
-from ..core.step_grid import NUM_STEPS
+from ..core.step_gate import EpisodeEpochs, StepGate
+from ..core.step_grid import NUM_STEPS, EpisodeTracker
 from ..core.tactile_channels import CHANNEL_NAMES, SENSOR_SAMPLE_SIZE
 from ..core.tactile_restructure import INPUT_PERIOD_NS, LOOKAHEAD_NS, TactileRestructurer
-from .. import cdr
-from . import common as c
+from .conversions import stamp_to_ns
+from .diagnostics import Diagnostics, ThrottledWarner
+from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
+from .qos import action_qos, input_qos, reliable_qos
+from .runtime import create_wall_timer, run_node, set_realtime_priority, watch_clock_jumps
 
 _U32 = struct.Struct("<I")
 _I32U32 = struct.Struct("<iI")
@@ -42,7 +54,7 @@ class TactileCdrDecoder:
     """Decode serialized cmlf_msgs/TactileSensorState (XCDR1 little endian) without rclpy.
 
     The layout only depends on the frame_id length and the pillar count
-    (:func:`cmlf_ros.bagio.tactile_cdr.tactile_layout`, which read_episode decodes bags with), so
+    (:func:`cmlf_ros.cdr.tactile_layout`, which read_episode decodes bags with), so
     the float offsets are computed once per (len, count) and cached; decoding is one frombuffer +
     fancy index. Returns (stamp_ns, sensor_id, sample (33,) float32 per pack_sensor_sample).
     `decode_batch` does the same for a run of messages of one layout in a few numpy calls.
@@ -120,21 +132,21 @@ def decode_typed(msg: TactileSensorState) -> tuple[int, int, np.ndarray]:
         s[11 * a] = g[a]
         s[11 * a + 1: 11 * a + 10] = pf[:, a]
         s[11 * a + 10] = t[a]
-    return c.stamp_to_ns(msg.header.stamp), int(msg.sensor_id), s
+    return stamp_to_ns(msg.header.stamp), int(msg.sensor_id), s
 
 
 class TactileRestructurerNode(Node):
     def __init__(self):
         super().__init__("tactile_restructurer_node")
-        P = c.Param
-        self.p = c.declare_parameters(self, {
+        P = Param
+        self.p = declare_parameters(self, {
             "left_topic": P("/tactile/left/state", "left sensor (s0)", read_only=True),
             "right_topic": P("/tactile/right/state", "right sensor (s1)", read_only=True),
             "action_topic": P("/gripper/action", "gripper actions (step grid)", read_only=True),
             "output_topic": P("/cmlf/tactile_obs", "tactile observations", read_only=True),
             "raw_decode": P(True, "subscribe raw CDR and decode with the fast decoder", read_only=True),
             "qos_depth": P(10000, "subscription queue depth", min=1, max=100000, read_only=True),
-            "reliable_inputs": c.RELIABLE_INPUTS_PARAM,
+            "reliable_inputs": RELIABLE_INPUTS_PARAM,
             "step_timeout_s": P(0.5, "publish a window with what arrived this long after t_k + lookahead (s)",
                                 min=0.0, max=30.0),
             "num_steps": P(NUM_STEPS, "steps per episode", min=1, max=100000),
@@ -146,38 +158,42 @@ class TactileRestructurerNode(Node):
                                       "scheduling (needs CAP_SYS_NICE or an rtprio limit)",
                                    min=0, max=99, read_only=True),
         })
-        self.diag = c.Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows"))
-        self.warn = c.ThrottledWarner(self)
-        self.rs = TactileRestructurer(capacity=int(self.p.buffer_s * 600))
-        self.tracker = c.EpisodeTracker(num_steps=int(self.p.num_steps))
+        self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows",
+                                                "episode_resets", "stale", "clock_jumps", "missed_starts"))
+        self.warn = ThrottledWarner(self)
+        self._clock_jumps = watch_clock_jumps(self, self.diag)
+        self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
         self.pending: deque[tuple[int, int]] = deque()
         self.decoder = TactileCdrDecoder()
-        self.last_stamp = [None, None]        # newest stamp pushed to the restructurer, per sensor
-        self.newest = [-1, -1]                # newest stamp received (staged or pushed), per sensor
-        self.stage: list[list[bytes]] = [[], []]
-        self._need_ns = 0                     # both sensors past this stamp: a window may complete
-        self.sensor_arrival_wall: list[float | None] = [None, None]   # wall time of each sensor's last sample
+        # a window waits until both sensors passed t_k + lookahead, or went quiet (core.step_gate)
+        self.gate = StepGate(("0", "1"), float(self.p.step_timeout_s), {"0": LOOKAHEAD_NS, "1": LOOKAHEAD_NS})
+        self.epochs = EpisodeEpochs(max_held=int(self.p.buffer_s * 1200))
+        self._replaying = False
+        self._reset_samples()
+        self.epochs_action_moved = False      # the action stream already delivers the next epoch
+        self.seen_idle = False                # an IDLE action in this epoch: the episode start was seen
+        self.last_action_ns = 0
         self.latency_ms: deque[float] = deque(maxlen=2000)  # publish - arrival of the sample that completed it
         self.arrival_wall: float | None = None
         self.names = list(CHANNEL_NAMES)
-        self.pub = self.create_publisher(TactileObservation, self.p.output_topic, c.reliable_qos(100))
+        self.pub = self.create_publisher(TactileObservation, self.p.output_topic, reliable_qos(100))
         self.writer = cdr.TactileObservationWriter(self.p.frame_id, self.names)
         self.diag.set_value("window_latency_p99_ms",
                             lambda: float(np.percentile(self.latency_ms, 99)) if self.latency_ms else float("nan"))
-        qos = c.input_qos(bool(self.p.reliable_inputs), int(self.p.qos_depth))
+        qos = input_qos(bool(self.p.reliable_inputs), int(self.p.qos_depth))
         raw = bool(self.p.raw_decode)
         for sid, topic in ((0, self.p.left_topic), (1, self.p.right_topic)):
             cb = (lambda m, s=sid: self.on_raw(s, m)) if raw else (lambda m, s=sid: self.on_typed(s, m))
             self.create_subscription(TactileSensorState, topic, cb, qos, raw=raw)
         self.create_subscription(InteractionAction, self.p.action_topic, self.on_action,
-                                 c.action_qos(bool(self.p.reliable_inputs)))
-        c.create_wall_timer(self, 0.05, self.on_timer)
+                                 action_qos(bool(self.p.reliable_inputs)))
+        create_wall_timer(self, 0.05, self.on_timer)
         # Objects made so far (modules, the 60 s rings, the filter) never die: moving them out of
         # the collector's generations keeps its full passes, which run inside a sample callback
         # at 1200 samples/s, from walking them.
         gc.collect()
         gc.freeze()
-        c.set_realtime_priority(self, int(self.p.realtime_priority))
+        set_realtime_priority(self, int(self.p.realtime_priority))
 
     # ----------------------------------------------------------------- inputs
     # Raw samples are staged as they arrive (one stamp read each) and decoded in batches
@@ -187,6 +203,67 @@ class TactileRestructurerNode(Node):
     # (the window's latency); 64 samples already amortise the per-batch cost.
     STAGE_MAX = 64
 
+    def _reset_samples(self) -> None:
+        """The sample rings and everything derived from them (a new episode epoch)."""
+        self.rs = TactileRestructurer(capacity=int(self.p.buffer_s * 600))
+        self.last_stamp = [None, None]        # newest stamp pushed to the restructurer, per sensor
+        self.newest = [-1, -1]                # newest stamp received (staged or pushed), per sensor
+        self.stage: list[list[bytes]] = [[], []]
+        self._need_ns = 0                     # both sensors past this stamp: a window may complete
+
+    # ----------------------------------------------------------------- episode epochs
+    def _admit(self, stream: str, stamp_ns: int, handler, *args) -> bool:
+        """True to process this message now; otherwise it was held for the next episode epoch
+        (handler(*args) runs it then) or dropped as stale."""
+        if self._replaying:
+            return True
+        got = self.epochs.classify(stream, stamp_ns)
+        if got == "current":
+            return True
+        if got == "stale":
+            self.diag.inc("stale")
+            self.warn.warn(f"stale_{stream}", f"{stream} message stamped {stamp_ns} ns belongs to a finished "
+                                              f"episode epoch: ignored (counted as stale)")
+            return False
+        gate_stream = "0" if stream == "tactile0" else "1" if stream == "tactile1" else None
+        if stream == "action" and not self.epochs_action_moved:
+            self.epochs_action_moved = True
+            self.get_logger().info(f"/gripper/action went back in time (stamp {stamp_ns} ns): a new episode "
+                                   f"epoch; finishing the current episode first")
+            if self.tracker.active:
+                # the old episode gets no more actions: every step up to its last one is due
+                _, ended = self.tracker.on_action(self.last_action_ns, 0)
+                self._enqueue(ended)
+        elif gate_stream is not None and gate_stream not in self.gate.moved_on:
+            self._flush()   # this sensor's samples of the old epoch go in first
+            self.gate.move_on(gate_stream, time.monotonic())
+        if not self.epochs.hold(stream, (handler, args)):
+            self.diag.inc("dropped")
+            self.warn.warn("hold_full", "too many messages of the next episode held: dropped")
+        return False
+
+    def _maybe_advance(self) -> None:
+        """Start the held episode epoch once the current episode has nothing left to publish."""
+        while self.epochs.pending and not self.pending and not self.tracker.active and not self._replaying:
+            items = self.epochs.advance()
+            self._reset_samples()
+            self.gate.reset()
+            self.epochs_action_moved = False
+            self.seen_idle = False
+            episode = self.tracker.episode
+            self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
+            self.tracker.episode = episode
+            self.diag.inc("episode_resets")
+            self.get_logger().info(f"episode epoch {self.epochs.epoch}: sample rings and step grid reset, "
+                                   f"{len(items)} held messages")
+            self._replaying = True
+            try:
+                for handler, args in items:
+                    handler(*args)
+            finally:
+                self._replaying = False
+            self._emit_ready()
+
     def on_raw(self, sid: int, raw: bytes) -> None:
         if len(raw) < 12:
             self.diag.inc("received")
@@ -195,12 +272,14 @@ class TactileRestructurerNode(Node):
             return
         sec, nsec = _I32U32.unpack_from(raw, 4)
         stamp = sec * 1_000_000_000 + nsec
+        if not self._replaying and not self._admit(f"tactile{sid}", stamp, self.on_raw, sid, raw):
+            return
         stage = self.stage[sid]
         stage.append(raw)
         if stamp > self.newest[sid]:
             self.newest[sid] = stamp
         now = time.monotonic()
-        self.sensor_arrival_wall[sid] = now
+        self.gate.arrived(str(sid), stamp, now)
         self.arrival_wall = now
         if len(stage) >= self.STAGE_MAX or min(self.newest) >= self._need_ns:
             self._emit_ready()
@@ -212,8 +291,11 @@ class TactileRestructurerNode(Node):
             self.warn.warn(f"pillars{sid}", f"tactile sensor {sid}: {len(msg.pillars)} pillars, expected 9")
             return
         stamp, msg_sid, sample = decode_typed(msg)
+        if not self._admit(f"tactile{sid}", stamp, self.on_typed, sid, msg):
+            return
         self.newest[sid] = max(self.newest[sid], stamp)
-        self.sensor_arrival_wall[sid] = self.arrival_wall = time.monotonic()
+        self.arrival_wall = time.monotonic()
+        self.gate.arrived(str(sid), stamp, self.arrival_wall)
         self._push(sid, np.array([stamp], np.int64), np.array([msg_sid]), sample[None])
         self._emit_ready()
 
@@ -261,7 +343,17 @@ class TactileRestructurerNode(Node):
         self.rs.push_many(sid, stamps, samples)
 
     def on_action(self, msg: InteractionAction) -> None:
-        stamp = c.stamp_to_ns(msg.header.stamp)
+        stamp = stamp_to_ns(msg.header.stamp)
+        if not self._admit("action", stamp, self.on_action, msg):
+            self._emit_ready()
+            return
+        self.last_action_ns = stamp
+        if msg.phase == InteractionAction.IDLE:
+            self.seen_idle = True
+        elif not self.tracker.active and not self.seen_idle:
+            self.diag.inc("missed_starts")
+            self.warn.warn("missed_start", f"first action seen is phase {msg.phase}, not IDLE: the start of this "
+                                           f"episode may have been missed (t0 = {stamp} ns taken from it)")
         ev, ended = self.tracker.on_action(stamp, int(msg.phase))
         self._enqueue(ended)
         if ev == "start":
@@ -286,6 +378,7 @@ class TactileRestructurerNode(Node):
             self._emit_windows()
         finally:
             self._need_ns = self._next_need_ns()
+        self._maybe_advance()
 
     def _next_need_ns(self) -> int:
         """Stamp both sensors must pass before the next window can complete (on_raw flushes then)."""
@@ -304,15 +397,11 @@ class TactileRestructurerNode(Node):
             k, t_k, since = self.pending[0]
             w = self.rs.window(t_k)
             if w is None:
-                to_s = float(self.p.step_timeout_s)
-                now = time.monotonic()
-                # A sensor that has not reached t_k yet is given up only once it has been quiet
-                # for the timeout: one still delivering is working through a backlog (max-rate
-                # replay), not dead.
-                behind = [sid for sid in (0, 1)
-                          if self.last_stamp[sid] is None or self.last_stamp[sid] < t_k + LOOKAHEAD_NS]
-                late = all(now - max(since, self.sensor_arrival_wall[sid] or since) >= to_s for sid in behind)
-                if not late:
+                # A sensor that has not reached t_k + lookahead yet is given up only once it has
+                # been quiet for the timeout: one still delivering is working through a backlog
+                # (max-rate replay), not dead; one delivering the next epoch has passed (core.step_gate).
+                self.gate.timeout_s = float(self.p.step_timeout_s)
+                if not self.gate.releasable(t_k, since, time.monotonic()):
                     return
                 w = self.rs.window(t_k, force=True)
                 self.warn.warn("timeout", f"step {k}: tactile input incomplete after the step timeout; window "
@@ -333,7 +422,7 @@ class TactileRestructurerNode(Node):
 
 
 def main(args=None):
-    return c.run_node(TactileRestructurerNode, args, executor="events")
+    return run_node(TactileRestructurerNode, args, executor="events")
 
 
 if __name__ == "__main__":
