@@ -48,7 +48,7 @@ from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
 from ..core.stamped_buffer import StampedBuffer
 from ..core.step_gate import EpisodeEpochs, StepGate
-from ..core.step_grid import EpisodeTracker, step_time_ns
+from ..core.step_grid import NS_PER_S, EpisodeTracker, step_time_ns
 from ..core.step_sync import StepSynchronizer
 from ..core.superquadric import SHAPE_CLASSES
 from ..core.tactile_restructure import WINDOW_INPUT_SAMPLES
@@ -103,7 +103,7 @@ class FilterNode(Node):
         self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
                                                 "visual_missing", "tactile_missing", "episodes", "episode_resets",
-                                                "stale", "clock_jumps", "missed_starts"))
+                                                "stale", "clock_jumps", "missed_starts", "superquadric_missing"))
         self.warn = ThrottledWarner(self)
         self._clock_jumps = watch_clock_jumps(self, self.diag)
         self.latency_ms: list[float] = []
@@ -118,6 +118,11 @@ class FilterNode(Node):
         self.epochs = EpisodeEpochs(back_tolerance_ns=step_time_ns(0, int(self.p.num_steps)) // 2)
         self._replaying = False
         self.next_sq: Superquadric | None = None   # a fit for the episode after the current one
+        # steps released before this episode's superquadric arrived (the fit travels on its own
+        # topic and can come in after the first observations): they wait for it, as long as a
+        # step waits for its second modality, so that the belief uses the fit from step 0 on
+        self._held_steps: list = []
+        self._held_since: float | None = None
         self._episode_has_visual = False           # a fit arriving after this is the next episode's
 
         self.sq: Superquadric | None = None
@@ -318,10 +323,15 @@ class FilterNode(Node):
             self.diag.inc("rejected")
             self.warn.warn("sqvalue", f"/object/superquadric rejected: its pose: {bad}")
             return
-        if self.epochs.pending or self._episode_has_visual:
+        t0 = self.sync.t0_ns
+        # a fit of this episode's exploration is stamped before palpation onset; a later one
+        # (or any while a new epoch waits) is the next episode's
+        later = t0 is not None and stamp_to_ns(msg.header.stamp) > t0 + NS_PER_S
+        if self.epochs.pending or (self._episode_has_visual and (later or self.sq is not None)):
             self.next_sq = msg   # this episode's steps already use the fit they had
             return
         self._set_superquadric(msg)
+        self.tick()
 
     def _set_superquadric(self, msg: Superquadric) -> None:
         self.sq = msg
@@ -354,18 +364,34 @@ class FilterNode(Node):
         # While this node was busy stepping, observations may have queued up unprocessed:
         # timeouts count from the end of that work (see StepSynchronizer.ready).
         steps = self.sync.ready(time.monotonic(), busy_until_s=self._busy_until)
-        for inputs in steps:
-            self.run_step(inputs)
-        if steps:
+        if self._run_released(steps):
             self._busy_until = time.monotonic()
         if self._early:
             self._release_early()
         if self.epochs.pending:
             self._maybe_advance()
 
-    def _finish_episode(self) -> None:
-        for inputs in self.sync.flush():
+    def _run_released(self, steps: list, force: bool = False) -> bool:
+        """Run released steps, holding them while this episode's superquadric has not arrived
+        (see ``_held_steps``); True when any step ran."""
+        self._held_steps.extend(steps)
+        if not self._held_steps:
+            return False
+        if self.belief is not None and self.sq is None and not force:
+            now = time.monotonic()
+            self._held_since = now if self._held_since is None else self._held_since
+            if now - self._held_since < float(self.p.step_timeout):
+                return False
+            self.diag.inc("superquadric_missing")
+            self.warn.warn("no_superquadric", f"no /object/superquadric for this episode after "
+                                              f"{self.p.step_timeout} s: stepping without shape evidence")
+        held, self._held_steps, self._held_since = self._held_steps, [], None
+        for inputs in held:
             self.run_step(inputs)
+        return True
+
+    def _finish_episode(self) -> None:
+        self._run_released(self.sync.flush(), force=True)
         self._busy_until = time.monotonic()
 
     def run_step(self, inputs) -> None:
