@@ -102,6 +102,7 @@ def main() -> int:
             self.k = 0
 
         def step(self, v, t, u):
+            self.f.compute_properties = self.b.needs_prior     # as filter_node does
             o = self.f.step(v, t, u)
             self.b.step(v, t, u, int(phase[self.k % len(phase)]), o.property_mean, o.property_std, True)
             self.k += 1

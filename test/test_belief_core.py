@@ -175,3 +175,24 @@ def test_prior_std_floor_is_the_non_increasing_envelope_of_the_calibrated_std():
     np.testing.assert_allclose(floor[:, 4], [0.3 * 0.4, 0.2 * 0.4, 0.2 * 0.4, 0.05 * 0.4])
     assert np.all(np.diff(floor, axis=0) <= 0)
     assert prior_std_floor(SimpleNamespace(residual_std=None)) is None
+
+
+def test_a_frozen_prior_is_not_needed_and_the_belief_is_the_same_without_it():
+    E, Y, ep = _synthetic_rows()
+    ro = EvidenceReadout.fit(E, Y, ep)
+    a, b = PublishedBelief(ro), PublishedBelief(ro)
+    rows = E[:30].copy()
+    rows[:, index("n_frames")] = 5
+    rows[:, index("n_grasp")] = 3        # stiffness, texture and mass evidence from step 11 on
+    rows[:11, index("n_grasp")] = 0
+    rng_prior = np.random.default_rng(1)
+    for t in range(30):
+        pm, ps = rng_prior.uniform(0.2, 0.8, 6), rng_prior.uniform(0.05, 0.1, 6)
+        need = b.needs_prior
+        ra = a.step(pm, ps, rows[t], True)
+        rb = b.step(pm if need else None, ps if need else None, rows[t], True)
+        np.testing.assert_array_equal(ra.mean, rb.mean)
+        np.testing.assert_array_equal(ra.std, rb.std)
+    assert not b.needs_prior      # every property had evidence by the end
+    with pytest.raises(ValueError, match="the prior is needed"):
+        PublishedBelief(ro).step(None, None, rows[0], True)

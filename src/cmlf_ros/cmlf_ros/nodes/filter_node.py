@@ -398,6 +398,9 @@ class FilterNode(Node):
         vis = None if inputs.visual is _MISSING else inputs.visual
         tac = None if inputs.tactile is _MISSING else inputs.tactile
         t_start = time.perf_counter()
+        # the CMLF read-out is only the belief's prior: once every property has evidence it is unused
+        self.filter.compute_properties = self.filter.alignment is not None and (
+            self.belief is None or self.belief.needs_prior)
         try:
             out = self.filter.step(vis, tac, inputs.action)
         except ObservationError as e:
@@ -437,7 +440,9 @@ class FilterNode(Node):
         msg.step = int(k)
         msg.model_id = self.model_id
         means, stds = (out.property_mean, out.property_std) if belief is None else (belief.mean, belief.std)
-        for name, unit, mean, std in zip(out.property_names, out.property_units, means, stds):
+        al = self.filter.alignment      # the names even on steps that skipped the read-out
+        names, units = (al.names, al.units) if al is not None else ((), ())
+        for name, unit, mean, std in zip(names, units, () if means is None else means, () if stds is None else stds):
             msg.properties.append(PropertyEstimate(name=name, unit=unit, mean=float(mean), std=float(std)))
         msg.pose = self.pose_estimate(t_k_ns)
         msg.visual_latent_mean = out.visual_latent_mean.astype(np.float32).tolist()

@@ -81,6 +81,12 @@ class PublishedBelief:
     def reset(self) -> None:
         self._prior_mean: list[float] | None = None
         self._prior_std: list[float] | None = None
+        self._frozen = False     # every property has evidence: the prior no longer moves
+
+    @property
+    def needs_prior(self) -> bool:
+        """Whether the next step reads the prior (see :meth:`_prior`)."""
+        return not (self.hold_prior and self._frozen)
 
     def step(self, prior_mean: np.ndarray, prior_std: np.ndarray, evidence: np.ndarray,
              visual_observed: bool) -> BeliefStep:
@@ -88,8 +94,14 @@ class PublishedBelief:
         :class:`.evidence.EpisodeEvidence`, `visual_observed` whether this step saw vision.
         Scalar arithmetic over six properties: this runs at every filter step."""
         z, sz, counts = self.readout.predict(evidence)
-        pm, ps = self._prior(np.asarray(prior_mean, np.float64).tolist(), np.asarray(prior_std, np.float64).tolist(),
-                             visual_observed, counts.tolist())
+        if prior_mean is None or prior_std is None:
+            if self.needs_prior:
+                raise ValueError("PublishedBelief.step: the prior is needed this step (needs_prior is True)")
+            pm, ps = self._prior_mean, self._prior_std
+        else:
+            pm, ps = self._prior(np.asarray(prior_mean, np.float64).tolist(),
+                                 np.asarray(prior_std, np.float64).tolist(), visual_observed, counts.tolist())
+        self._frozen = bool((counts > 0).all())
         mean, std, weight, rejected = list(pm), list(ps), [1.0] * 6, [False] * 6
         for j, (b_m, b_s) in enumerate(zip(z.tolist(), sz.tolist())):
             if not self.measure[j] or not math.isfinite(b_s):

@@ -49,12 +49,21 @@ class BeliefTracker:
     def set_superquadric(self, sq: np.ndarray | None) -> None:
         self.evidence.set_superquadric(sq)
 
+    @property
+    def needs_prior(self) -> bool:
+        """False once every property's prior is frozen (each has evidence): the next steps do not
+        use the CMLF read-out, so the filter may skip computing it (it is the costliest part of
+        a step after the network)."""
+        return self.fusion.needs_prior
+
     def step(self, visual_obs: np.ndarray | None, tactile_obs: np.ndarray | None, action: np.ndarray,
-             phase: int, prior_mean: np.ndarray, prior_std: np.ndarray, visual_observed: bool) -> BeliefStep:
+             phase: int, prior_mean: np.ndarray | None, prior_std: np.ndarray | None,
+             visual_observed: bool) -> BeliefStep:
         """One filter step: the observations the CMLF used (None = missing), the action (3,) and
-        phase at t_k, and the CMLF read-out of this step (the prior)."""
+        phase at t_k, and the CMLF read-out of this step (the prior; None when
+        :attr:`needs_prior` was False)."""
         e = self.evidence.step(visual_obs, tactile_obs, action, phase)
-        if self.prior_floor is not None:
+        if self.prior_floor is not None and prior_std is not None:
             prior_std = np.maximum(prior_std, self.prior_floor[min(self.k, len(self.prior_floor) - 1)])
         self.k += 1
         return self.fusion.step(prior_mean, prior_std, e, visual_observed)
