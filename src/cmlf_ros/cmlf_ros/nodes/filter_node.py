@@ -57,6 +57,7 @@ from .arrays import ImageFormatError, image_to_numpy
 from .conversions import (matrix_to_pose_msg, ns_to_stamp, pose_msg_problem, pose_msg_to_matrix, read_tool_pose,
                           stamp_to_ns, tool_pose_at)
 from .diagnostics import Diagnostics, ThrottledWarner
+from .epoch_admission import EpochAdmission
 from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
 from .qos import action_qos, input_qos, latched_qos, reliable_qos
 from .runtime import create_wall_timer, run_node, watch_clock_jumps
@@ -68,7 +69,7 @@ ATTACHED_POSE_DRIFT_M_PER_S = 0.001
 EARLY_OBSERVATIONS_KEPT = 400
 
 
-class FilterNode(Node):
+class FilterNode(EpochAdmission, Node):
     def __init__(self) -> None:
         super().__init__("filter_node")
         self.p = declare_parameters(self, {
@@ -149,28 +150,14 @@ class FilterNode(Node):
 
     # ------------------------------------------------------------------ inputs
     # ------------------------------------------------------------------ episode epochs
-    def _admit(self, stream: str, stamp_ns: int, handler, *args) -> bool:
-        """True to process this message now; otherwise it was held for the next episode epoch
-        (handler(*args) runs it then) or dropped as stale."""
-        if self._replaying:
-            return True
-        got = self.epochs.classify(stream, stamp_ns)
-        if got == "current":
-            return True
-        if got == "stale":
-            self.diag.inc("stale")
-            self.warn.warn(f"stale_{stream}", f"{stream} message stamped {stamp_ns} ns belongs to a finished "
-                                              f"episode epoch: ignored (counted as stale)")
-            return False
+    def _new_epoch_message(self, stream: str, stamp_ns: int) -> None:
         if stream in ("visual", "tactile") and stream not in self.sync.moved_on:
             self.sync.move_on(stream, time.monotonic())
             self.get_logger().info(f"/cmlf/{stream}_obs went back in time (stamp {stamp_ns} ns): a new episode "
                                    f"epoch; finishing the current episode first")
-        if not self.epochs.hold(stream, (handler, args)):
-            self.diag.inc("dropped")
-            self.warn.warn("hold_full", "too many messages of the next episode held: dropped")
+
+    def _after_hold(self) -> None:
         self._maybe_advance()
-        return False
 
     def _maybe_advance(self) -> None:
         """Start the held episode epoch once the current episode is out: every step released,

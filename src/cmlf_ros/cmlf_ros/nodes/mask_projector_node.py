@@ -63,12 +63,13 @@ from .arrays import ImageFormatError, compressed_to_numpy, depth_image_to_metres
 from .conversions import (msg_to_fit, ns_to_stamp, pose_msg_problem, pose_stamped_to_matrix, read_tool_pose,
                           stamp_to_ns, tool_pose_at)
 from .diagnostics import Diagnostics, ThrottledWarner
+from .epoch_admission import EpochAdmission
 from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
 from .qos import action_qos, input_qos, reliable_qos, subscribe_latched
 from .runtime import create_wall_timer, run_node, watch_clock_jumps
 
 
-class MaskProjectorNode(Node):
+class MaskProjectorNode(EpochAdmission, Node):
     def __init__(self):
         super().__init__("mask_projector_node")
         P = Param
@@ -318,19 +319,7 @@ class MaskProjectorNode(Node):
         self._process(timer=True)
 
     # ----------------------------------------------------------------- episode epochs
-    def _admit(self, stream: str, stamp_ns: int, handler, *args) -> bool:
-        """True to process this message now; otherwise it was held for the next episode epoch
-        (handler(*args) runs it then) or dropped as stale."""
-        if self._replaying:
-            return True
-        got = self.epochs.classify(stream, stamp_ns)
-        if got == "current":
-            return True
-        if got == "stale":
-            self.diag.inc("stale")
-            self.warn.warn(f"stale_{stream}", f"{stream} message stamped {stamp_ns} ns belongs to a finished "
-                                              f"episode epoch: ignored (counted as stale)")
-            return False
+    def _new_epoch_message(self, stream: str, stamp_ns: int) -> None:
         if stream not in self.gate.moved_on:
             self.gate.move_on(stream, time.monotonic())
             self.get_logger().info(f"{stream} stream went back in time (stamp {stamp_ns} ns): a new episode epoch; "
@@ -339,11 +328,9 @@ class MaskProjectorNode(Node):
                 # the old episode gets no more actions: every step up to its last one is due
                 _, ended = self.tracker.on_action(self.gate.newest.get("action", stamp_ns), InteractionAction.IDLE)
                 self._enqueue(ended)
-        if not self.epochs.hold(stream, (handler, args)):
-            self.diag.inc("dropped")
-            self.warn.warn("hold_full", "too many messages of the next episode held: dropped")
+
+    def _after_hold(self) -> None:
         self._process()
-        return False
 
     def _maybe_advance(self) -> None:
         """Start the held episode epoch once the current episode has nothing left to emit."""

@@ -42,6 +42,7 @@ from ..core.tactile_channels import CHANNEL_NAMES, SENSOR_SAMPLE_SIZE
 from ..core.tactile_restructure import INPUT_PERIOD_NS, LOOKAHEAD_NS, TactileRestructurer
 from .conversions import stamp_to_ns
 from .diagnostics import Diagnostics, ThrottledWarner
+from .epoch_admission import EpochAdmission
 from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
 from .qos import action_qos, input_qos, reliable_qos
 from .runtime import create_wall_timer, run_node, set_realtime_priority, watch_clock_jumps
@@ -135,7 +136,7 @@ def decode_typed(msg: TactileSensorState) -> tuple[int, int, np.ndarray]:
     return stamp_to_ns(msg.header.stamp), int(msg.sensor_id), s
 
 
-class TactileRestructurerNode(Node):
+class TactileRestructurerNode(EpochAdmission, Node):
     def __init__(self):
         super().__init__("tactile_restructurer_node")
         P = Param
@@ -212,19 +213,7 @@ class TactileRestructurerNode(Node):
         self._need_ns = 0                     # both sensors past this stamp: a window may complete
 
     # ----------------------------------------------------------------- episode epochs
-    def _admit(self, stream: str, stamp_ns: int, handler, *args) -> bool:
-        """True to process this message now; otherwise it was held for the next episode epoch
-        (handler(*args) runs it then) or dropped as stale."""
-        if self._replaying:
-            return True
-        got = self.epochs.classify(stream, stamp_ns)
-        if got == "current":
-            return True
-        if got == "stale":
-            self.diag.inc("stale")
-            self.warn.warn(f"stale_{stream}", f"{stream} message stamped {stamp_ns} ns belongs to a finished "
-                                              f"episode epoch: ignored (counted as stale)")
-            return False
+    def _new_epoch_message(self, stream: str, stamp_ns: int) -> None:
         gate_stream = "0" if stream == "tactile0" else "1" if stream == "tactile1" else None
         if stream == "action" and not self.epochs_action_moved:
             self.epochs_action_moved = True
@@ -237,10 +226,6 @@ class TactileRestructurerNode(Node):
         elif gate_stream is not None and gate_stream not in self.gate.moved_on:
             self._flush()   # this sensor's samples of the old epoch go in first
             self.gate.move_on(gate_stream, time.monotonic())
-        if not self.epochs.hold(stream, (handler, args)):
-            self.diag.inc("dropped")
-            self.warn.warn("hold_full", "too many messages of the next episode held: dropped")
-        return False
 
     def _maybe_advance(self) -> None:
         """Start the held episode epoch once the current episode has nothing left to publish."""
