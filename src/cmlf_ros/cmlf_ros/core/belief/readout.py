@@ -44,7 +44,7 @@ def _col(E: np.ndarray, name: str) -> np.ndarray:
 
 
 # name -> (evidence columns of the basis after its constant, evidence count column (None: the
-# superquadric), one regression per shape class, log target); POLY lists the properties whose
+# superquadric), log target; the regression groups are GROUPING's); POLY lists the properties whose
 # basis also holds each column's square and log (friction's slip statistics and texture's gray
 # levels relate to the truth non-linearly)
 POLY = ("friction", "visual_texture")
@@ -55,20 +55,20 @@ GROUPING = {"stiffness": "shape_levels", "visual_texture": "shape", "friction": 
 # std tables per shape or per slip group; the others per quartile of the predicted value
 SIGMA_GROUPING = {"size": "shape", "friction": "slip"}
 SLIP_GROWTH = 1.05             # held normal force / its first held value beyond which the grasp slipped
-BASES: dict[str, tuple[tuple[str, ...], str | None, bool, bool]] = {
-    "size": (("sq_a3",), None, False, False),   # one regression: the bias is the same for every shape
-    "visual_texture": (("gray_median", "gray_q25", "gray_q75"), "n_frames", False, False),
+BASES: dict[str, tuple[tuple[str, ...], str | None, bool]] = {
+    "size": (("sq_a3",), None, False),   # one regression: the bias is the same for every shape
+    "visual_texture": (("gray_median", "gray_q25", "gray_q75"), "n_frames", False),
     "stiffness": (tuple(f"log_k_at_{lv}N" for lv in ("0.5", "1", "2", "3", "4")) + ("log_grasp_force",),
-                  "n_grasp", True, True),
-    "mass": (("held_load_kg",), "n_held", False, False),
+                  "n_grasp", True),
+    "mass": (("held_load_kg",), "n_held", False),
     "friction": (("ratio_p90_max", "ratio_p99_max", "ratio_max", "ratio_mean_p90", "global_ratio_max", "demand",
                   "index_max", "index_mean_p90", "torque_ratio_max", "normal_growth"),
-                 "n_held", False, False),
+                 "n_held", False),
 }
 _COLS = {name: np.array([index(c) for c in cols]) for name, (cols, *_) in BASES.items()}
 _I_CLASS, _I_A3, _I_LEVELS = index("sq_shape_class"), index("sq_a3"), index("levels_reached")
 _I_GROWTH = index("normal_growth")
-_I_COUNT = {name: index(c) for name, (_, c, _, _) in BASES.items() if c is not None}
+_I_COUNT = {name: index(c) for name, (_, c, _) in BASES.items() if c is not None}
 NUM_LEVELS = 6          # force levels crossed: 0..5
 NUM_GROUPS = NUM_SHAPES * NUM_LEVELS
 
@@ -157,7 +157,7 @@ class EvidenceReadout:
         if fitted:
             mean[0], std[0], count[0] = cls, shape_std(self.shape_error_rate), 1
         for j, name in enumerate(PROPERTY_NAMES[1:], start=1):
-            _, count_col, _, log = BASES[name]
+            _, count_col, log = BASES[name]
             n = int(fitted) if count_col is None else int(e[_I_COUNT[name]])
             if n <= 0:
                 continue
@@ -184,7 +184,7 @@ class EvidenceReadout:
         mean[has, 0] = cls[has]
         std[has, 0] = shape_std(self.shape_error_rate)
         for j, name in enumerate(PROPERTY_NAMES[1:], start=1):
-            _, _, _, log = BASES[name]
+            log = BASES[name][2]
             cnt = evidence_count(E, name)
             ok = cnt > 0
             if not ok.any():
@@ -216,7 +216,7 @@ class EvidenceReadout:
         weights, sigma, edges, cv_rms = {}, {}, {}, {}
         for name in PROPERTY_NAMES[1:]:
             j = PROPERTY_NAMES.index(name)
-            _, _, _, log = BASES[name]
+            log = BASES[name][2]
             cnt = evidence_count(E, name)
             ok = cnt > 0
             X = np.nan_to_num(basis(E, name))
