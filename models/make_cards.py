@@ -121,9 +121,10 @@ def belief_section(mdir: Path) -> list[str]:
     if not bj.exists():
         return ["## Published belief", "", "No `belief.npz`: filter_node publishes the paper read-out.", ""]
     b = json.loads(bj.read_text())
+    data = " + ".join(b["data"]) if isinstance(b["data"], list) else b["data"]
     out = ["## Published belief", "",
            f"`belief.npz`: the evidence read-out of docs/belief.md, fitted on {b['episodes']} episodes "
-           f"({b['decorrelated_episodes']} of decorrelated objects) of `{b['data']}` in {b['seconds']} s:", "",
+           f"({b['decorrelated_episodes']} of decorrelated objects) of `{data}` in {b['seconds']} s:", "",
            f"```\n{b['command']}\n```", "",
            "Cross-validated RMS error per step (stiffness in log Pa): " +
            ", ".join(f"{k} {v:.3g}" for k, v in b["cv_rms_target_space"].items()) + ".", ""]

@@ -132,3 +132,32 @@ def test_ddp_two_process_gloo(ds, tmp_path):
     assert hist[-1]["loss_mean_ranks"] < hist[0]["loss_mean_ranks"]
     assert torch.load(out / "checkpoint.pt", weights_only=True)["epoch"] == 4
     assert load_model(tmp_path / "ddp_model").alignment is not None
+
+
+def test_seed_evaluation_pools_seeds_and_matches_the_single_model_table(ds, tmp_path):
+    from cmlf_ros.training import evaluate_seeds
+    mdirs = []
+    for v in ("joint", "wo-cm", "w-cm"):
+        for seed in (0, 1):
+            m = tmp_path / f"m_{v}_s{seed}"
+            trainer.main(["--data", str(ds), "--out", str(tmp_path / f"{v}_s{seed}"), "--preset", "tiny",
+                          "--variant", v, "--epochs", "1", "--batch-size", "4", "--seed", str(seed),
+                          "--no-progress", "--export", str(m)])
+            mdirs.append(str(m))
+    out = tmp_path / "seeds"
+    assert evaluate_seeds.main(["--data", str(ds), "--out", str(out), "--models", *mdirs,
+                                "--early-models", mdirs[-1]]) == 0
+    s = json.loads((out / "seeds_summary.json").read_text())
+    assert s["seeds"] == {"joint": [0, 1], "wo-cm": [0, 1], "w-cm": [0, 1], "w-cm (early 10%)": [1]}
+    cell = s["table"]["nominal"]["w-cm"]["overall"]
+    assert cell["mean"] == pytest.approx(np.mean(cell["per_seed"]))
+    assert cell["per_seed"][0] != cell["per_seed"][1]          # two seeds, two different models
+    # seed 0's number is the single-model evaluator's Table 1 cell for the same model
+    evaluate.main(["--data", str(ds), "--out", str(tmp_path / "one"), "--models", mdirs[4], "--skip-logreg"])
+    one = json.loads((tmp_path / "one" / "summary.json").read_text())
+    assert cell["per_seed"][0] == pytest.approx(one["table1"]["nominal"]["w-cm"]["overall"], rel=1e-9)
+    comps = {r["comparison"] for r in s["tests"]}
+    assert comps == {"w-cm vs wo-cm", "wo-cm vs joint", "w-cm vs joint"}
+    assert all(0.0 <= r["p_holm"] <= 1.0 and r["seed_wins"].endswith("/2") for r in s["tests"])
+    text = (out / "findings.md").read_text()
+    assert "(i) w-CM < wo-CM < Joint" in text and "(iv) late cross-modal switch-on" in text

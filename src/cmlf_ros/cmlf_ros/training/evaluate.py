@@ -294,8 +294,8 @@ def main(argv=None) -> int:
     # ---------------------------------------------------------------- paired t-tests
     from scipy.stats import ttest_rel
     tt_rows = []
-    if "w-cm" in table_vars:
-        others = [v for v in table_vars if v != "w-cm"]
+    others = [v for v in table_vars if v != "w-cm"]
+    if "w-cm" in table_vars and others:
         for c, _, _ in CONDITIONS:
             for j, pn in enumerate(rows):
                 ps, ts = [], []

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 import sys
 import time
 from pathlib import Path
@@ -24,6 +25,7 @@ import torch
 
 from ..core.belief import belief_over_episode, prior_std_floor
 from ..core.belief.acceptance import TOLERANCE, acceptance_failures
+from ..core.belief.friction_bound import NO_BOUND
 from ..core.belief.readout import PROPERTY_NAMES
 from ..core.model import load_model
 from .dataset import DatasetError, EpisodeStore
@@ -31,20 +33,23 @@ from .evaluate import run_episodes
 
 LIFT, ROTATE = 3, 4
 # row name -> (prior: the model's read-out "paper" or the refit "decor"; evidence read-out: the
-# model's "mixed" one or the "aligned"-only one; fusion options, None = the CMLF read-out alone)
+# model's "mixed" one, the same without the friction bound of held grasps "unbounded", or the
+# "aligned"-only one; fusion options, None = the CMLF read-out alone)
+_RAW = {"gate": "off", "hold_prior": False, "monotone_std": False}
 ROWS: dict[str, tuple[str, str, dict | None]] = {
     "paper read-out (KRR, aligned training)": ("paper", "mixed", None),
     "KRR refit with decorrelated objects": ("decor", "mixed", None),
-    "+ superquadric and texture evidence": ("paper", "mixed", {"measure": (0, 1, 2), "gate": "off",
-                                                                "hold_prior": False}),
-    "+ touch evidence, aligned training only": ("paper", "aligned", {"gate": "off", "hold_prior": False}),
-    "+ decorrelated training of the evidence": ("paper", "mixed", {"gate": "off", "hold_prior": False}),
-    "+ accumulation, chi-square gate": ("paper", "mixed", {"gate": "chi2"}),
-    "+ accumulation, marginal-likelihood gate": ("paper", "mixed", {}),
+    "+ superquadric and texture evidence": ("paper", "unbounded", {**_RAW, "measure": (0, 1, 2)}),
+    "+ touch evidence, aligned training only": ("paper", "aligned", _RAW),
+    "+ decorrelated training of the evidence": ("paper", "unbounded", _RAW),
+    "+ accumulation, chi-square gate": ("paper", "unbounded", {"gate": "chi2", "monotone_std": False}),
+    "+ accumulation, marginal-likelihood gate": ("paper", "unbounded", {"monotone_std": False}),
+    "+ friction bound of grasps that held": ("paper", "mixed", {"monotone_std": False}),
+    "+ std kept from growing on agreeing evidence": ("paper", "mixed", {}),
     "same, prior from the refit KRR": ("decor", "mixed", {}),
     "evidence alone (no CMLF prior)": ("paper", "mixed", {"use_prior": False}),
 }
-DEFAULT_ROW = "+ accumulation, marginal-likelihood gate"
+DEFAULT_ROW = "+ std kept from growing on agreeing evidence"
 
 
 def object_sets(store: EpisodeStore) -> dict[str, np.ndarray]:
@@ -117,7 +122,9 @@ def main(argv=None) -> int:
         print(f"evaluate_belief: error: {a.model} has no belief.npz (run training.fit_belief)", file=sys.stderr)
         return 2
     decor = load_model(a.decorrelated_prior) if a.decorrelated_prior else paper
-    readouts = {"mixed": paper.belief, "aligned": load_model(a.aligned_evidence).belief if a.aligned_evidence else None}
+    readouts = {"mixed": paper.belief, "unbounded": replace(paper.belief, friction_bound=NO_BOUND.copy()),
+                "aligned": replace(load_model(a.aligned_evidence).belief, friction_bound=NO_BOUND.copy())
+                if a.aligned_evidence else None}
     sets = object_sets(store)
     ranges = np.array(store.meta["properties"]["ranges"], float)
     results: dict = {"data": a.data, "model": a.model, "decorrelated_prior": a.decorrelated_prior or a.model,

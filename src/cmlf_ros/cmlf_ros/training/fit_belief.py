@@ -1,8 +1,9 @@
 """Fit the published belief's evidence read-out on a dataset and store it with a model.
 
-    python -m cmlf_ros.training.fit_belief --data data/belief_train --model models/cmlf_w-cm
+    python -m cmlf_ros.training.fit_belief --data data/belief_train data/belief_train2 --model models/cmlf_w-cm
 
-Every step of every episode of ``--splits`` (default train and val) gives one evidence row
+Every step of every episode of ``--splits`` (default train and val) of every ``--data`` dataset
+gives one evidence row
 (:func:`core.belief.episode_evidence`, the filter node's own per-step code) paired with its
 episode's properties. Writes ``belief.npz`` (arrays) and ``belief.json`` (what it was fitted
 on, cross-validated errors) into the model directory. The dataset needs the per-step phase and
@@ -40,7 +41,8 @@ def store_evidence(store: EpisodeStore, idx, progress: bool = True) -> np.ndarra
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data", required=True, help="dataset directory (build_dataset)")
+    p.add_argument("--data", required=True, nargs="+", help="dataset directories (build_dataset); their "
+                                                             "episodes are pooled")
     p.add_argument("--model", required=True, help="model directory that receives belief.npz / belief.json")
     p.add_argument("--splits", nargs="+", default=["train", "val"], choices=["train", "val", "test", "surprise"])
     p.add_argument("--aligned-only", action="store_true", help="leave out decorrelated / bag objects (index "
@@ -48,14 +50,21 @@ def main(argv=None) -> int:
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     t0 = time.time()
+    evs, props, obj = [], [], []
     try:
-        store = EpisodeStore.open(a.data)
-        idx = np.concatenate([store.indices(s) for s in a.splits])
-        if a.aligned_only:
-            idx = idx[store.arr["obj_index"][idx] < 81]
-        if not len(idx):
-            raise DatasetError(f"dataset {a.data} has no episodes in splits {a.splits}")
-        ev = store_evidence(store, idx, not a.no_progress)
+        for root in a.data:
+            store = EpisodeStore.open(root)
+            idx = np.concatenate([store.indices(s) for s in a.splits])
+            if a.aligned_only:
+                idx = idx[store.arr["obj_index"][idx] < 81]
+            if not len(idx):
+                raise DatasetError(f"dataset {root} has no episodes in splits {a.splits}")
+            evs.append(store_evidence(store, idx, not a.no_progress))
+            props.append(store.arr["props"][idx])
+            obj.append(store.arr["obj_index"][idx])
+        if len({e.shape[1] for e in evs}) > 1:
+            raise DatasetError(f"datasets {a.data} have different numbers of steps per episode "
+                               f"({sorted({e.shape[1] for e in evs})})")
     except DatasetError as e:
         print(f"fit_belief: error: {e}", file=sys.stderr)
         return 2
@@ -63,13 +72,14 @@ def main(argv=None) -> int:
     if not (model_dir / "config.json").is_file():
         print(f"fit_belief: error: {model_dir} is not a model directory (no config.json)", file=sys.stderr)
         return 2
+    ev, props, obj = np.concatenate(evs), np.concatenate(props), np.concatenate(obj)
     n, T, D = ev.shape
-    Y = np.repeat(store.arr["props"][idx], T, axis=0)
+    Y = np.repeat(props, T, axis=0)
     episode = np.repeat(np.arange(n), T)
     ro = EvidenceReadout.fit(ev.reshape(n * T, D), Y, episode)
     ro.save(model_dir / "belief.npz")
-    info = {"data": str(a.data), "splits": a.splits, "episodes": int(n),
-            "decorrelated_episodes": int((store.arr["obj_index"][idx] >= 81).sum()),
+    info = {"data": [str(d) for d in a.data], "splits": a.splits, "episodes": int(n),
+            "decorrelated_episodes": int((obj >= 81).sum()),
             "command": "python -m cmlf_ros.training.fit_belief " + " ".join(argv if argv is not None else sys.argv[1:]),
             "seconds": round(time.time() - t0, 1), **ro.meta,
             "sigma_final_per_bin": {k: v[:, -1].tolist() for k, v in ro.sigma.items()},

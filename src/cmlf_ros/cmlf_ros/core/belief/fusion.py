@@ -53,6 +53,7 @@ class BeliefStep:
     v2t_prior_weight: float
     t2v_prior_weight: float
     slip_observed: bool = False  # the grip tightened while held: friction read, not only bounded
+    surprised: np.ndarray | None = None   # bool (6,): the std grew because the mean left its 2-std interval
 
 
 class PublishedBelief:
@@ -61,11 +62,12 @@ class PublishedBelief:
     ``use_prior=False`` publishes the measurement alone wherever there is one; ``gate`` is one of
     :data:`GATES`; ``hold_prior=False`` uses the current read-out as the prior at every
     step; ``measure`` lists the property indices that take a measurement (the others publish
-    the prior): the ablation rows of the evaluation."""
+    the prior); ``monotone_std=False`` lets the std follow every step's mixture (see
+    :meth:`_keep_std_from_growing`): the ablation rows of the evaluation."""
 
     def __init__(self, readout: EvidenceReadout, gate_chi2: float = GATE_CHI2_99, use_prior: bool = True,
                  gate: str = "mixture", hold_prior: bool = True, measure: tuple[int, ...] = (0, 1, 2, 3, 4, 5),
-                 look_prior_odds: float = 1.0) -> None:
+                 look_prior_odds: float = 1.0, monotone_std: bool = True) -> None:
         if gate not in GATES:
             raise ValueError(f"gate: expected one of {GATES}, got {gate!r}")
         self.readout = readout
@@ -76,12 +78,15 @@ class PublishedBelief:
         self.use_prior = use_prior
         self.gate = gate
         self.hold_prior = hold_prior
+        self.monotone_std = monotone_std
         self.reset()
 
     def reset(self) -> None:
         self._prior_mean: list[float] | None = None
         self._prior_std: list[float] | None = None
         self._frozen = False     # every property has evidence: the prior no longer moves
+        self._last: tuple[list[float], list[float]] | None = None   # the previous step's (mean, std)
+        self._anchor: list[float] = []   # per property: the mean at which its current std was reached
 
     @property
     def needs_prior(self) -> bool:
@@ -110,9 +115,33 @@ class PublishedBelief:
                 mean[j], std[j], weight[j] = b_m, b_s, 0.0
             else:
                 mean[j], std[j], weight[j], rejected[j] = self._combine(pm[j], ps[j], b_m, b_s, j)
+        surprised = self._keep_std_from_growing(mean, std) if self.monotone_std else [False] * 6
         return BeliefStep(np.array(mean), np.array(std), np.array(weight), np.array(rejected), counts,
                           sum(weight[j] for j in TOUCH) / len(TOUCH), sum(weight[j] for j in LOOK) / len(LOOK),
-                          bool(evidence[_I_GROWTH] > SLIP_GROWTH))
+                          bool(evidence[_I_GROWTH] > SLIP_GROWTH), np.array(surprised))
+
+    def _keep_std_from_growing(self, mean: list[float], std: list[float]) -> list[bool]:
+        """Evidence that agrees with the belief does not make it less certain. A property's std
+        may grow only on a surprise: its mean has left the 2-std interval (of the current std)
+        around the mean at which that std was reached, its anchor. Otherwise the std stays at
+        the previous one: the step-to-step jitter of the mixture weight and of the calibration
+        bins would widen it by small amounts. A slow drift accumulates against the anchor, so it
+        cannot hide an ambiguity that grows. Updates `std` in place; returns the surprise flags."""
+        surprised = [False] * 6
+        if self._last is None:
+            self._anchor = list(mean)
+        else:
+            last_std = self._last[1]
+            for j in range(6):
+                if std[j] <= last_std[j]:
+                    self._anchor[j] = mean[j]
+                elif abs(mean[j] - self._anchor[j]) <= 2.0 * last_std[j]:
+                    std[j] = last_std[j]
+                else:
+                    surprised[j] = True
+                    self._anchor[j] = mean[j]
+        self._last = (list(mean), list(std))
+        return surprised
 
     def _combine(self, a_m: float, a_s: float, b_m: float, b_s: float, j: int) -> tuple[float, float, float, bool]:
         """(mean, std, prior weight, rejected) of prior N(a_m, a_s^2) and measurement N(b_m, b_s^2)

@@ -31,11 +31,13 @@ import math
 import numpy as np
 
 from .evidence import index
+from .friction_bound import NO_BOUND, fit_friction_bound, lower_bound, truncate_below
 
 PROPERTY_NAMES: tuple[str, ...] = ("shape", "size", "visual_texture", "stiffness", "mass", "friction")
 NUM_SHAPES = 5
 VALUE_BINS = 4
-FORMAT = "cmlf-belief-readout/1"
+FORMAT = "cmlf-belief-readout/2"          # /2 adds friction__bound; /1 files load without it
+_FORMATS = ("cmlf-belief-readout/1", FORMAT)
 RIDGE = 1e-3
 
 
@@ -45,9 +47,10 @@ def _col(E: np.ndarray, name: str) -> np.ndarray:
 
 # name -> (evidence columns of the basis after its constant, evidence count column (None: the
 # superquadric), log target; the regression groups are GROUPING's); POLY lists the properties whose
-# basis also holds each column's square and log (friction's slip statistics and texture's gray
-# levels relate to the truth non-linearly)
-POLY = ("friction", "visual_texture")
+# basis also holds each column's square and log (friction's slip statistics, texture's gray levels
+# and the loading curve, whose foam law stiffens with strain and whose pillars add a series
+# compliance, relate to the truth non-linearly)
+POLY = ("friction", "visual_texture", "stiffness")
 # regressions per superquadric shape class ("shape"), per shape and force levels reached
 # ("shape_levels") or per "slip" (did the grip tighten while held, the reflex to a gross slip:
 # a slip reads the friction coefficient, no slip only bounds it); the others pool all rows
@@ -138,6 +141,7 @@ class EvidenceReadout:
     shape_error_rate: float = 0.0
     spans: np.ndarray = field(default_factory=lambda: np.ones(len(PROPERTY_NAMES)))  # (6,) training max - min, SI
     meta: dict = field(default_factory=dict)
+    friction_bound: np.ndarray = field(default_factory=lambda: NO_BOUND.copy())   # (3,) see .friction_bound
 
     # ---------------------------------------------------------------- prediction
     def predict(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -170,6 +174,8 @@ class EvidenceReadout:
             if log:   # delta method: the std of E = exp(z) is E * std(z)
                 mean[j] = math.exp(z)
                 std[j] = mean[j] * sig
+            elif name == "friction" and not groups["slip"]:   # a grasp that held bounds the coefficient
+                mean[j], std[j] = truncate_below(z, sig, lower_bound(self.friction_bound, e))
             else:
                 mean[j], std[j] = z, sig
         return np.array(mean), np.array(std), np.array(count, np.int64)
@@ -201,6 +207,10 @@ class EvidenceReadout:
                 mean[ok, j], std[ok, j] = np.exp(z), np.exp(z) * sig
             else:
                 mean[ok, j], std[ok, j] = z, sig
+            if name == "friction":
+                for i in np.flatnonzero(ok)[_groups(E[ok], "slip") == 0]:   # held grasps: see .friction_bound
+                    lb = lower_bound(self.friction_bound, E[i])
+                    mean[i, j], std[i, j] = truncate_below(mean[i, j], std[i, j], lb)
         return mean, std
 
     # ---------------------------------------------------------------- fitting
@@ -249,12 +259,16 @@ class EvidenceReadout:
         wrong = int((cls_[valid] != np.rint(truth[valid])).sum())
         rate = (wrong + 1.0) / (valid.sum() + 2.0)
         spans = np.maximum(Y.max(axis=0) - Y.min(axis=0), 1e-9)
+        bound = fit_friction_bound(E, Y[:, PROPERTY_NAMES.index("friction")], _groups(E, "slip") == 1,
+                                   evidence_count(E, "friction") > 0)
         return cls(weights, sigma, edges, float(rate), spans, {"cv_rms_target_space": cv_rms, "episodes": int(len(ids)),
-                                                 "shape_errors": wrong, "shape_episodes": int(valid.sum())})
+                                                 "shape_errors": wrong, "shape_episodes": int(valid.sum()),
+                                                 "friction_bound": bound.tolist()}, bound)
 
     # ---------------------------------------------------------------- files
     def save(self, path: str | Path) -> None:
-        arrays = {"shape_error_rate": np.array(self.shape_error_rate), "spans": np.asarray(self.spans, float)}
+        arrays = {"shape_error_rate": np.array(self.shape_error_rate), "spans": np.asarray(self.spans, float),
+                  "friction__bound": np.asarray(self.friction_bound, float)}
         for name in self.weights:
             arrays[f"{name}__weights"] = self.weights[name]
             arrays[f"{name}__sigma"] = self.sigma[name]
@@ -269,8 +283,8 @@ class EvidenceReadout:
         except (OSError, ValueError) as e:
             raise ValueError(f"belief read-out {path}: not a readable .npz ({e})") from None
         with z:
-            if "format" not in z or str(z["format"]) != FORMAT:
-                raise ValueError(f"belief read-out {path}: field 'format' is not {FORMAT!r}")
+            if "format" not in z or str(z["format"]) not in _FORMATS:
+                raise ValueError(f"belief read-out {path}: field 'format' is not one of {_FORMATS}")
             weights, sigma, edges = {}, {}, {}
             for name in BASES:
                 for key in (f"{name}__weights", f"{name}__sigma", f"{name}__edges"):
@@ -296,7 +310,11 @@ class EvidenceReadout:
             if spans.shape != (len(PROPERTY_NAMES),) or not (spans > 0).all():
                 raise ValueError(f"belief read-out {path}: field 'spans' must be {len(PROPERTY_NAMES)} "
                                  f"positive numbers")
-            return cls(weights, sigma, edges, float(z["shape_error_rate"]), spans)
+            bound = np.asarray(z["friction__bound"], np.float64) if "friction__bound" in z else NO_BOUND.copy()
+            if bound.shape != NO_BOUND.shape:
+                raise ValueError(f"belief read-out {path}: field 'friction__bound' has shape {bound.shape}, "
+                                 f"expected {NO_BOUND.shape}")
+            return cls(weights, sigma, edges, float(z["shape_error_rate"]), spans, friction_bound=bound)
 
 
 def _envelope(abs_err: np.ndarray, count: np.ndarray, rows: np.ndarray, n_max: int) -> np.ndarray:
