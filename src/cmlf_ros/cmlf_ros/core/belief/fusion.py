@@ -39,6 +39,7 @@ CATEGORICAL = (0,)      # the shape class: a measured class replaces the prior, 
 TOUCH = (3, 4, 5)       # stiffness, mass, friction
 GATE_CHI2_99 = 6.63
 GATES = ("mixture", "chi2", "off")
+JITTER = 1.05           # a std widening by at most this factor, with the mean in place, is jitter
 _I_GROWTH = index("normal_growth")
 
 
@@ -121,12 +122,14 @@ class PublishedBelief:
                           bool(evidence[_I_GROWTH] > SLIP_GROWTH), np.array(surprised))
 
     def _keep_std_from_growing(self, mean: list[float], std: list[float]) -> list[bool]:
-        """Evidence that agrees with the belief does not make it less certain. A property's std
-        may grow only on a surprise: its mean has left the 2-std interval (of the current std)
-        around the mean at which that std was reached, its anchor. Otherwise the std stays at
-        the previous one: the step-to-step jitter of the mixture weight and of the calibration
-        bins would widen it by small amounts. A slow drift accumulates against the anchor, so it
-        cannot hide an ambiguity that grows. Updates `std` in place; returns the surprise flags."""
+        """Evidence that agrees with the belief does not make it less certain. The step-to-step
+        jitter of the mixture weight and of the calibration bins would widen the std by small
+        amounts; such a widening is held at the previous std. The std grows only on a surprise:
+        it would widen by more than ``JITTER`` (a touch that splits the belief between the look
+        and the measurement, a slip after a firm hold), or the mean has left the 2-std interval
+        around the mean at which the current std was reached (its anchor). Held steps do not
+        move the held std or the anchor, so a slow creep adds up to a surprise instead of hiding
+        a growing ambiguity. Updates `std` in place; returns the surprise flags."""
         surprised = [False] * 6
         if self._last is None:
             self._anchor = list(mean)
@@ -135,7 +138,7 @@ class PublishedBelief:
             for j in range(6):
                 if std[j] <= last_std[j]:
                     self._anchor[j] = mean[j]
-                elif abs(mean[j] - self._anchor[j]) <= 2.0 * last_std[j]:
+                elif std[j] <= JITTER * last_std[j] and abs(mean[j] - self._anchor[j]) <= 2.0 * last_std[j]:
                     std[j] = last_std[j]
                 else:
                     surprised[j] = True

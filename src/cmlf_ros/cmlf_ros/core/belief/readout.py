@@ -23,10 +23,10 @@ Arrays live in ``belief.npz`` (``np.load(allow_pickle=False)``) next to the mode
 """
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import math
 
 import numpy as np
 
@@ -36,8 +36,7 @@ from .friction_bound import NO_BOUND, fit_friction_bound, lower_bound, truncate_
 PROPERTY_NAMES: tuple[str, ...] = ("shape", "size", "visual_texture", "stiffness", "mass", "friction")
 NUM_SHAPES = 5
 VALUE_BINS = 4
-FORMAT = "cmlf-belief-readout/2"          # /2 adds friction__bound; /1 files load without it
-_FORMATS = ("cmlf-belief-readout/1", FORMAT)
+FORMAT = "cmlf-belief-readout/2"          # /2: friction__bound, the stiffness basis with squares and logs
 RIDGE = 1e-3
 
 
@@ -69,6 +68,18 @@ BASES: dict[str, tuple[tuple[str, ...], str | None, bool]] = {
                  "n_held", False),
 }
 _COLS = {name: np.array([index(c) for c in cols]) for name, (cols, *_) in BASES.items()}
+# the per-step path computes every basis column once: the union of the columns, then their
+# squares and logs; _ROW[name] picks a property's basis (after its constant) out of that vector
+_ALL = np.unique(np.concatenate(list(_COLS.values())))
+_POS = {int(c): k for k, c in enumerate(_ALL)}
+
+
+def _row_index(name: str) -> np.ndarray:
+    pos = np.array([_POS[int(c)] for c in _COLS[name]])
+    return np.concatenate([pos, pos + len(_ALL), pos + 2 * len(_ALL)]) if name in POLY else pos
+
+
+_ROW = {name: _row_index(name) for name in BASES}
 _I_CLASS, _I_A3, _I_LEVELS = index("sq_shape_class"), index("sq_a3"), index("levels_reached")
 _I_GROWTH = index("normal_growth")
 _I_COUNT = {name: index(c) for name, (_, c, _) in BASES.items() if c is not None}
@@ -86,11 +97,6 @@ def basis(E: np.ndarray, name: str) -> np.ndarray:
 
 def basis_size(name: str) -> int:
     return 1 + len(BASES[name][0]) * (3 if name in POLY else 1)
-
-
-def _basis_row(e: np.ndarray, name: str) -> np.ndarray:
-    x = e[_COLS[name]]
-    return np.concatenate([x, x * x, np.log(np.abs(x) + 1e-3)]) if name in POLY else x
 
 
 def shape_group(E: np.ndarray) -> np.ndarray:
@@ -150,6 +156,11 @@ class EvidenceReadout:
         of the filter, in scalar arithmetic (a few microseconds); :meth:`predict_rows` gives the
         same numbers for many rows."""
         e = np.asarray(e, np.float64)
+        key = e.tobytes()
+        if key == self._cache[0]:        # the evidence did not change (e.g. after the release)
+            return tuple(a.copy() for a in self._cache[1])
+        x = e[_ALL]
+        rows = np.concatenate((x, x * x, np.log(np.abs(x) + 1e-3)))
         mean = [0.0] * len(PROPERTY_NAMES)
         std = [math.inf] * len(PROPERTY_NAMES)
         count = [0] * len(PROPERTY_NAMES)
@@ -166,9 +177,9 @@ class EvidenceReadout:
             if n <= 0:
                 continue
             W = self.weights[name][groups[GROUPING.get(name)]]
-            z = float(W[0] + W[1:] @ _basis_row(e, name))
+            z = float(W[0] + W[1:] @ rows[_ROW[name]])
             kind = SIGMA_GROUPING.get(name)
-            table = self.sigma[name][groups[kind] if kind else int(np.searchsorted(self.edges[name], z))]
+            table = self.sigma[name][groups[kind] if kind else bisect.bisect_left(self._edge_lists[name], z)]
             sig = float(table[min(n, len(table) - 1)])
             count[j] = n
             if log:   # delta method: the std of E = exp(z) is E * std(z)
@@ -178,7 +189,13 @@ class EvidenceReadout:
                 mean[j], std[j] = truncate_below(z, sig, lower_bound(self.friction_bound, e))
             else:
                 mean[j], std[j] = z, sig
-        return np.array(mean), np.array(std), np.array(count, np.int64)
+        out = (np.array(mean), np.array(std), np.array(count, np.int64))
+        self._cache = (key, out)
+        return out
+
+    def __post_init__(self) -> None:
+        self._cache: tuple[bytes | None, tuple] = (None, ())
+        self._edge_lists = {name: [float(v) for v in edges] for name, edges in self.edges.items()}
 
     def predict_rows(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, NUM_EVIDENCE) -> (N, 6) means and stds."""
@@ -283,8 +300,10 @@ class EvidenceReadout:
         except (OSError, ValueError) as e:
             raise ValueError(f"belief read-out {path}: not a readable .npz ({e})") from None
         with z:
-            if "format" not in z or str(z["format"]) not in _FORMATS:
-                raise ValueError(f"belief read-out {path}: field 'format' is not one of {_FORMATS}")
+            if "format" not in z or str(z["format"]) != FORMAT:
+                found = str(z["format"]) if "format" in z else "missing"
+                raise ValueError(f"belief read-out {path}: field 'format' is {found!r}, expected {FORMAT!r} "
+                                 f"(refit it with python -m cmlf_ros.training.fit_belief)")
             weights, sigma, edges = {}, {}, {}
             for name in BASES:
                 for key in (f"{name}__weights", f"{name}__sigma", f"{name}__edges"):
@@ -310,7 +329,9 @@ class EvidenceReadout:
             if spans.shape != (len(PROPERTY_NAMES),) or not (spans > 0).all():
                 raise ValueError(f"belief read-out {path}: field 'spans' must be {len(PROPERTY_NAMES)} "
                                  f"positive numbers")
-            bound = np.asarray(z["friction__bound"], np.float64) if "friction__bound" in z else NO_BOUND.copy()
+            if "friction__bound" not in z:
+                raise ValueError(f"belief read-out {path}: field 'friction__bound' missing")
+            bound = np.asarray(z["friction__bound"], np.float64)
             if bound.shape != NO_BOUND.shape:
                 raise ValueError(f"belief read-out {path}: field 'friction__bound' has shape {bound.shape}, "
                                  f"expected {NO_BOUND.shape}")
