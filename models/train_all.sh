@@ -30,16 +30,18 @@ wait
 # The published belief's evidence read-out (docs/belief.md): seconds, after the datasets:
 #   python -m cmlf_ros.training.build_dataset --out data/belief_train --configs-per-object 2 --reps 1 \
 #     --max-surprise 0 --random-objects 160 --random-seed 1 --seed 0 --workers 2
+#   python -m cmlf_ros.training.build_dataset --out data/belief_train2 --max-objects 1 --configs-per-object 1 \
+#     --reps 1 --max-surprise 0 --random-objects 200 --random-seed 3 --seed 3 --workers 2
 #   python -m cmlf_ros.training.build_dataset --out data/belief_eval --configs-per-object 1 --reps 1 \
 #     --surprise-configs 4 --random-objects 48 --random-seed 202 --seed 101 --workers 2
-BELIEF_DATA=${BELIEF_DATA:-data/belief_train}
+BELIEF_DATA=${BELIEF_DATA:-data/belief_train data/belief_train2}
 for m in cmlf_w-cm cmlf_wo-cm cmlf_joint; do
-  python -m cmlf_ros.training.fit_belief --data "$BELIEF_DATA" --model "models/$m" --no-progress
+  python -m cmlf_ros.training.fit_belief --data $BELIEF_DATA --model "models/$m" --no-progress
 done
 # ablation models of models/evaluate_all.sh: the prior refit with decorrelated objects, and the
 # evidence read-out fitted on aligned objects only
 rm -rf runs/w-cm-decor runs/w-cm-aligned-ev
 cp -r models/cmlf_w-cm runs/w-cm-decor && rm -f runs/w-cm-decor/belief.*
-python -m cmlf_ros.training.refit_alignment --data "$BELIEF_DATA" --model runs/w-cm-decor
+python -m cmlf_ros.training.refit_alignment --data data/belief_train --model runs/w-cm-decor
 cp -r models/cmlf_w-cm runs/w-cm-aligned-ev
-python -m cmlf_ros.training.fit_belief --data "$BELIEF_DATA" --model runs/w-cm-aligned-ev --aligned-only --no-progress
+python -m cmlf_ros.training.fit_belief --data $BELIEF_DATA --model runs/w-cm-aligned-ev --aligned-only --no-progress
