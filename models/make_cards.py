@@ -102,7 +102,7 @@ def card(variant: str, mdir: Path, run: Path, data_meta: dict, ev: dict, eval_di
             n_all = next(iter(fa.values()), {}).get("n", "?")
             lines += ["### Tolerance of the final estimate (step 98, absolute error in SI units)", "",
                       f"| property | unit | test median | test p95 | test max | max over all {n_all} aligned "
-                      "episodes (the tolerance) |", "|---|---|---|---|---|---|"]
+                      "episodes |", "|---|---|---|---|---|---|"]
             for p, d in fe.items():
                 tol = fa.get(p, {}).get("max", float("nan"))
                 lines.append(f"| {p} | {UNITS.get(p, '')} | {d['p50']:.4g} | {d['p95']:.4g} | {d['max']:.4g} "
@@ -131,8 +131,23 @@ def belief_section(mdir: Path) -> list[str]:
     ab = REPO / "models" / "eval" / "belief" / "ablation.md"
     if ab.exists():
         out += ["Ablation on unseen seeds (`models/eval/belief/ablation.md`, the default row in bold):", "",
-                *[ln for ln in ab.read_text().splitlines() if not ln.startswith("# ")], ""]
+                *[("#" + ln if ln.startswith("## ") else ln) for ln in ab.read_text().splitlines()
+                  if not ln.startswith("# ")], ""]
     return out
+
+
+def replace_section(text: str, heading: str, new: list[str]) -> str:
+    """`text` with the section that starts at `heading` (up to the next '## ' heading) replaced
+    by the lines `new`; appended when the section is missing."""
+    lines = text.splitlines()
+    if heading not in lines:
+        return "\n".join(lines + [""] + new) + "\n"
+    i = lines.index(heading)
+    # older cards carry the ablation's set names as '## ' headings inside the section
+    inner = {"## aligned", "## surprise", "## decorrelated"}
+    j = next((k for k in range(i + 1, len(lines)) if lines[k].startswith("## ") and lines[k] not in inner),
+             len(lines))
+    return "\n".join(lines[:i] + new + lines[j:]) + "\n"
 
 
 def main() -> int:
@@ -141,7 +156,17 @@ def main() -> int:
     p.add_argument("--eval", default=str(REPO / "models" / "eval"))
     p.add_argument("--runs", default=str(REPO / "runs"))
     p.add_argument("--notes", default="")
+    p.add_argument("--belief-only", action="store_true",
+                   help="rewrite only the cards' 'Published belief' section (after fit_belief / evaluate_belief; "
+                        "needs no dataset or training runs)")
     a = p.parse_args()
+    if a.belief_only:
+        for name in SHIPPED.values():
+            f = REPO / "models" / name / "MODEL_CARD.md"
+            if f.exists():
+                f.write_text(replace_section(f.read_text(), "## Published belief", belief_section(f.parent)))
+                print(f"wrote {f} (belief section)")
+        return 0
     data_meta = json.loads((Path(a.data) / "meta.json").read_text())
     data_meta.pop("trials", None)
     ev_f = Path(a.eval) / "summary.json"
