@@ -123,3 +123,25 @@ def test_std_does_not_grow_while_the_evidence_agrees_and_grows_on_a_surprise():
     jump = _mass_steps(PublishedBelief(ro), loads[:20] + [0.30] * 10)
     assert any(b.surprised[4] for b in jump[20:])
     assert jump[-1].mean[4] == pytest.approx(0.30, abs=0.02)
+
+
+def test_touch_priors_freeze_at_the_first_contact_and_the_read_out_is_then_skipped():
+    """From the first contact on, the CMLF latents carry touch: the priors of stiffness, mass
+    and friction stop following them, so the measurement's touch is not counted twice."""
+    ro = _mass_readout()
+    fb = PublishedBelief(ro)
+    e = np.zeros(len(EVIDENCE_NAMES))
+    e[index("sq_a3")], e[index("sq_shape_class")] = 0.075, 2
+    std = np.array([0.5, 0.01, 0.1, 5e3, 0.05, 0.2])
+    e[index("n_frames")] = 1
+    fb.step(np.array([2, 0.15, 0.5, 1e4, 0.40, 0.3]), std, e, visual_observed=True)
+    assert fb.needs_prior
+    e[index("n_grasp")] = 1                                  # contact: the loading curve starts
+    b = fb.step(np.array([2, 0.15, 0.5, 1e4, 0.45, 0.3]), std, e, visual_observed=True)
+    # mass has no evidence yet, but its prior stays the last one before contact ...
+    assert b.mean[4] == pytest.approx(0.40)
+    assert not fb.needs_prior                                # ... from here on
+    b = fb.step(np.array([2, 0.15, 0.5, 1e4, 0.60, 0.3]), std, e, visual_observed=True)
+    assert b.mean[4] == pytest.approx(0.40)
+    b = fb.step(None, None, e, visual_observed=True)         # the filter may skip the read-out
+    assert b.mean[4] == pytest.approx(0.40)

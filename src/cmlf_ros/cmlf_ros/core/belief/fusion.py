@@ -5,7 +5,9 @@ Two sources per property (DESIGN.md section 10):
 * the **prior** is the CMLF read-out (the latents through the property alignment): what the
   look and the model's memory of similar objects predict. It is kept as a snapshot taken at
   the last step with a visual observation, and it is frozen for a property once that
-  property's own evidence has started, so a silent modality moves nothing;
+  property's own evidence has started (for stiffness, mass and friction once any touch has:
+  from the first contact on the latents carry touch, which the measurement already counts),
+  so a silent modality moves nothing and touch is not counted twice;
 * the **measurement** is :class:`.readout.EvidenceReadout` on the episode's accumulated
   evidence (superquadric, texture statistics, touch physics). Its std never grows with more
   evidence.
@@ -107,7 +109,7 @@ class PublishedBelief:
         else:
             pm, ps = self._prior(np.asarray(prior_mean, np.float64).tolist(),
                                  np.asarray(prior_std, np.float64).tolist(), visual_observed, counts.tolist())
-        self._frozen = bool((counts > 0).all())
+        self._frozen = bool(all(self._started(counts.tolist(), j) for j in range(6)))
         mean, std, weight, rejected = list(pm), list(ps), [1.0] * 6, [False] * 6
         for j, (b_m, b_s) in enumerate(zip(z.tolist(), sz.tolist())):
             if not self.measure[j] or not math.isfinite(b_s):
@@ -171,8 +173,14 @@ class PublishedBelief:
         if not self.hold_prior or self._prior_mean is None:
             self._prior_mean, self._prior_std = list(pm), list(ps)
         elif visual_observed:
-            # a property's prior stops moving once its own evidence has started
             for j in range(6):
-                if counts[j] == 0:
+                if not self._started(counts, j):
                     self._prior_mean[j], self._prior_std[j] = pm[j], ps[j]
         return self._prior_mean, self._prior_std
+
+    @staticmethod
+    def _started(counts: list[int], j: int) -> bool:
+        """Whether property `j`'s prior has stopped moving: once its own evidence has started,
+        and for the touch properties once any touch evidence has (from the first contact on, the
+        CMLF latents carry touch, which the measurement already counts)."""
+        return counts[j] > 0 or (j in TOUCH and any(counts[k] > 0 for k in TOUCH))

@@ -51,7 +51,7 @@ class BeliefTracker:
 
     @property
     def needs_prior(self) -> bool:
-        """False once every property's prior is frozen (each has evidence): the next steps do not
+        """False once every property's prior is frozen (from the first contact on): the next steps do not
         use the CMLF read-out, so the filter may skip computing it (it is the costliest part of
         a step after the network)."""
         return self.fusion.needs_prior
