@@ -3,6 +3,8 @@ evidence agrees with the belief (core/belief/friction_bound.py, core/belief/fusi
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +13,9 @@ from cmlf_ros.core.belief import EVIDENCE_NAMES, EvidenceReadout, PublishedBelie
 from cmlf_ros.core.belief.evidence import index
 from cmlf_ros.core.belief.friction_bound import (BOUND_FEATURE, BOUND_QUANTILE, fit_friction_bound, lower_bound,
                                                  truncate_below)
+
+sys.path.insert(0, str(Path(__file__).parent / "helpers"))
+from belief_rows import mass_rows
 
 rng = np.random.default_rng(3)
 
@@ -80,19 +85,7 @@ def test_readout_moves_a_held_grasp_up_to_what_it_proves():
 
 
 def _mass_readout():
-    T = 30
-    E = np.zeros((60 * T, len(EVIDENCE_NAMES)))
-    Y = np.zeros((60 * T, 6))
-    for e in range(60):
-        m = rng.uniform(0.3, 0.7)
-        for t in range(T):
-            r = e * T + t
-            n = max(0, t - 10)
-            E[r, index("n_held")] = n
-            E[r, index("held_load_kg")] = m + rng.normal(0, 0.03 / np.sqrt(max(n, 1)))
-            E[r, index("sq_a3")], E[r, index("sq_shape_class")] = 0.075, 2
-            Y[r] = [2, 0.15, 0.5, 1e4, m, 0.3]
-    return EvidenceReadout.fit(E, Y, np.repeat(np.arange(60), T))
+    return EvidenceReadout.fit(*mass_rows(rng))
 
 
 def _mass_steps(fb: PublishedBelief, loads: list[float], prior_mean: float = 0.5) -> list:

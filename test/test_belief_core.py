@@ -2,12 +2,18 @@
 accumulating fusion (core/belief), on synthetic windows whose physics is known."""
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from cmlf_ros.core.belief import EVIDENCE_NAMES, EpisodeEvidence, EvidenceReadout, PublishedBelief
 from cmlf_ros.core.belief.evidence import index
 from cmlf_ros.core.belief.touch_evidence import G, GRASP, LIFT, PALPATION, ROTATE, TouchEvidence
+
+sys.path.insert(0, str(Path(__file__).parent / "helpers"))
+from belief_rows import mass_rows
 
 Z, Y = 44, 22           # first channel of the normal (z) and vertical (y) axis blocks
 rng = np.random.default_rng(0)
@@ -67,21 +73,7 @@ def test_missing_windows_leave_the_evidence_where_it_was():
 
 
 def _synthetic_rows(n_ep: int = 60, T: int = 30):
-    """Evidence rows whose mass feature is the truth plus noise shrinking with the held count."""
-    E = np.zeros((n_ep * T, len(EVIDENCE_NAMES)))
-    Y = np.zeros((n_ep * T, 6))
-    ep = np.repeat(np.arange(n_ep), T)
-    for e in range(n_ep):
-        m = rng.uniform(0.3, 0.7)
-        for t in range(T):
-            r = e * T + t
-            n_held = max(0, t - 10)
-            E[r, index("n_held")] = n_held
-            E[r, index("held_load_kg")] = m + rng.normal(0, 0.03 / np.sqrt(max(n_held, 1)))
-            E[r, index("sq_a3")] = 0.075
-            E[r, index("sq_shape_class")] = 2
-            Y[r] = [2, 0.15, 0.5, 1e4, m, 0.3]
-    return E, Y, ep
+    return mass_rows(rng, n_ep, T)
 
 
 def test_readout_learns_the_mass_and_its_std_never_grows_with_evidence(tmp_path):
