@@ -161,3 +161,10 @@ def test_seed_evaluation_pools_seeds_and_matches_the_single_model_table(ds, tmp_
     assert all(0.0 <= r["p_holm"] <= 1.0 and r["seed_wins"].endswith("/2") for r in s["tests"])
     text = (out / "findings.md").read_text()
     assert "(i) w-CM < wo-CM < Joint" in text and "(iv) late cross-modal switch-on" in text
+    # a second run reads every model's numbers back from the per-model cache (the "early" model
+    # here is the w-cm seed 1 directory: one file)
+    assert len(list((out / "per_model").glob("*.npz"))) == 6
+    assert evaluate_seeds.main(["--data", str(ds), "--out", str(out), "--models", *mdirs[:4]]) == 0
+    again = json.loads((out / "seeds_summary.json").read_text())
+    assert again["table"]["nominal"]["joint"] == s["table"]["nominal"]["joint"]
+    assert set(again["seeds"]) == {"joint", "wo-cm"}

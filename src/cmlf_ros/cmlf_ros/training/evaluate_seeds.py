@@ -15,10 +15,14 @@ NMSE x 100 over all steps. Reported:
   variant is lower;
 * ``findings.md``: the paper's four findings, each with its numbers and a verdict;
 * ``seeds_summary.json``: every number above.
+
+Per-model results are cached in ``OUT/per_model/`` (keyed by the weights file), so adding
+seeds later evaluates only the new models.
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -41,6 +45,29 @@ def episode_nmse(lm, store: EpisodeStore, idx: np.ndarray, kind: str, level: flo
     r = run_episodes(lm.model, store, idx, kind, level, seed=seed)
     e = (sq_errors(lm.alignment, r["feat"], store.arr["props_norm"][idx]) * 100.0).mean(1)
     return np.concatenate([e, e.mean(1, keepdims=True)], 1)
+
+
+def model_results(d: str, store: EpisodeStore, test_idx: np.ndarray, sur_idx: np.ndarray, conds, seed: int,
+                  cache_dir: Path) -> dict[str, np.ndarray]:
+    """condition (and "surprise") -> (N, 7) per-episode NMSE of model `d`, cached in `cache_dir`
+    as .npz keyed by the weights file's size and mtime, the episodes and the perturbation seed,
+    so that adding seeds re-evaluates only the new models."""
+    w = Path(d) / "weights.pt"
+    st = w.stat()
+    key = f"{w.resolve()}|{st.st_size}|{st.st_mtime_ns}|{store.root}|{seed}|{len(test_idx)}|{len(sur_idx)}"
+    f = cache_dir / (hashlib.sha1(key.encode()).hexdigest()[:16] + ".npz")
+    want = [c for c, _, _ in conds] + (["surprise"] if len(sur_idx) else [])
+    if f.exists():
+        with np.load(f, allow_pickle=False) as z:
+            if all(c in z for c in want):
+                return {c: z[c] for c in want}
+    lm = load_model(d)
+    res = {c: episode_nmse(lm, store, test_idx, kind, level, seed) for c, kind, level in conds}
+    if len(sur_idx):
+        res["surprise"] = episode_nmse(lm, store, sur_idx, "none", 0.0, seed)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    np.savez(f, **res)
+    return res
 
 
 def paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
@@ -70,18 +97,15 @@ def main(argv=None) -> int:
         seed = int(cfg["meta"]["args"]["seed"])
         groups.setdefault(label or cfg["model"]["variant"], {})[seed] = d
     from tqdm import tqdm
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
     per: dict[str, dict[str, dict[int, np.ndarray]]] = {}     # variant -> condition -> seed -> (N, 7)
     jobs = [(v, s, d) for v, ss in groups.items() for s, d in sorted(ss.items())]
     for v, s, d in tqdm(jobs, desc="models", file=sys.stderr):
-        lm = load_model(d)
         conds = CONDITIONS if v != EARLY else CONDITIONS[:1]
-        for cname, kind, level in conds:
-            per.setdefault(v, {}).setdefault(cname, {})[s] = episode_nmse(lm, store, test_idx, kind, level, a.seed)
-        if len(sur_idx):
-            per[v].setdefault("surprise", {})[s] = episode_nmse(lm, store, sur_idx, "none", 0.0, a.seed)
+        for cname, arr in model_results(d, store, test_idx, sur_idx, conds, a.seed, out / "per_model").items():
+            per.setdefault(v, {}).setdefault(cname, {})[s] = arr
     variants = [v for v in ORDER if v in per]
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
     summary = {"test_episodes": int(len(test_idx)), "surprise_episodes": int(len(sur_idx)),
                "seeds": {v: sorted(per[v]["nominal"]) for v in per}, "models": {v: groups[v] for v in groups},
                "table": {}, "tests": [], "findings": {}}
