@@ -16,4 +16,13 @@ python -m cmlf_ros.training.evaluate --data "$DATA" --out models/eval --threads 
 BELIEF_EVAL=${BELIEF_EVAL:-data/belief_eval}
 python -m cmlf_ros.training.evaluate_belief --data "$BELIEF_EVAL" --model models/cmlf_w-cm \
   --decorrelated-prior runs/w-cm-decor --aligned-evidence runs/w-cm-aligned-ev --out models/eval/belief
+# Table 1 over training seeds (models/train_seeds.sh), paired tests and the paper's four findings
+SEEDS=(models/cmlf_w-cm models/cmlf_wo-cm models/cmlf_joint)
+for d in runs/seeds/*-s[0-9]/model; do
+  case "$d" in *w-cm-early*) ;; *) [ -f "$d/config.json" ] && SEEDS+=("$d") ;; esac
+done
+EARLY_SEEDS=()
+for d in runs/seeds/w-cm-early-s[0-9]/model; do [ -f "$d/config.json" ] && EARLY_SEEDS+=("$d"); done
+python -m cmlf_ros.training.evaluate_seeds --data "$DATA" --out models/eval/seeds --models "${SEEDS[@]}" \
+  --early-models "${EARLY_SEEDS[@]}"
 python models/make_cards.py --data "$DATA" --eval models/eval --runs runs
