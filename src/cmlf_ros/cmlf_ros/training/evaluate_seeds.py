@@ -209,13 +209,17 @@ def paper_findings(per, names, tests) -> dict:
                               "w-cm degrades least, not all differences significant" if least else
                               "does not reproduce"}
     if "surprise" in per.get("w-cm", {}):
-        hurt = {v: {"test": float(_overall(per, v, "nominal").mean()), "surprise": float(_overall(per, v, "surprise")
-                                                                                         .mean())}
+        hurt = {v: {"test": float(_overall(per, v, "nominal").mean()),
+                    "surprise": float(_overall(per, v, "surprise").mean())}
                 for v in per if v != EARLY and "surprise" in per[v]}
         ratio = {v: h["surprise"] / max(h["test"], 1e-12) for v, h in hurt.items()}
-        f["iii_surprise"] = {"overall": hurt, "ratio_surprise_to_test": ratio,
-                             "verdict": "surprise hurts w-cm most" if max(ratio, key=ratio.get) == "w-cm" else
-                             "surprise hurts every variant; w-cm not the most"}
+        vs = _test(tests, "surprise", "w-cm vs wo-cm") if "wo-cm" in hurt else None
+        worse = vs is not None and vs["mean_diff"] > 0 and vs["p_holm"] < 0.05
+        f["iii_surprise"] = {"overall": hurt, "ratio_surprise_to_test": ratio, "w-cm vs wo-cm": vs,
+                             "verdict": "reproduces: w-cm is worse than wo-cm on the surprise set" if worse else
+                             "w-cm degrades most, not significantly more than wo-cm"
+                             if max(ratio, key=ratio.get) == "w-cm" else
+                             "does not reproduce: the surprise set hurts every variant, w-cm not more than wo-cm"}
     if EARLY in per and "w-cm" in per:
         late, early = _overall(per, "w-cm", "nominal"), _overall(per, EARLY, "nominal")
         t, pv = paired(late, early)
@@ -247,9 +251,12 @@ def findings_markdown(f: dict) -> str:
                   + ", ".join(f"{k} p = {p:.3g}" for k, p in d["p_holm"].items()) + ".", ""]
     if "iii_surprise" in f:
         d = f["iii_surprise"]
+        vs = d["w-cm vs wo-cm"]
         lines += [f"**(iii) the surprise set hurts w-CM: {d['verdict']}.** Overall NMSE test -> surprise: "
                   + ", ".join(f"{v} {h['test']:.2f} -> {h['surprise']:.2f} (x{d['ratio_surprise_to_test'][v]:.1f})"
-                              for v, h in d["overall"].items()) + ".", ""]
+                              for v, h in d["overall"].items())
+                  + (f"; on the surprise set w-cm minus wo-cm {vs['mean_diff']:+.2f}, p = {vs['p_holm']:.3g} "
+                     f"(seed wins of w-cm {vs['seed_wins']})" if vs else "") + ".", ""]
     if "iv_switch_on" in f:
         d = f["iv_switch_on"]
         lines += [f"**(iv) late cross-modal switch-on beats early: {d['verdict']}.** Overall nominal NMSE late (25 %) "
