@@ -193,21 +193,22 @@ def paper_findings(per, names, tests) -> dict:
         nom = _overall(per, v, "nominal")
         rob[v] = {c: float((_overall(per, v, c) - nom).mean()) for c, _, _ in CONDITIONS[1:]}
     if "w-cm" in rob:
-        worst = {c: min(rob, key=lambda v: rob[v][c]) for c, _, _ in CONDITIONS[1:]}
-        ps = {}
+        ps, diff = {}, {}
         for c, _, _ in CONDITIONS[1:]:
+            dw = _overall(per, "w-cm", c) - _overall(per, "w-cm", "nominal")
             for v in rob:
                 if v != "w-cm":
-                    dw = _overall(per, "w-cm", c) - _overall(per, "w-cm", "nominal")
                     dv = _overall(per, v, c) - _overall(per, v, "nominal")
                     ps[f"{c}: w-cm vs {v}"] = paired(dw, dv)[1]
+                    diff[f"{c}: w-cm vs {v}"] = float((dw - dv).mean())
         adj = dict(zip(ps, holm(list(ps.values()))))
-        least = all(worst[c] == "w-cm" for c in worst)
-        sig = all(p < 0.05 for p in adj.values())
-        f["ii_robustness"] = {"increase_over_nominal": rob, "least_degraded": worst, "p_holm": adj,
-                              "verdict": "reproduces" if least and sig else
-                              "w-cm degrades least, not all differences significant" if least else
-                              "does not reproduce"}
+        better = [k for k in adj if adj[k] < 0.05 and diff[k] < 0]
+        worse = [k for k in adj if adj[k] < 0.05 and diff[k] > 0]
+        f["ii_robustness"] = {"increase_over_nominal": rob, "p_holm": adj, "w-cm minus other": diff,
+                              "w-cm degrades less": better, "w-cm degrades more": worse,
+                              "verdict": "reproduces" if len(better) == len(adj) else
+                              "partly: w-cm never degrades significantly more" if not worse else
+                              "partly: w-cm degrades significantly more in " + "; ".join(worse)}
     if "surprise" in per.get("w-cm", {}):
         hurt = {v: {"test": float(_overall(per, v, "nominal").mean()),
                     "surprise": float(_overall(per, v, "surprise").mean())}
@@ -248,7 +249,8 @@ def findings_markdown(f: dict) -> str:
                         for v, r in d["increase_over_nominal"].items())
         lines += [f"**(ii) robustness to noise and corruption: {d['verdict']}.** Increase of the overall NMSE over "
                   f"nominal: {inc}. Paired tests of w-cm's increase against each other variant's (Holm): "
-                  + ", ".join(f"{k} p = {p:.3g}" for k, p in d["p_holm"].items()) + ".", ""]
+                  + ", ".join(f"{k} {d['w-cm minus other'][k]:+.2f} (p = {p:.3g})" for k, p in d["p_holm"].items())
+                  + ".", ""]
     if "iii_surprise" in f:
         d = f["iii_surprise"]
         vs = d["w-cm vs wo-cm"]
