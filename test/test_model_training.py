@@ -148,6 +148,7 @@ def test_seed_evaluation_pools_seeds_and_matches_the_single_model_table(ds, tmp_
     assert evaluate_seeds.main(["--data", str(ds), "--out", str(out), "--models", *mdirs,
                                 "--early-models", mdirs[-1]]) == 0
     s = json.loads((out / "seeds_summary.json").read_text())
+    assert (out / "table1_seeds.png").stat().st_size > 10_000
     assert s["seeds"] == {"joint": [0, 1], "wo-cm": [0, 1], "w-cm": [0, 1], "w-cm (early 10%)": [1]}
     cell = s["table"]["nominal"]["w-cm"]["overall"]
     assert cell["mean"] == pytest.approx(np.mean(cell["per_seed"]))

@@ -14,6 +14,7 @@ NMSE x 100 over all steps. Reported:
   (condition, property) family), and in how many seed pairs (same seed index) the first
   variant is lower;
 * ``findings.md``: the paper's four findings, each with its numbers and a verdict;
+* ``table1_seeds.png``: the overall NMSE per variant and condition, seeds as dots;
 * ``seeds_summary.json``: every number above.
 
 Per-model results are cached in ``OUT/per_model/`` (keyed by the weights file), so adding
@@ -129,6 +130,7 @@ def main(argv=None) -> int:
                                                                             "per_seed": m.tolist()}
             md.append(f"| {pn} | {v} ({len(per[v]['nominal'])}) | " + " | ".join(row) + " |")
     (out / "table1_seeds.md").write_text("\n".join(md) + "\n")
+    plot_overall(summary["table"], variants, out / "table1_seeds.png")
     # ------------------------------------------------------------ paired tests
     tests = []
     for c in [c for c, _, _ in CONDITIONS] + (["surprise"] if len(sur_idx) else []):
@@ -231,6 +233,30 @@ def paper_findings(per, names, tests) -> dict:
                              "verdict": "reproduces" if late.mean() < early.mean() and pv < 0.05 else
                              "late lower, not significant" if late.mean() < early.mean() else "does not reproduce"}
     return f
+
+
+def plot_overall(table: dict, variants: list[str], path: Path) -> None:
+    """Bars: overall NMSE per variant and condition (mean over seeds); dots: the seeds."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    conds = [c for c, _, _ in CONDITIONS]
+    fig, ax = plt.subplots(figsize=(9, 3.8))
+    w = 0.8 / len(variants)
+    for i, v in enumerate(variants):
+        x = np.arange(len(conds)) + (i - (len(variants) - 1) / 2) * w
+        cells = [table[c][v]["overall"] for c in conds]
+        ax.bar(x, [c["mean"] for c in cells], w, label=f"{v} ({len(cells[0]['per_seed'])} seeds)", alpha=0.8)
+        for xi, c in zip(x, cells):
+            ax.plot([xi] * len(c["per_seed"]), c["per_seed"], "k.", ms=4)
+    ax.set_xticks(range(len(conds)), conds)
+    ax.set_ylabel("overall NMSE x 100 (test split)")
+    ax.set_title("Table 1 over training seeds: bars = mean over seeds, dots = seeds")
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def findings_markdown(f: dict) -> str:
