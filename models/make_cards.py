@@ -13,7 +13,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = {"w-cm": "cmlf_w-cm", "wo-cm": "cmlf_wo-cm", "joint": "cmlf_joint"}
 DEFAULT_NOTES = (
-    "Trained on simulator data only; a short, time-boxed CPU training (see epochs above), one seed. In the aligned "
+    "Trained on simulator data only; a short, time-boxed CPU training (see epochs above), one seed (the spread over three "
+    "seeds of each variant is in models/eval/seeds/table1_seeds.md). In the aligned "
     "catalogue stiffness follows the shape class, and the models learned it that way (stiffness error tracks shape "
     "error step by step; the surprise set shows what happens when the links break). Shape, and with it stiffness, "
     "gets worse once the gripper occludes the object. The calibrated std is per step, the same for every episode; "
