@@ -224,9 +224,11 @@ def paper_findings(per, names, tests) -> dict:
                              if max(ratio, key=ratio.get) == "w-cm" else
                              "does not reproduce: the surprise set hurts every variant, w-cm not more than wo-cm"}
     if EARLY in per and "w-cm" in per:
-        late, early = _overall(per, "w-cm", "nominal"), _overall(per, EARLY, "nominal")
-        t, pv = paired(late, early)
+        # the same training seeds on both sides
         common = sorted(set(per["w-cm"]["nominal"]) & set(per[EARLY]["nominal"]))
+        late = np.mean([per["w-cm"]["nominal"][s][:, -1] for s in common], axis=0)
+        early = np.mean([per[EARLY]["nominal"][s][:, -1] for s in common], axis=0)
+        t, pv = paired(late, early)
         wins = sum(per["w-cm"]["nominal"][s][:, -1].mean() < per[EARLY]["nominal"][s][:, -1].mean() for s in common)
         f["iv_switch_on"] = {"late": float(late.mean()), "early": float(early.mean()), "t": t, "p": pv,
                              "seed_wins_late": f"{wins}/{len(common)}",
@@ -287,7 +289,8 @@ def findings_markdown(f: dict) -> str:
                      f"(seed wins of w-cm {vs['seed_wins']})" if vs else "") + ".", ""]
     if "iv_switch_on" in f:
         d = f["iv_switch_on"]
-        lines += [f"**(iv) late cross-modal switch-on beats early: {d['verdict']}.** Overall nominal NMSE late (25 %) "
+        lines += [f"**(iv) late cross-modal switch-on beats early: {d['verdict']}.** Over the seeds trained both ways "
+                  f"({d['seed_wins_late'].split('/')[1]}), overall nominal NMSE late (25 %) "
                   f"{d['late']:.2f}, early (10 %) {d['early']:.2f}; paired t = {d['t']:.2f}, p = {d['p']:.3g}; late "
                   f"lower in {d['seed_wins_late']} seeds.", ""]
     return "\n".join(lines)
