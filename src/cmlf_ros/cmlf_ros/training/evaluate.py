@@ -80,6 +80,21 @@ def sq_errors(alignment, feat: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return (pred - truth[:, None, :]) ** 2
 
 
+def episode_nmse(lm, store: EpisodeStore, idx, kind: str = "none", level: float = 0.0, seed: int = 0) -> np.ndarray:
+    """(N, 7) NMSE x 100 per episode over all steps of loaded model `lm`: the six properties
+    and their mean, under a test-time perturbation (see :func:`run_episodes`)."""
+    r = run_episodes(lm.model, store, idx, kind, level, seed=seed)
+    e = (sq_errors(lm.alignment, r["feat"], store.arr["props_norm"][idx]) * 100.0).mean(1)
+    return np.concatenate([e, e.mean(1, keepdims=True)], 1)
+
+
+def paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """(t, p) of a paired t-test; p = 1 where the difference is constant (no test possible)."""
+    from scipy.stats import ttest_rel
+    t, p = ttest_rel(a, b)
+    return float(t), float(p) if np.isfinite(p) else 1.0
+
+
 def std_coverage(alignment, feat: np.ndarray, feat_var: np.ndarray, truth: np.ndarray) -> dict[str, list]:
     """How often the truth lies within 1 and 2 published std: (N,T,D) latent means (and
     variances, needed for the UT), (N,6) normalised truth -> per-property fractions over
@@ -260,10 +275,7 @@ def main(argv=None) -> int:
     sur: dict[str, np.ndarray] = {}
     if len(sur_idx):
         for v in order:
-            lm = models[v]
-            r = run_episodes(lm.model, store, sur_idx, "none", 0.0, seed=args.seed)
-            e = (sq_errors(lm.alignment, r["feat"], truth[sur_idx]) * 100.0).mean(1)
-            sur[v] = np.concatenate([e, e.mean(1, keepdims=True)], 1)
+            sur[v] = episode_nmse(models[v], store, sur_idx, seed=args.seed)
         smd = [f"Surprise set ({len(sur_idx)} episodes of {len(np.unique(store.arr['obj_index'][sur_idx]))} objects "
                "with inverted property links), nominal NMSE x 100", "",
                "| method | " + " | ".join(rows) + " |", "|---|" + "---|" * len(rows)]
@@ -292,7 +304,6 @@ def main(argv=None) -> int:
             lmd.append(f"| {v} | {k} | {'None' if a is None else f'{a:.3f}'} |")
     (out / "logreg.md").write_text("\n".join(lmd) + "\n")
     # ---------------------------------------------------------------- paired t-tests
-    from scipy.stats import ttest_rel
     tt_rows = []
     others = [v for v in table_vars if v != "w-cm"]
     if "w-cm" in table_vars and others:
@@ -300,9 +311,9 @@ def main(argv=None) -> int:
             for j, pn in enumerate(rows):
                 ps, ts = [], []
                 for v in others:
-                    t, p = ttest_rel(per_ep[(c, "w-cm")][:, j], per_ep[(c, v)][:, j])
-                    ts.append(float(t))
-                    ps.append(float(p) if np.isfinite(p) else 1.0)
+                    t, p = paired(per_ep[(c, "w-cm")][:, j], per_ep[(c, v)][:, j])
+                    ts.append(t)
+                    ps.append(p)
                 for v, t, p, pa in zip(others, ts, ps, holm(ps)):
                     tt_rows.append({"condition": c, "property": pn, "comparison": f"w-cm vs {v}",
                                     "mean_diff": float((per_ep[(c, "w-cm")][:, j] - per_ep[(c, v)][:, j]).mean()),
@@ -322,8 +333,7 @@ def main(argv=None) -> int:
     sw_md = []
     if "w-cm (early 10%)" in models and "w-cm" in models:
         a, b = per_ep[("nominal", "w-cm")], per_ep[("nominal", "w-cm (early 10%)")]
-        ps = [float(ttest_rel(a[:, j], b[:, j])[1]) for j in range(len(rows))]
-        pa = holm([p if np.isfinite(p) else 1.0 for p in ps])
+        pa = holm([paired(a[:, j], b[:, j])[1] for j in range(len(rows))])
         sw_md = ["Cross-modal switch-on: late (25 %, shipped w-cm) vs early (10 %), nominal NMSE x 100", "",
                  "| property | late 25 % | early 10 % | p (Holm) |", "|---|---|---|---|"]
         for j, pn in enumerate(rows):

@@ -34,18 +34,11 @@ import torch
 
 from ..core.model import load_model
 from .dataset import EpisodeStore
-from .evaluate import CONDITIONS, fmt, holm, run_episodes, sq_errors, stars
+from .evaluate import CONDITIONS, episode_nmse, fmt, holm, paired, stars
 
 ORDER = ("w-cm", "wo-cm", "joint", "baseline")
 EARLY = "w-cm (early 10%)"
 PAIRS = (("w-cm", "wo-cm"), ("wo-cm", "joint"), ("w-cm", "joint"), ("w-cm", "baseline"))
-
-
-def episode_nmse(lm, store: EpisodeStore, idx: np.ndarray, kind: str, level: float, seed: int) -> np.ndarray:
-    """(N, 7) NMSE x 100 per episode over all steps: the six properties and their mean."""
-    r = run_episodes(lm.model, store, idx, kind, level, seed=seed)
-    e = (sq_errors(lm.alignment, r["feat"], store.arr["props_norm"][idx]) * 100.0).mean(1)
-    return np.concatenate([e, e.mean(1, keepdims=True)], 1)
 
 
 def model_results(d: str, store: EpisodeStore, test_idx: np.ndarray, sur_idx: np.ndarray, conds, seed: int,
@@ -69,13 +62,6 @@ def model_results(d: str, store: EpisodeStore, test_idx: np.ndarray, sur_idx: np
     cache_dir.mkdir(parents=True, exist_ok=True)
     np.savez(f, **res)
     return res
-
-
-def paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """(t, p) of a paired t-test; p = 1 where the difference is constant."""
-    from scipy.stats import ttest_rel
-    t, p = ttest_rel(a, b)
-    return float(t), float(p) if np.isfinite(p) else 1.0
 
 
 def main(argv=None) -> int:

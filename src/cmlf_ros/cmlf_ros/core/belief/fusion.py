@@ -102,14 +102,15 @@ class PublishedBelief:
         :class:`.evidence.EpisodeEvidence`, `visual_observed` whether this step saw vision.
         Scalar arithmetic over six properties: this runs at every filter step."""
         z, sz, counts = self.readout.predict(evidence)
+        started = self._started(counts.tolist())
         if prior_mean is None or prior_std is None:
             if self.needs_prior:
                 raise ValueError("PublishedBelief.step: the prior is needed this step (needs_prior is True)")
             pm, ps = self._prior_mean, self._prior_std
         else:
             pm, ps = self._prior(np.asarray(prior_mean, np.float64).tolist(),
-                                 np.asarray(prior_std, np.float64).tolist(), visual_observed, counts.tolist())
-        self._frozen = bool(all(self._started(counts.tolist(), j) for j in range(6)))
+                                 np.asarray(prior_std, np.float64).tolist(), visual_observed, started)
+        self._frozen = all(started)
         mean, std, weight, rejected = list(pm), list(ps), [1.0] * 6, [False] * 6
         for j, (b_m, b_s) in enumerate(zip(z.tolist(), sz.tolist())):
             if not self.measure[j] or not math.isfinite(b_s):
@@ -169,18 +170,19 @@ class PublishedBelief:
         return mean, math.sqrt(max(var, 1e-300)), w1 * share, w1 < 0.5
 
     def _prior(self, pm: list[float], ps: list[float], visual_observed: bool,
-               counts: list[int]) -> tuple[list[float], list[float]]:
+               started: list[bool]) -> tuple[list[float], list[float]]:
         if not self.hold_prior or self._prior_mean is None:
             self._prior_mean, self._prior_std = list(pm), list(ps)
         elif visual_observed:
             for j in range(6):
-                if not self._started(counts, j):
+                if not started[j]:
                     self._prior_mean[j], self._prior_std[j] = pm[j], ps[j]
         return self._prior_mean, self._prior_std
 
     @staticmethod
-    def _started(counts: list[int], j: int) -> bool:
-        """Whether property `j`'s prior has stopped moving: once its own evidence has started,
+    def _started(counts: list[int]) -> list[bool]:
+        """Per property, whether its prior has stopped moving: once its own evidence has started,
         and for the touch properties once any touch evidence has (from the first contact on, the
         CMLF latents carry touch, which the measurement already counts)."""
-        return counts[j] > 0 or (j in TOUCH and any(counts[k] > 0 for k in TOUCH))
+        touched = any(counts[k] > 0 for k in TOUCH)
+        return [counts[j] > 0 or (j in TOUCH and touched) for j in range(6)]

@@ -157,8 +157,13 @@ class EvidenceReadout:
         same numbers for many rows."""
         e = np.asarray(e, np.float64)
         key = e.tobytes()
-        if key == self._cache[0]:        # the evidence did not change (e.g. after the release)
-            return tuple(a.copy() for a in self._cache[1])
+        if key != self._cache[0]:        # unchanged evidence (e.g. after the release) reads the same
+            self._cache = (key, self._predict_lists(e))
+        mean, std, count = self._cache[1]
+        return np.array(mean), np.array(std), np.array(count, np.int64)
+
+    def _predict_lists(self, e: np.ndarray) -> tuple[list[float], list[float], list[int]]:
+        """:meth:`predict` for evidence `e` (float64), as lists."""
         x = e[_ALL]
         rows = np.concatenate((x, x * x, np.log(np.abs(x) + 1e-3)))
         mean = [0.0] * len(PROPERTY_NAMES)
@@ -189,9 +194,7 @@ class EvidenceReadout:
                 mean[j], std[j] = truncate_below(z, sig, lower_bound(self.friction_bound, e))
             else:
                 mean[j], std[j] = z, sig
-        out = (np.array(mean), np.array(std), np.array(count, np.int64))
-        self._cache = (key, out)
-        return out
+        return mean, std, count
 
     def __post_init__(self) -> None:
         self._cache: tuple[bytes | None, tuple] = (None, ())
