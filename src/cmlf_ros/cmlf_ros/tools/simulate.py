@@ -2,7 +2,13 @@
 
   simulate --objects cube_h150_t2 surprise_0 --configs 0 5 --repetitions 2 --out bags/gen --workers 2
   simulate --random-objects 40 --seed 7 --configs all --out bags/decorrelated
+  simulate --objects surprise_2 --rig random --rig-seed 4 --out bags/rig4
   simulate --list-objects
+
+--rig records the episodes through a rig other than the simulator's nominal one (sensor gains,
+offsets, drift, noise, rates, camera response, clock offset; docs/rigs.md): 'random' draws one rig
+from --rig-seed for all episodes of the run, 'random:gain,camera' varies only those kinds, a path
+loads a rig YAML. The rig's parameters are written beside each bag as <bag>/rig.yaml.
 
 One bag directory per (object, configuration, repetition), named
 <object_id>__c<config>__r<rep>. Existing outputs are refused unless --overwrite.
@@ -13,6 +19,7 @@ import argparse
 import os
 import sys
 import time
+import zlib
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
@@ -25,12 +32,17 @@ def episode_name(object_id: str, config_id: int, repetition: int) -> str:
 
 
 def _job(args):
-    object_id, config_id, repetition, seed, path, overwrite, duration_scale = args
+    object_id, config_id, repetition, seed, path, overwrite, duration_scale, rig = args
     from ..sim.bag_writer import bag_size_bytes, write_episode_bag
     from ..sim.episode import simulate_episode
+    from ..sim.rig import save_rig
+    from ..sim.rig_apply import apply_rig
     t = time.perf_counter()
     ep = simulate_episode(get_object(object_id), get_config(config_id), seed, repetition, duration_scale=duration_scale)
+    ep = apply_rig(ep, rig, zlib.crc32(f"{seed}:{object_id}:{config_id}:{repetition}".encode()))
     write_episode_bag(ep, path, overwrite=overwrite)
+    if not rig.is_nominal:
+        save_rig(rig, Path(path) / "rig.yaml")
     return str(path), bag_size_bytes(path), time.perf_counter() - t
 
 
@@ -48,6 +60,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     p.add_argument("--overwrite", action="store_true", help="replace existing bags")
     p.add_argument("--duration-scale", type=float, default=1.0, help="shorten the protocol (0.05..1, default 1 = full 33 s)")
+    p.add_argument("--rig", default="nominal", metavar="SPEC",
+                   help="the rig that records the episodes: nominal (default), random, random:KIND[,KIND] "
+                        "(gain, offset, camera, rate, clock, gripper) or a rig YAML path")
+    p.add_argument("--rig-seed", type=int, default=None, help="seed of a random rig (the same rig for every episode)")
     p.add_argument("--list-objects", action="store_true", help="print the object catalog and exit")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -110,6 +126,12 @@ def main(argv=None) -> int:
     if args.out is None:
         print("simulate: error: --out DIR is required", file=sys.stderr)
         return 2
+    from ..sim.rig import rig_named
+    try:
+        rig = rig_named(args.rig, args.rig_seed)
+    except ValueError as e:
+        print(f"simulate: error: --rig: {e}", file=sys.stderr)
+        return 2
     jobs = []
     all_cfgs = "all" in args.configs
     for oid in ids + random_ids:
@@ -117,7 +139,7 @@ def main(argv=None) -> int:
         for c in ([int(oid.rsplit("_", 1)[1]) % 16] if all_cfgs and oid in random_ids else cfgs):
             for r in range(args.repetitions):
                 path = args.out / episode_name(oid, c, r)
-                jobs.append((oid, c, r, args.seed, path, args.overwrite, args.duration_scale))
+                jobs.append((oid, c, r, args.seed, path, args.overwrite, args.duration_scale, rig))
     existing = [str(j[4]) for j in jobs if j[4].exists()]
     if existing and not args.overwrite:
         print(f"simulate: error: {len(existing)} output(s) exist (e.g. {existing[0]}); use --overwrite", file=sys.stderr)

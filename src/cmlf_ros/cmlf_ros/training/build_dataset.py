@@ -64,8 +64,13 @@ def trial_list(args) -> list[dict[str, Any]]:
             for r in range(args.reps):
                 trials.append({"object_id": o.object_id, "config_id": (o.index * 3 + j) % 16, "repetition": r,
                                "surprise": True, "shape": o.shape})
-    for t in trials:
+    # a random rig per group of --episodes-per-rig trials (1: every trial on its own rig), the
+    # groups drawn across the object sets so that every rig sees aligned, decorrelated and surprise objects
+    slot = np.random.default_rng([args.seed, 0x716]).permutation(len(trials))
+    for i, t in enumerate(trials):
         t["seed"] = zlib.crc32(f"{args.seed}:{t['object_id']}:{t['config_id']}:{t['repetition']}".encode())
+        t["rig"] = args.rig
+        t["rig_seed"] = None if args.rig_seed is None else int(args.rig_seed + slot[i] // max(args.episodes_per_rig, 1))
     return trials
 
 
@@ -94,8 +99,11 @@ def simulate_trial(job: tuple[int, dict[str, Any], float]) -> tuple[int, dict[st
     from ..core.episode_features import episode_features
     t_start = time.time()
     obj = get_object(t["object_id"])
+    from ..sim.rig import rig_named
+    from ..sim.rig_apply import apply_rig
     ep = simulate_episode(obj, get_config(t["config_id"]), seed=t["seed"], repetition=t["repetition"],
                           frame_rate_hz=3.0, duration_scale=duration_scale)
+    ep = apply_rig(ep, rig_named(t.get("rig", "nominal"), t.get("rig_seed")), t["seed"])
     t_sim = time.time() - t_start
     return i, episode_record(episode_features(ep), obj.properties(), obj.index, t, t_start, t_sim)
 
@@ -294,6 +302,13 @@ def parse_args(argv=None):
                    help="add N decorrelated objects (catalogue look, independent stiffness / mass / friction) "
                         "of --random-seed, split 80/10/10 with the aligned trials")
     p.add_argument("--random-seed", type=int, default=1, help="seed of the decorrelated objects (default 1)")
+    p.add_argument("--rig", default="nominal", metavar="SPEC",
+                   help="the rig of the simulated trials: nominal (default), random, random:KIND[,KIND] or a rig "
+                        "YAML (docs/rigs.md)")
+    p.add_argument("--rig-seed", type=int, default=None,
+                   help="first rig seed of a random rig; trial i uses rig seed S + i // --episodes-per-rig")
+    p.add_argument("--episodes-per-rig", type=int, default=1,
+                   help="trials per random rig (default 1: every trial on its own rig, domain randomisation)")
     p.add_argument("--duration-scale", type=float, default=1.0)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
@@ -303,7 +318,14 @@ def parse_args(argv=None):
 
 def main(argv=None) -> int:
     try:
-        build(parse_args(argv))
+        args = parse_args(argv)
+        if not args.bags:
+            from ..sim.rig import rig_named
+            try:
+                rig_named(args.rig, args.rig_seed)
+            except ValueError as e:
+                raise DatasetError(f"--rig: {e}") from None
+        build(args)
     except DatasetError as e:
         print(f"build_dataset: error: {e}", file=sys.stderr)
         return getattr(e, "exit_code", 2)
