@@ -37,6 +37,7 @@ EXECUTABLES: list[str] = [
     "infer_bag = cmlf_ros.tools.infer_bag:main",
     "simulate = cmlf_ros.tools.simulate:main",
     "watch = cmlf_ros.nodes.watch_node:main",
+    "calibrate = cmlf_ros.tools.calibrate:main",
 ]
 
 setup(

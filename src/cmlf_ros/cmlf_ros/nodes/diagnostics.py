@@ -34,6 +34,7 @@ class Diagnostics:
         self._last_reported = dict(self.counts)
         self._error: str | None = None
         self._message = "ok"
+        self._statuses: dict[str, tuple[int, str, dict[str, Any]]] = {}
         self._pub = node.create_publisher(DiagnosticArray, topic, reliable_qos(10))
         # steady clock: keeps reporting when a replayed /clock stops or pauses
         self._timer = create_wall_timer(node, float(period_s), self.publish)
@@ -49,6 +50,10 @@ class Diagnostics:
 
     def set_error(self, msg: str | None) -> None:
         self._error = msg
+
+    def set_status(self, name: str, warn: bool, message: str, values: dict[str, Any] | None = None) -> None:
+        """A further status `<node>: <name>` in every report (e.g. ``rig_consistency``), WARN or OK."""
+        self._statuses[name] = (DiagnosticStatus.WARN if warn else DiagnosticStatus.OK, message, dict(values or {}))
 
     def build(self) -> DiagnosticArray:
         st = DiagnosticStatus()
@@ -71,6 +76,12 @@ class Diagnostics:
         arr = DiagnosticArray()
         arr.header.stamp = self._node.get_clock().now().to_msg()
         arr.status = [st]
+        for name, (level, message, values) in self._statuses.items():
+            extra = DiagnosticStatus(name=f"{self.name}: {name}", hardware_id=self.hardware_id, message=message)
+            extra.level = level
+            extra.values = [KeyValue(key=k, value=(f"{v:.6g}" if isinstance(v, float) else str(v)))
+                            for k, v in values.items()]
+            arr.status.append(extra)
         self._last_reported = dict(self.counts)
         return arr
 

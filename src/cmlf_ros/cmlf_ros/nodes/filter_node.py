@@ -404,6 +404,8 @@ class FilterNode(EpochAdmission, Node):
         self.latency_ms.append((time.perf_counter() - t_start) * 1e3)
         self.latency_ms = self.latency_ms[-300:]
         self.diag.inc("steps")
+        if belief is not None and belief.rig is not None:
+            self.report_rig(inputs.k, belief.rig)
         if not out.visual_observed:
             self.diag.inc("visual_missing")
         if not out.tactile_observed:
@@ -412,6 +414,14 @@ class FilterNode(EpochAdmission, Node):
         self.diag.set_value("step_latency_max_ms", f"{max(self.latency_ms):.2f}")
         if rclpy.ok(context=self.context):  # not while shutting down (Ctrl-C mid-step)
             self.pub.publish(self.to_msg(inputs.k, inputs.t_k_ns, out, belief))
+
+    def report_rig(self, k: int, rig) -> None:
+        """The step's rig check (``core.belief.rig_check``) as the ``rig_consistency`` status, and a
+        warning naming the properties and causes when the rig does not match the calibration."""
+        self.diag.set_status("rig_consistency", not rig.consistent, rig.summary(), rig.values)
+        if not rig.consistent:
+            self.warn.warn("rig_consistency", f"rig_consistency: step {k}: {rig.summary()}; "
+                                              "their published std is widened")
 
     def phase_at(self, t_k_ns: int) -> int:
         """Phase of this episode's latest action at or before t_k (IDLE if none)."""

@@ -107,6 +107,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nfinal belief after step {trace.steps[-1]} (offline batch inference, {time.perf_counter() - t:.1f} s):")
     slip = None if belief.slip_observed is None else bool(belief.slip_observed[-1])
     print(format_final(trace, truth, slip))
+    if belief.rig_consistent is not None and not belief.rig_consistent[-1]:
+        warn(PROG, f"rig_consistency: {belief.rig_summary[-1]} (their std is widened; calibrate the rig: "
+                   "ros2 run cmlf_ros calibrate --help)")
     if args.png:
         print(f"\nplot: {plot_belief(trace, truth, args.png)}")
     if args.json:
@@ -114,6 +117,8 @@ def main(argv: list[str] | None = None) -> int:
             "model_id": loaded.model_id, "names": list(a.names), "units": list(a.units), "truth": truth,
             "mean": belief.property_mean.tolist(), "std": belief.property_std.tolist(),
             "visual_observed": belief.visual_observed.tolist(), "tactile_observed": belief.tactile_observed.tolist(),
+            "rig_consistent": None if belief.rig_consistent is None else belief.rig_consistent.tolist(),
+            "rig_summary": belief.rig_summary,
         }, indent=1))
     return 0
 

@@ -33,6 +33,7 @@ import math
 
 import numpy as np
 
+from .bounds import bound_belief, published_ranges
 from .evidence import index
 from .readout import SLIP_GROWTH, EvidenceReadout
 
@@ -57,6 +58,8 @@ class BeliefStep:
     t2v_prior_weight: float
     slip_observed: bool = False  # the grip tightened while held: friction read, not only bounded
     surprised: np.ndarray | None = None   # bool (6,): the std grew because the mean left its 2-std interval
+    bounded: np.ndarray | None = None     # bool (6,): the mean was moved into its published range (.bounds)
+    rig: object = None                    # the step's .rig_check.RigCheck (set by the tracker)
 
 
 class PublishedBelief:
@@ -82,6 +85,10 @@ class PublishedBelief:
         self.gate = gate
         self.hold_prior = hold_prior
         self.monotone_std = monotone_std
+        self.ranges = published_ranges(readout.ranges)
+        cal = readout.calibration
+        self.size_std_fraction = cal.size_std_fraction if cal is not None and cal.size_std_fraction is not None \
+            else readout.size_std_fraction
         self.reset()
 
     def reset(self) -> None:
@@ -119,10 +126,12 @@ class PublishedBelief:
                 mean[j], std[j], weight[j] = b_m, b_s, 0.0
             else:
                 mean[j], std[j], weight[j], rejected[j] = self._combine(pm[j], ps[j], b_m, b_s, j)
+        std[1] = max(std[1], self.size_std_fraction * abs(mean[1]))
+        bounded = bound_belief(mean, std, self.ranges)
         surprised = self._keep_std_from_growing(mean, std) if self.monotone_std else [False] * 6
         return BeliefStep(np.array(mean), np.array(std), np.array(weight), np.array(rejected), counts,
                           sum(weight[j] for j in TOUCH) / len(TOUCH), sum(weight[j] for j in LOOK) / len(LOOK),
-                          bool(evidence[_I_GROWTH] > SLIP_GROWTH), np.array(surprised))
+                          bool(evidence[_I_GROWTH] > SLIP_GROWTH), np.array(surprised), np.array(bounded))
 
     def _keep_std_from_growing(self, mean: list[float], std: list[float]) -> list[bool]:
         """Evidence that agrees with the belief does not make it less certain. The step-to-step

@@ -31,12 +31,14 @@ from pathlib import Path
 import numpy as np
 
 from .evidence import index
+from .bounds import DEPTH_SCALE_STD
 from .friction_bound import NO_BOUND, fit_friction_bound, lower_bound, truncate_below
+from .readout_file import FORMAT  # noqa: F401  (the file format is part of the read-out's interface)
+from .rig_calibration import RigCalibration
 
 PROPERTY_NAMES: tuple[str, ...] = ("shape", "size", "visual_texture", "stiffness", "mass", "friction")
 NUM_SHAPES = 5
 VALUE_BINS = 4
-FORMAT = "cmlf-belief-readout/2"          # /2: friction__bound, the stiffness basis with squares and logs
 RIDGE = 1e-3
 
 
@@ -72,6 +74,7 @@ _COLS = {name: np.array([index(c) for c in cols]) for name, (cols, *_) in BASES.
 # squares and logs; _ROW[name] picks a property's basis (after its constant) out of that vector
 _ALL = np.unique(np.concatenate(list(_COLS.values())))
 _POS = {int(c): k for k, c in enumerate(_ALL)}
+NUM_FEATURE_COLUMNS = len(_ALL)
 
 
 def _row_index(name: str) -> np.ndarray:
@@ -148,6 +151,13 @@ class EvidenceReadout:
     spans: np.ndarray = field(default_factory=lambda: np.ones(len(PROPERTY_NAMES)))  # (6,) training max - min, SI
     meta: dict = field(default_factory=dict)
     friction_bound: np.ndarray = field(default_factory=lambda: NO_BOUND.copy())   # (3,) see .friction_bound
+    ranges: np.ndarray | None = None          # (6, 2) training truth min / max, SI (None: unknown)
+    # (NUM_FEATURE_COLUMNS,) training range of the basis columns: a reading outside it (a rig the
+    # read-out was not fitted on) is clamped, so the squares and logs of the basis cannot run away
+    feature_lo: np.ndarray = field(default_factory=lambda: np.full(NUM_FEATURE_COLUMNS, -np.inf))
+    feature_hi: np.ndarray = field(default_factory=lambda: np.full(NUM_FEATURE_COLUMNS, np.inf))
+    size_std_fraction: float = DEPTH_SCALE_STD   # the size std's floor, a fraction of the size (.bounds)
+    calibration: RigCalibration | None = None    # a rig's correction of the read-out (.rig_calibration)
 
     # ---------------------------------------------------------------- prediction
     def predict(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -164,7 +174,7 @@ class EvidenceReadout:
 
     def _predict_lists(self, e: np.ndarray) -> tuple[list[float], list[float], list[int]]:
         """:meth:`predict` for evidence `e` (float64), as lists."""
-        x = e[_ALL]
+        x = np.minimum(np.maximum(e[_ALL], self.feature_lo), self.feature_hi)
         rows = np.concatenate((x, x * x, np.log(np.abs(x) + 1e-3)))
         mean = [0.0] * len(PROPERTY_NAMES)
         std = [math.inf] * len(PROPERTY_NAMES)
@@ -186,6 +196,8 @@ class EvidenceReadout:
             kind = SIGMA_GROUPING.get(name)
             table = self.sigma[name][groups[kind] if kind else bisect.bisect_left(self._edge_lists[name], z)]
             sig = float(table[min(n, len(table) - 1)])
+            if self.calibration is not None:
+                z, sig = self.calibration.correct(j, z, sig)
             count[j] = n
             if log:   # delta method: the std of E = exp(z) is E * std(z)
                 mean[j] = math.exp(z)
@@ -202,6 +214,7 @@ class EvidenceReadout:
 
     def predict_rows(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, NUM_EVIDENCE) -> (N, 6) means and stds."""
+        E = self.clamp(E)
         n = len(E)
         mean = np.zeros((n, len(PROPERTY_NAMES)))
         std = np.full((n, len(PROPERTY_NAMES)), np.inf)
@@ -223,6 +236,8 @@ class EvidenceReadout:
             kind = SIGMA_GROUPING.get(name)
             row = _groups(E[ok], kind) if kind else np.searchsorted(self.edges[name], z)
             sig = table[row, np.minimum(cnt[ok], table.shape[1] - 1)]
+            if self.calibration is not None:
+                z, sig = self.calibration.correct_rows(j, z, sig)
             if log:   # delta method: the std of E = exp(z) is E * std(z)
                 mean[ok, j], std[ok, j] = np.exp(z), np.exp(z) * sig
             else:
@@ -233,6 +248,20 @@ class EvidenceReadout:
                     mean[i, j], std[i, j] = truncate_below(mean[i, j], std[i, j], lb)
         return mean, std
 
+    def clamp(self, E: np.ndarray) -> np.ndarray:
+        """(N, NUM_EVIDENCE) a copy of `E` with the basis columns clamped to their training range."""
+        E = np.array(E, np.float64)
+        E[:, _ALL] = np.minimum(np.maximum(E[:, _ALL], self.feature_lo), self.feature_hi)
+        return E
+
+    def outside_training(self, e: np.ndarray) -> dict[str, float]:
+        """Per property, how far (in spans of the training range) the furthest of its basis
+        columns in evidence `e` (NUM_EVIDENCE,) lies outside that range (0: inside)."""
+        x = np.asarray(e, np.float64)[_ALL]
+        span = np.maximum(self.feature_hi - self.feature_lo, 1e-12)
+        excess = np.nan_to_num(np.maximum(self.feature_lo - x, x - self.feature_hi) / span, nan=0.0).clip(0.0)
+        return {name: float(excess[[_POS[int(c)] for c in _COLS[name]]].max()) for name in BASES}
+
     # ---------------------------------------------------------------- fitting
     @classmethod
     def fit(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: int = 5,
@@ -240,6 +269,11 @@ class EvidenceReadout:
         """E (N, NUM_EVIDENCE) evidence rows (every step of every episode), Y (N, 6) SI truth,
         episode (N,) episode id per row (folds never split an episode)."""
         E, Y, episode = np.asarray(E, np.float64), np.asarray(Y, np.float64), np.asarray(episode)
+        cols = E[:, _ALL]
+        with np.errstate(all="ignore"):
+            f_lo, f_hi = np.nanmin(np.where(np.isfinite(cols), cols, np.nan), axis=0), \
+                np.nanmax(np.where(np.isfinite(cols), cols, np.nan), axis=0)
+        f_lo, f_hi = np.nan_to_num(f_lo, nan=-np.inf), np.nan_to_num(f_hi, nan=np.inf)
         ids = np.unique(episode)
         fold_of = dict(zip(ids, np.random.default_rng(seed).permutation(len(ids)) % folds))
         fold = np.array([fold_of[e] for e in episode])
@@ -281,64 +315,21 @@ class EvidenceReadout:
         spans = np.maximum(Y.max(axis=0) - Y.min(axis=0), 1e-9)
         bound = fit_friction_bound(E, Y[:, PROPERTY_NAMES.index("friction")], _groups(E, "slip") == 1,
                                    evidence_count(E, "friction") > 0)
-        return cls(weights, sigma, edges, float(rate), spans, {"cv_rms_target_space": cv_rms, "episodes": int(len(ids)),
-                                                 "shape_errors": wrong, "shape_episodes": int(valid.sum()),
-                                                 "friction_bound": bound.tolist()}, bound)
+        meta = {"cv_rms_target_space": cv_rms, "episodes": int(len(ids)), "shape_errors": wrong,
+                "shape_episodes": int(valid.sum()), "friction_bound": bound.tolist()}
+        ranges = np.stack([Y.min(axis=0), Y.max(axis=0)], axis=1)
+        return cls(weights, sigma, edges, float(rate), spans, meta, bound, ranges, f_lo, f_hi)
 
     # ---------------------------------------------------------------- files
     def save(self, path: str | Path) -> None:
-        arrays = {"shape_error_rate": np.array(self.shape_error_rate), "spans": np.asarray(self.spans, float),
-                  "friction__bound": np.asarray(self.friction_bound, float)}
-        for name in self.weights:
-            arrays[f"{name}__weights"] = self.weights[name]
-            arrays[f"{name}__sigma"] = self.sigma[name]
-            arrays[f"{name}__edges"] = self.edges[name]
-        np.savez(path, format=np.array(FORMAT), **arrays)
+        from .readout_file import save_readout
+        save_readout(self, path)
 
     @classmethod
     def load(cls, path: str | Path) -> "EvidenceReadout":
         """Raises ValueError naming the file and the field when it is not a belief read-out."""
-        try:
-            z = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as e:
-            raise ValueError(f"belief read-out {path}: not a readable .npz ({e})") from None
-        with z:
-            if "format" not in z or str(z["format"]) != FORMAT:
-                found = str(z["format"]) if "format" in z else "missing"
-                raise ValueError(f"belief read-out {path}: field 'format' is {found!r}, expected {FORMAT!r} "
-                                 f"(refit it with python -m cmlf_ros.training.fit_belief)")
-            weights, sigma, edges = {}, {}, {}
-            for name in BASES:
-                for key in (f"{name}__weights", f"{name}__sigma", f"{name}__edges"):
-                    if key not in z:
-                        raise ValueError(f"belief read-out {path}: field {key!r} missing")
-                W = np.asarray(z[f"{name}__weights"], np.float64)
-                want = (num_groups(name), basis_size(name))
-                if W.shape != want:
-                    raise ValueError(f"belief read-out {path}: field '{name}__weights' has shape {W.shape}, "
-                                     f"expected {want}")
-                weights[name] = W
-                sigma[name] = np.asarray(z[f"{name}__sigma"], np.float64)
-                edges[name] = np.asarray(z[f"{name}__edges"], np.float64)
-                rows = _num(SIGMA_GROUPING[name]) if name in SIGMA_GROUPING else VALUE_BINS
-                if sigma[name].ndim != 2 or sigma[name].shape[0] != rows or edges[name].shape != (VALUE_BINS - 1,):
-                    raise ValueError(f"belief read-out {path}: fields '{name}__sigma' / '{name}__edges' have shapes "
-                                     f"{sigma[name].shape} / {edges[name].shape}, expected ({rows}, n) / "
-                                     f"({VALUE_BINS - 1},)")
-            for key in ("shape_error_rate", "spans"):
-                if key not in z:
-                    raise ValueError(f"belief read-out {path}: field {key!r} missing")
-            spans = np.asarray(z["spans"], np.float64)
-            if spans.shape != (len(PROPERTY_NAMES),) or not (spans > 0).all():
-                raise ValueError(f"belief read-out {path}: field 'spans' must be {len(PROPERTY_NAMES)} "
-                                 f"positive numbers")
-            if "friction__bound" not in z:
-                raise ValueError(f"belief read-out {path}: field 'friction__bound' missing")
-            bound = np.asarray(z["friction__bound"], np.float64)
-            if bound.shape != NO_BOUND.shape:
-                raise ValueError(f"belief read-out {path}: field 'friction__bound' has shape {bound.shape}, "
-                                 f"expected {NO_BOUND.shape}")
-            return cls(weights, sigma, edges, float(z["shape_error_rate"]), spans, friction_bound=bound)
+        from .readout_file import load_readout
+        return load_readout(cls, path)
 
 
 def _envelope(abs_err: np.ndarray, count: np.ndarray, rows: np.ndarray, n_max: int) -> np.ndarray:

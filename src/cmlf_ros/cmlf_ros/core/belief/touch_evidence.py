@@ -2,10 +2,11 @@
 
 What the signals carry (DESIGN.md section 5), and what is kept of each window:
 
-* **mass**: while the object is held off the table the pads carry its weight as vertical
-  shear, so the summed global force along the sensors' vertical axis is ``-m g``. Kept: the
-  mean and spread over held windows (LIFT or ROTATE, from the second window of the lift on)
-  of each window's median summed vertical load.
+* **mass**: while the object is held off the table the pads carry its weight as shear, so the
+  summed tangential force of both pads is ``m g``. Its magnitude is used, not its component
+  along the sensors' y axis: the in-hand rotation turns the sensors about their normal, and the
+  weight with them. Kept: the mean and spread over held windows (LIFT or ROTATE, from the second
+  window of the lift on) of each window's median load.
 * **stiffness**: during GRASP the fingers close at a steady speed and the normal force
   follows the foam, ``F = E * G_shape(delta)``. Kept: the closing ``delta`` (m, per finger,
   from the contact onset) at which the summed normal force first crosses each of
@@ -15,8 +16,10 @@ What the signals carry (DESIGN.md section 5), and what is kept of each window:
   (a lower bound where nothing slipped). Kept: running maxima of per-window ratio quantiles.
 
 The window layout is ``core.tactile_channels`` (80 samples x 80 channels, SI units); sensor
-axes: z normal (into the pad), y vertical (up), x horizontal. Sensor biases are removed with
-the mean of the windows before first contact. Everything is O(window) numpy, so the filter
+axes: z normal (into the pad), y vertical (up), x horizontal (left: +tool x, right: -tool x).
+Sensor biases are removed by the rolling tare of :mod:`.tare`, and the contact threshold
+follows the rig's noise; the tare's offset, noise and drift are features too (the rig checks
+read them). Everything is O(window) numpy, so the filter
 step stays cheap, and the offline path runs this same class step by step.
 """
 from __future__ import annotations
@@ -26,13 +29,12 @@ import math
 import numpy as np
 
 from ..tactile_channels import NUM_PILLARS
+from .tare import BaselineTare, smooth
 
 IDLE, PALPATION, GRASP, LIFT, ROTATE, PLACE = 0, 1, 2, 3, 4, 5
 G = 9.81                                   # m/s^2
 FORCE_LEVELS_N = (0.5, 1.0, 2.0, 3.0, 4.0)  # summed normal force (two pads) of the loading curve
-CONTACT_N = 0.08                           # summed normal force (N) that counts as contact
 PILLAR_MIN_N = 0.12                        # pillars carrying less normal force are too noisy for a ratio
-BASELINE_WINDOWS = 6                       # pre-contact windows averaged for the sensor biases
 
 # channel offsets of one axis block (22 channels): global s0, s1, pillars s0, pillars s1, torque s0, s1
 _X, _Y, _Z = 0, 22, 44
@@ -47,6 +49,7 @@ FEATURE_NAMES: tuple[str, ...] = (
     "held_load_kg", "held_load_spread_kg",
     "ratio_p90_max", "ratio_p99_max", "ratio_max", "ratio_mean_p90", "global_ratio_max", "demand",
     "index_max", "index_mean_p90", "torque_ratio_max", "normal_growth",
+    "tare_offset_n", "tare_noise_n", "drift_n",
 )
 # torsion enters the grasp's friction limit divided by the pressure distribution's friction
 # radius; a typical pad patch radius makes torque and force one slip index (N / N)
@@ -61,9 +64,9 @@ class TouchEvidence:
 
     def reset(self) -> None:
         """New episode: nothing is carried over."""
-        self._base_sum = np.zeros(80)
-        self._base_n = 0
+        self.tare = BaselineTare()
         self._contact = False
+        self._released = False
         self._lifted = False
         self._d_prev: float | None = None
         self._d_contact: float | None = None
@@ -97,25 +100,19 @@ class TouchEvidence:
         if window is None:
             return
         w = np.asarray(window, np.float64)
-        normal = w[:, _Z + GLOBAL].sum(axis=1)                  # (80,) summed normal force of both pads
-        if not self._contact and self._base_n < BASELINE_WINDOWS and phase in (IDLE, PALPATION):
-            raw = normal - self._base_mean()[_Z + GLOBAL].sum()
-            if np.abs(raw).max() < CONTACT_N:
-                self._base_sum += w.mean(axis=0)
-                self._base_n += 1
-                return
+        if not self._contact and phase in (IDLE, PALPATION) and self.tare.offer(w):
+            return
+        if phase == PLACE and self._n_held:
+            self.tare.offer_after_release(w)
         held = phase in (LIFT, ROTATE) and self._lifted and not lifted_now
         if phase != GRASP and not held:
             return                                                # PLACE and after: nothing to read
-        w = w - self._base_mean()
-        normal = w[:, _Z + GLOBAL].sum(axis=1)
+        w = w - self.tare.mean
+        normal = w[:, _Z + GLOBAL].sum(axis=1)                  # (80,) summed normal force of both pads
         if phase == GRASP:
-            self._grasp(normal, d_prev, d)
-        if held and normal.mean() > CONTACT_N:
+            self._grasp(smooth(normal), d_prev, d)
+        if held and normal.mean() > self.tare.contact_n:
             self._held(w, normal)
-
-    def _base_mean(self) -> np.ndarray:
-        return self._base_sum / self._base_n if self._base_n else self._base_sum
 
     def _grasp(self, normal: np.ndarray, d_prev: float, d: float) -> None:
         self._n_grasp += 1
@@ -123,7 +120,7 @@ class TouchEvidence:
         widths = d_prev + (d - d_prev) * (np.arange(1, n + 1) / n)   # commanded width per sample
         self._grasp_force = max(self._grasp_force, float(normal.max()))
         if self._d_contact is None:
-            on = np.flatnonzero(normal > CONTACT_N)
+            on = np.flatnonzero(normal > self.tare.contact_n)
             if not on.size:
                 return
             self._contact = True
@@ -137,7 +134,8 @@ class TouchEvidence:
 
     def _held(self, w: np.ndarray, normal: np.ndarray) -> None:
         self._contact = True
-        load = -w[:, _Y + GLOBAL].sum(axis=1)                   # vertical shear carried (N)
+        # the weight's magnitude in the pads' plane (tool x is +x on the left pad, -x on the right)
+        load = np.hypot(w[:, _X] - w[:, _X + 1], w[:, _Y] + w[:, _Y + 1])
         m = float(np.partition(load, 40)[40]) / G
         self._n_held += 1
         self._load_sum += m
@@ -160,7 +158,7 @@ class TouchEvidence:
         gz = w[:, _Z + GLOBAL]
         gs = np.hypot(w[:, _X + GLOBAL], w[:, _Y + GLOBAL])
         tq = np.abs(w[:, _Z + TORQUE])
-        okg = gz > CONTACT_N / 2
+        okg = gz > self.tare.contact_n / 2
         if okg.any():
             g = float((gs[okg] / gz[okg]).max())
             self._gmax = max(self._gmax, g)
@@ -185,8 +183,8 @@ class TouchEvidence:
         return self._n_grasp if self._d_contact is not None else 0, self._n_held
 
     def features(self) -> np.ndarray:
-        """(len(FEATURE_NAMES),) float64 of the evidence so far; NaN-free (unreached levels hold
-        the last reached level's value, 0 when none)."""
+        """(len(FEATURE_NAMES),) float64 of the evidence so far; NaN-free (unreached levels hold the last
+        reached level's value, 0 when none; ``drift_n`` is 0 until the release)."""
         n_grasp, n_held = self.counts
         logk = []
         last = 0.0
@@ -206,4 +204,5 @@ class TouchEvidence:
             self._gmax, load * G / max(normal, 1e-3),
             self._imax, self._i90_sum / nh, self._tmax,
             self._normal_max / self._normal_first if self._normal_first else 1.0,
+            self.tare.offset_n, self.tare.noise_n, self.tare.drift_n,
         ])

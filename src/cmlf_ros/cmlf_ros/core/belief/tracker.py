@@ -16,6 +16,7 @@ import numpy as np
 from .evidence import EpisodeEvidence
 from .fusion import BeliefStep, PublishedBelief
 from .readout import EvidenceReadout
+from .rig_check import RigCheck, apply_check, check_rig
 
 
 def prior_std_floor(alignment) -> np.ndarray | None:
@@ -39,12 +40,17 @@ class BeliefTracker:
         self.evidence = EpisodeEvidence()
         self.fusion = PublishedBelief(readout, **fusion_options)
         self.prior_floor = None if prior_floor is None else np.asarray(prior_floor, np.float64)
+        self.readout = readout
+        cal = readout.calibration
+        self.rig_limits = cal.meta.get("rig_limits") if cal is not None else None
         self.k = 0
+        self.rig: RigCheck = RigCheck()
 
     def reset(self) -> None:
         self.evidence.reset()
         self.fusion.reset()
         self.k = 0
+        self.rig = RigCheck()
 
     def set_superquadric(self, sq: np.ndarray | None) -> None:
         self.evidence.set_superquadric(sq)
@@ -66,7 +72,14 @@ class BeliefTracker:
         if self.prior_floor is not None and prior_std is not None:
             prior_std = np.maximum(prior_std, self.prior_floor[min(self.k, len(self.prior_floor) - 1)])
         self.k += 1
-        return self.fusion.step(prior_mean, prior_std, e, visual_observed)
+        b = self.fusion.step(prior_mean, prior_std, e, visual_observed)
+        # the rig check widens what is published, not the fusion's own state: a later step
+        # re-checks from the evidence it has then
+        self.rig = check_rig(e, self.readout.outside_training(e), float(b.mean[4]), self.rig_limits)
+        if not self.rig.consistent:
+            b.std = apply_check(b.std, self.rig)
+        b.rig = self.rig
+        return b
 
 
 def belief_over_episode(readout: EvidenceReadout, vision: np.ndarray, tactile: np.ndarray, action: np.ndarray,

@@ -7,7 +7,9 @@
                       so nothing is unpickled beyond tensors);
 * ``alignment.npz`` - the property alignment arrays (optional; ``allow_pickle=False``);
 * ``belief.npz``    - the evidence read-out of the published belief (optional,
-                      :class:`..belief.readout.EvidenceReadout`; ``allow_pickle=False``).
+                      :class:`..belief.readout.EvidenceReadout`; ``allow_pickle=False``);
+* ``rig_calibration.json`` - a rig's correction of that read-out (optional, written by
+                      ``calibrate``; :class:`..belief.rig_calibration.RigCalibration`).
 
 Every failure (missing file, bad JSON, corrupt weights, shape mismatch) raises
 :class:`ModelArtifactError` naming the file and the field.
@@ -25,6 +27,7 @@ import numpy as np
 import torch
 
 from ..belief.readout import EvidenceReadout
+from ..belief.rig_calibration import RigCalibration
 from .alignment import AlignmentError, PropertyAlignment
 from .cmlf import CMLF
 from .config import ModelConfig, ModelConfigError
@@ -32,6 +35,7 @@ from .config import ModelConfig, ModelConfigError
 FORMAT = "cmlf-model/1"
 CONFIG_FILE, WEIGHTS_FILE, ALIGNMENT_FILE = "config.json", "weights.pt", "alignment.npz"
 BELIEF_FILE = "belief.npz"
+RIG_CALIBRATION_FILE = "rig_calibration.json"
 DEFAULT_MODEL_NAME = "cmlf_w-cm"
 
 
@@ -184,6 +188,12 @@ def load_model(path: str | Path | None = None, with_alignment: bool = True, thre
             belief = EvidenceReadout.load(bfile)
         except ValueError as e:
             raise ModelArtifactError(str(e)) from None
+        cal_file = path / RIG_CALIBRATION_FILE
+        if cal_file.exists():
+            try:
+                belief.calibration = RigCalibration.load(cal_file)
+            except ValueError as e:
+                raise ModelArtifactError(str(e)) from None
     return LoadedModel(model, alignment, str(doc.get("model_id", path.name)), path, doc.get("meta", {}), belief)
 
 

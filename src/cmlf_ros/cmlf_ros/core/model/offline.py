@@ -30,6 +30,8 @@ class EpisodeBelief:
     readout_mean: np.ndarray | None = None   # (T, 6) the CMLF read-out (the belief's prior) when
     readout_std: np.ndarray | None = None    # property_* hold the published belief
     slip_observed: np.ndarray | None = None  # (T,) bool, the belief's: friction read, not only bounded
+    rig_consistent: np.ndarray | None = None  # (T,) bool, the belief's rig check (core.belief.rig_check)
+    rig_summary: list[str] | None = None      # (T,) its one-line verdict per step
 
 
 @torch.no_grad()
@@ -72,4 +74,6 @@ def infer_episode(loaded: LoadedModel, vision: np.ndarray, tactile: np.ndarray, 
         out.v2t_prior_weight = np.array([s.v2t_prior_weight for s in steps])
         out.t2v_prior_weight = np.array([s.t2v_prior_weight for s in steps])
         out.slip_observed = np.array([s.slip_observed for s in steps])
+        out.rig_consistent = np.array([s.rig.consistent for s in steps])
+        out.rig_summary = [s.rig.summary() for s in steps]
     return out

@@ -1,0 +1,133 @@
+"""A rig's correction of the evidence read-out, fitted from a few labelled episodes of that rig.
+
+What depends on the rig (the sensors' gains and offsets, the camera's response, the depth
+scale) shows up in the read-out as a per-property error that repeats from episode to episode.
+A calibration learns it from the final-step measurement ``z`` of N labelled episodes (in each
+property's target space: log Pa for stiffness, SI otherwise) against the user's labels ``t``:
+
+* N < ``AFFINE_MIN`` labelled episodes: an offset, ``t = z + a``, shrunk towards 0 by one
+  pseudo-episode (``a = sum(t - z) / (N + 1)``), and the std stays what the read-out
+  trained across rigs says;
+* N >= ``AFFINE_MIN``: an affine map ``t = a + b z`` with a ridge pull of ``b`` towards 1, and the
+  std rescaled so that the leave-one-out errors of the calibration episodes are covered (68 %
+  within 1 std, >= 92 % within 2 std), never by less than ``MIN_STD_SCALE``. For the size the
+  floor of its std (a fraction of the size) becomes the leave-one-out fraction.
+
+Stored as ``rig_calibration.json`` in a model directory (format ``cmlf-rig-calibration/1``).
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+FORMAT = "cmlf-rig-calibration/1"
+PROPERTY_NAMES: tuple[str, ...] = ("shape", "size", "visual_texture", "stiffness", "mass", "friction")
+AFFINE_MIN = 5           # labelled episodes before the slope is fitted and the std rescaled
+SLOPE_PULL = 0.5         # ridge weight per episode of (b - 1)^2, in units of the target's variance
+MIN_STD_SCALE = 0.25     # a calibration never claims more than 4x the trained precision
+MIN_SIZE_FRACTION = 0.002
+
+
+@dataclass
+class RigCalibration:
+    """Per property (PROPERTY_NAMES order) `offset`, `slope`, `std_scale` and labelled `episodes`."""
+
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    slope: np.ndarray = field(default_factory=lambda: np.ones(6))
+    std_scale: np.ndarray = field(default_factory=lambda: np.ones(6))
+    episodes: np.ndarray = field(default_factory=lambda: np.zeros(6, np.int64))
+    size_std_fraction: float | None = None      # replaces the read-out's floor when set
+    meta: dict = field(default_factory=dict)
+
+    def correct(self, j: int, z: float, sig: float) -> tuple[float, float]:
+        """Property `j`'s measurement (target space) on this rig."""
+        return float(self.offset[j] + self.slope[j] * z), float(sig * self.std_scale[j])
+
+    def correct_rows(self, j: int, z: np.ndarray, sig: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.offset[j] + self.slope[j] * z, sig * self.std_scale[j]
+
+    # ---------------------------------------------------------------- fitting
+    @classmethod
+    def fit(cls, z: np.ndarray, sig: np.ndarray, truth: np.ndarray, size: np.ndarray | None = None,
+            **meta) -> "RigCalibration":
+        """`z`, `sig` (N, 6) the uncalibrated final-step measurement and its std in target space,
+        `truth` (N, 6) the labels in target space (NaN = not labelled), `size` (N,) the
+        measured size (m) for the size floor. Properties without labels stay uncorrected."""
+        cal = cls(meta=dict(meta))
+        for j in range(1, 6):
+            ok = np.isfinite(truth[:, j]) & np.isfinite(z[:, j]) & np.isfinite(sig[:, j])
+            n = int(ok.sum())
+            cal.episodes[j] = n
+            if n == 0:
+                continue
+            zj, tj, sj = z[ok, j], truth[ok, j], sig[ok, j]
+            if n < AFFINE_MIN:
+                cal.offset[j] = float((tj - zj).sum() / (n + 1))
+                continue
+            a, b = _affine(zj, tj)
+            loo = np.array([tj[i] - _predict(_affine(np.delete(zj, i), np.delete(tj, i)), zj[i]) for i in range(n)])
+            cal.offset[j], cal.slope[j] = a, b
+            q68, q92 = np.quantile(np.abs(loo) / np.maximum(sj, 1e-12), (0.6827, 0.92))
+            cal.std_scale[j] = float(np.clip(max(q68, q92 / 2.0), MIN_STD_SCALE, 4.0))
+            if j == 1 and size is not None:
+                frac = np.abs(loo) / np.maximum(np.asarray(size, float)[ok], 1e-6)
+                q68, q92 = np.quantile(frac, (0.6827, 0.92))
+                cal.size_std_fraction = float(max(q68, q92 / 2.0, MIN_SIZE_FRACTION))
+        return cal
+
+    # ---------------------------------------------------------------- files
+    def to_json(self) -> dict:
+        props = {name: {"offset": float(self.offset[j]), "slope": float(self.slope[j]),
+                        "std_scale": float(self.std_scale[j]), "episodes": int(self.episodes[j])}
+                 for j, name in enumerate(PROPERTY_NAMES) if j > 0}
+        return {"format": FORMAT, "properties": props, "size_std_fraction": self.size_std_fraction, **self.meta}
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_json(), indent=2) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "RigCalibration":
+        """ValueError naming the file and the field when it is not a rig calibration."""
+        try:
+            d = json.loads(Path(path).read_text())
+        except (OSError, ValueError) as e:
+            raise ValueError(f"rig calibration {path}: not readable JSON ({e})") from None
+        if not isinstance(d, dict) or d.get("format") != FORMAT:
+            found = d.get("format") if isinstance(d, dict) else None
+            raise ValueError(f"rig calibration {path}: field 'format' is {found!r}, expected {FORMAT!r}")
+        cal = cls(meta={k: v for k, v in d.items() if k not in ("format", "properties", "size_std_fraction")})
+        props = d.get("properties", {})
+        for j, name in enumerate(PROPERTY_NAMES):
+            if j == 0 or name not in props:
+                continue
+            p = props[name]
+            try:
+                vals = [float(p[k]) for k in ("offset", "slope", "std_scale")]
+            except (KeyError, TypeError, ValueError):
+                raise ValueError(f"rig calibration {path}: properties.{name} needs numeric offset, slope and "
+                                 f"std_scale") from None
+            if not all(math.isfinite(v) for v in vals) or vals[2] <= 0:
+                raise ValueError(f"rig calibration {path}: properties.{name} must be finite with std_scale > 0")
+            cal.offset[j], cal.slope[j], cal.std_scale[j] = vals
+            cal.episodes[j] = int(p.get("episodes", 0))
+        f = d.get("size_std_fraction")
+        cal.size_std_fraction = None if f is None else float(f)
+        return cal
+
+
+def _affine(z: np.ndarray, t: np.ndarray) -> tuple[float, float]:
+    """Least squares ``t = a + b z`` with ``SLOPE_PULL * n * var(z) * (b - 1)^2`` added."""
+    n = z.size
+    zm, tm = z.mean(), t.mean()
+    dz, dt = z - zm, t - tm
+    lam = SLOPE_PULL * n * max(float(np.var(z)), 1e-12)
+    b = float((dz @ dt + lam) / (dz @ dz + lam))
+    return float(tm - b * zm), b
+
+
+def _predict(ab: tuple[float, float], z: float) -> float:
+    return ab[0] + ab[1] * z

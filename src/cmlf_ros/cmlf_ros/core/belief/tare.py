@@ -1,0 +1,101 @@
+"""The unloaded baseline of both tactile sensors: tare, noise level and drift (ROS-free).
+
+A real PapillArray unit reads non-zero when nothing touches it (a residual after its own tare,
+drifting with temperature) and its unloaded noise is not white. Before the episode's first
+contact, every unloaded window re-tares each pillar-axis, as the vendor's bias request does:
+the tare is the mean of the most recent ``TARE_WINDOWS`` unloaded windows (the freshest
+estimate when the reading drifts). Those windows also give the noise level of the summed
+normal force, which sets the contact threshold, so a noisy rig does not read its noise as
+touch. After the release (PLACE, fingers open) the unloaded readings show how far the
+baseline drifted while the object was held.
+
+Windows are the (80, 80) tactile windows of ``core.tactile_channels`` in SI units.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+CONTACT_N = 0.08          # summed normal force (N, both pads) that counts as contact on a quiet rig
+CONTACT_SIGMAS = 5.0      # on a noisy rig: this many noise stds of the smoothed summed normal force
+TARE_WINDOWS = 6          # unloaded windows averaged for the tare
+SMOOTH_SAMPLES = 8        # moving average (33 ms at 240 Hz) of the summed normal force before thresholds
+_NORMAL = slice(44, 46)   # global normal force channels (s0, s1)
+_PILLAR_CHANNELS = np.r_[2:20, 24:42, 46:64]   # every pillar-axis channel of both sensors
+
+
+def smooth(x: np.ndarray, n: int = SMOOTH_SAMPLES) -> np.ndarray:
+    """(N,) causal moving average of `x` over `n` samples (the first samples average what exists)."""
+    c = np.cumsum(np.concatenate(([0.0], x)))
+    k = np.arange(1, x.size + 1)
+    lo = np.maximum(k - n, 0)
+    return (c[k] - c[lo]) / (k - lo)
+
+
+class BaselineTare:
+    """Rolling tare and noise estimate of both sensors; see module doc."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self._windows: list[np.ndarray] = []   # the most recent unloaded window means (80,)
+        self._noise: list[float] = []          # their smoothed summed-normal stds (N)
+        self._first: np.ndarray | None = None  # the first window's mean: the raw offset before any tare
+        self._after: list[np.ndarray] = []     # unloaded window means after the release
+
+    @property
+    def mean(self) -> np.ndarray:
+        """(80,) the tare (zeros before the first unloaded window)."""
+        return np.mean(self._windows, axis=0) if self._windows else np.zeros(80)
+
+    @property
+    def count(self) -> int:
+        return len(self._windows)
+
+    @property
+    def noise_n(self) -> float:
+        """Std (N) of the smoothed summed normal force on the unloaded sensors (0 before a tare)."""
+        return float(np.median(self._noise)) if self._noise else 0.0
+
+    @property
+    def contact_n(self) -> float:
+        """Summed normal force (N, tared, smoothed) above which the pads touch something."""
+        return max(CONTACT_N, CONTACT_SIGMAS * self.noise_n)
+
+    def offer(self, w: np.ndarray) -> bool:
+        """Offer a pre-contact window (80, 80); True when it was unloaded and re-tared the sensors.
+        The first window of an episode is unloaded by the protocol (the fingers are open)."""
+        mean = w.mean(axis=0)
+        normal = smooth(w[:, _NORMAL].sum(axis=1))
+        if self._first is None:
+            self._first = mean
+        elif np.abs(normal - self.mean[_NORMAL].sum()).max() >= self.contact_n:
+            return False
+        self._windows = (self._windows + [mean])[-TARE_WINDOWS:]
+        self._noise = (self._noise + [float(np.std(normal - normal.mean()))])[-TARE_WINDOWS:]
+        return True
+
+    def offer_after_release(self, w: np.ndarray) -> None:
+        """A window after the object was released: kept if unloaded, for :attr:`drift_n`."""
+        normal = smooth(w[:, _NORMAL].sum(axis=1))
+        if self._windows and np.abs(normal - self.mean[_NORMAL].sum()).max() < self.contact_n:
+            self._after.append(w.mean(axis=0))
+
+    @property
+    def offset_n(self) -> float:
+        """RMS (N) over pillar-axes of the raw reading before the tare: the residual the rig's own
+        tare left (0 on the nominal rig)."""
+        if self._first is None:
+            return 0.0
+        return float(math.sqrt(np.mean(self._first[_PILLAR_CHANNELS] ** 2)))
+
+    @property
+    def drift_n(self) -> float:
+        """RMS (N) over pillar-axes of the unloaded reading after the release minus the tare
+        (0 until an unloaded window after the release)."""
+        if not self._after or not self._windows:
+            return 0.0
+        d = np.mean(self._after[-TARE_WINDOWS:], axis=0) - self.mean
+        return float(math.sqrt(np.mean(d[_PILLAR_CHANNELS] ** 2)))

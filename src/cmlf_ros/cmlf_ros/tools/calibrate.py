@@ -1,0 +1,208 @@
+"""calibrate: fit what depends on a rig from a few labelled episodes of that rig.
+
+    ros2 run cmlf_ros calibrate --bags recordings/ --labels labels.yaml --model models/cmlf_w-cm \\
+        --out models/my_rig
+
+Every bag is read and pre-processed as ``infer_bag`` does; its final-step evidence goes through
+the model's evidence read-out, and the read-out's error on the labelled properties is fitted per
+property (``core/belief/rig_calibration.py``: an offset from one episode on, a slope and the std
+from five). ``--out`` receives a copy of the model with ``rig_calibration.json``, which
+``filter_node``, ``infer_bag`` and every other tool load with it.
+
+``labels.yaml`` maps a bag (its directory or file name, without ``.mcap``) or an object name
+(every bag named ``<object>__...``) to the properties known of it, in SI units
+(``docs/rigs.md``)::
+
+    cylinder_h120_t0__c05__r0: {mass: 0.30, friction: 0.10}
+    calibration_weight: {mass: 0.500}          # bags calibration_weight__c00__r0, ...
+
+Partial labels are fine: a property no bag labels keeps the trained read-out. A label that names
+no bag, an unknown property, a value outside its physical range or a property with fewer than
+``--min-episodes`` labelled usable episodes stops with one line (exit 2).
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..core.belief.bounds import PHYSICAL_RANGES, PROPERTY_NAMES
+from ..core.belief.rig_calibration import RigCalibration
+from .bag_cli import BAG_PROBLEMS, warn
+
+PROG = "calibrate"
+LOG_TARGET = ("stiffness",)
+
+
+class LabelError(ValueError):
+    """labels.yaml does not fit the bags (message: what, where, what was expected)."""
+
+
+def read_labels(path: Path) -> dict[str, dict[str, float]]:
+    import yaml
+    try:
+        d = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as e:
+        raise LabelError(f"--labels {path}: cannot read it ({str(e).splitlines()[0]})") from None
+    if not isinstance(d, dict) or not d:
+        raise LabelError(f"--labels {path}: expected a mapping of bag or object names to properties")
+    out: dict[str, dict[str, float]] = {}
+    for key, props in d.items():
+        if not isinstance(props, dict) or not props:
+            raise LabelError(f"--labels {path}: '{key}' must map to properties, e.g. {{mass: 0.3}}")
+        out[str(key)] = {}
+        for name, value in props.items():
+            if name not in PROPERTY_NAMES:
+                raise LabelError(f"--labels {path}: '{key}': unknown property '{name}'; expected one of "
+                                 f"{', '.join(PROPERTY_NAMES)}")
+            try:
+                v = float(value)
+            except (TypeError, ValueError):
+                raise LabelError(f"--labels {path}: '{key}.{name}' is {value!r}, expected a number") from None
+            lo, hi = PHYSICAL_RANGES[PROPERTY_NAMES.index(name)]
+            if not lo <= v <= hi:
+                raise LabelError(f"--labels {path}: '{key}.{name}' = {v:g} is outside its physical range "
+                                 f"[{lo:g}, {hi:g}] (SI units: m, Pa, kg)")
+            out[str(key)][name] = v
+    return out
+
+
+def bag_label(bag: Path, labels: dict[str, dict[str, float]]) -> dict[str, float]:
+    """The labels of `bag`: its own key, over the keys of its object (``<object>__...``)."""
+    name = bag.name[:-5] if bag.name.endswith(".mcap") else bag.name
+    out: dict[str, float] = {}
+    for key, props in labels.items():
+        if name.startswith(key + "__"):
+            out.update(props)
+    out.update(labels.get(name, {}))
+    return out
+
+
+def episode_measurement(loaded, bag: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(z (6,), sig (6,) in target space, evidence (NUM_EVIDENCE,)) of the bag's final step, from
+    the model's uncalibrated read-out."""
+    from ..bagio.episode_reader import read_episode_checked
+    from ..core.belief import episode_evidence
+    from ..core.episode_features import episode_features
+    f = episode_features(read_episode_checked(bag, False).episode)
+    E = episode_evidence(f["vision"], f["tactile"], f["action"], f["phase"], f["mask_v"], f["mask_t"],
+                         f["info"]["superquadric"])
+    mean, std, _ = loaded.belief.predict(E[-1])
+    return (*to_target_space(mean, std), E[-1])
+
+
+def to_target_space(mean: np.ndarray, std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """SI (6,) -> the read-out's target space (log Pa for stiffness)."""
+    z, s = np.array(mean, float), np.array(std, float)
+    for name in LOG_TARGET:
+        j = PROPERTY_NAMES.index(name)
+        m = max(z[j], 1e-9)
+        z[j], s[j] = np.log(m), s[j] / m
+    return z, s
+
+
+def labels_in_target_space(lab: dict[str, float]) -> np.ndarray:
+    """(6,) the labelled properties in the read-out's target space, NaN where not labelled."""
+    t = np.full(6, np.nan)
+    for name, v in lab.items():
+        j = PROPERTY_NAMES.index(name)
+        t[j] = np.log(max(v, 1e-9)) if name in LOG_TARGET else v
+    return t
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                                 epilog="Exit codes: 0 done, 1 model error, 2 labels or usage, 3 bags not found.")
+    ap.add_argument("--bags", required=True, nargs="+", help="episode bags of the rig (bags or directories of bags)")
+    ap.add_argument("--labels", required=True, type=Path, help="YAML: bag or object name -> known properties (SI)")
+    ap.add_argument("--model", default=None, help="the model to calibrate (default: the shipped default model)")
+    ap.add_argument("--out", required=True, type=Path, help="new model directory (refused if it exists, unless "
+                                                            "--overwrite)")
+    ap.add_argument("--min-episodes", type=int, default=1, help="labelled episodes each labelled property needs")
+    ap.add_argument("--overwrite", action="store_true")
+    a = ap.parse_args(argv)
+    from ..core.model import load_model
+    from ..training.build_dataset import find_bags
+    from ..training.dataset import DatasetError
+    try:
+        labels = read_labels(a.labels)
+        bags = find_bags(a.bags)
+    except LabelError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
+    except DatasetError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 3
+    names = {b.name[:-5] if b.name.endswith(".mcap") else b.name for b in bags}
+    unknown = [k for k in labels if k not in names and not any(n.startswith(k + "__") for n in names)]
+    if unknown:
+        print(f"{PROG}: error: --labels {a.labels}: {', '.join(repr(k) for k in unknown)} name(s) no bag of "
+              f"--bags (a bag name, or an object name that bags are named <object>__...)", file=sys.stderr)
+        return 2
+    if a.out.exists() and not a.overwrite:
+        print(f"{PROG}: error: --out {a.out} exists; pass --overwrite to replace it", file=sys.stderr)
+        return 2
+    try:
+        loaded = load_model(a.model)
+    except (OSError, ValueError, RuntimeError) as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 1
+    if loaded.belief is None:
+        print(f"{PROG}: error: model {loaded.path} has no belief.npz (fit_belief first)", file=sys.stderr)
+        return 1
+    loaded.belief.calibration = None          # calibrate from the trained read-out, not a previous calibration
+    from tqdm import tqdm
+    rows, used, skipped = [], [], []
+    for bag in tqdm(bags, desc="bags", unit="bag", file=sys.stderr):
+        lab = bag_label(bag, labels)
+        if not lab:
+            continue
+        try:
+            z, s, e = episode_measurement(loaded, bag)
+        except BAG_PROBLEMS as err:
+            skipped.append(str(err))
+            continue
+        rows.append((z, s, labels_in_target_space(lab), e))
+        used.append(str(bag))
+    for s in skipped:
+        warn(PROG, f"skipped: {s}")
+    labelled = {n for props in labels.values() for n in props}
+    counts = {n: sum(1 for r in rows if np.isfinite(r[2][PROPERTY_NAMES.index(n)])) for n in labelled}
+    few = {n: c for n, c in counts.items() if c < a.min_episodes}
+    if few:
+        print(f"{PROG}: error: too few labelled usable episodes for "
+              + ", ".join(f"{n} ({c} < --min-episodes {a.min_episodes})" for n, c in sorted(few.items())),
+              file=sys.stderr)
+        return 2
+    cal = fit_from_rows(rows, bags=used, model=str(loaded.path),
+                        command="calibrate " + " ".join(argv if argv is not None else sys.argv[1:]))
+    if a.out.exists():
+        shutil.rmtree(a.out)
+    shutil.copytree(loaded.path, a.out, ignore=shutil.ignore_patterns("rig_calibration.json"))
+    cal.save(a.out / "rig_calibration.json")
+    print(f"{PROG}: {len(rows)} labelled episode(s) of {len(bags)} bag(s); " + ", ".join(
+        f"{n}: {counts[n]} ep, offset {cal.offset[PROPERTY_NAMES.index(n)]:+.3g}, slope "
+        f"{cal.slope[PROPERTY_NAMES.index(n)]:.3g}, std x{cal.std_scale[PROPERTY_NAMES.index(n)]:.2f}"
+        for n in PROPERTY_NAMES if n in counts) + f" -> {a.out}")
+    return 0
+
+
+def fit_from_rows(rows: list, **meta) -> RigCalibration:
+    """A calibration from (z, sig, truth, evidence) rows (target space, truth NaN = unlabelled),
+    with the rig limits the rig check compares later episodes against: twice the worst noise,
+    drift and offset of the calibration episodes."""
+    from ..core.belief.rig_check import LIMITS, _I_DRIFT, _I_NOISE, _I_OFFSET
+    z, sig, truth, ev = (np.stack([r[k] for r in rows]) for k in range(4))
+    size = z[:, PROPERTY_NAMES.index("size")]
+    limits = {}
+    for key, i in (("noise_n", _I_NOISE), ("drift_n", _I_DRIFT), ("offset_n", _I_OFFSET)):
+        v = ev[:, i][np.isfinite(ev[:, i])]
+        limits[key] = float(min(max(2.0 * v.max(), 0.5 * LIMITS[key]), LIMITS[key])) if v.size else LIMITS[key]
+    return RigCalibration.fit(z, sig, truth, size, rig_limits=limits, episodes_used=len(rows), **meta)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
