@@ -76,7 +76,8 @@ def test_a_rig_records_gains_rate_camera_and_clock_as_drawn(episode):
     dt = (shifted.frame_stamps_ns - episode.frame_stamps_ns) / 1e9
     assert np.allclose(dt, rig.clock_offset_s, atol=1e-9)
     v = episode.color.astype(float) / 255
-    expect = np.clip(rig.camera_gain * rig.white_balance[1] * (rig.exposure ** (1 / 2.2) * v[..., 1]) ** rig.gamma, 0, 1)
+    response = rig.camera_gain * rig.white_balance[1] * (rig.exposure ** (1 / 2.2) * v[..., 1]) ** rig.gamma
+    expect = np.clip(response, 0, 1)
     assert np.abs(shifted.color[..., 1] / 255 - expect).mean() < 0.02
     assert shifted.camera.K[0, 0] == pytest.approx(episode.camera.K[0, 0] * (1 + rig.focal_error[0]))
 

@@ -130,7 +130,8 @@ def evaluate(loaded, rigs: str, pool: int, nominal: str | None, kinds: list[str]
 
 
 def table(out: dict) -> str:
-    head = "| rig | " + " | ".join(PROPERTY_NAMES) + " | within 1 std | within 2 std | outside range | alarm (err > tol / ok) |"
+    head = ("| rig | " + " | ".join(PROPERTY_NAMES)
+            + " | within 1 std | within 2 std | outside range | alarm (err > tol / ok) |")
     lines = [head, "|" + "---|" * (len(PROPERTY_NAMES) + 5)]
 
     def row(name: str, m: dict) -> None:
