@@ -190,3 +190,25 @@ def test_calibration_file_errors_name_the_field(tmp_path):
 
 def test_a_nominal_rig_is_the_default_everywhere():
     assert Rig() == nominal_rig() and rig_named("nominal").is_nominal
+
+
+def test_a_drift_seen_after_the_release_corrects_the_held_load():
+    """The vertical shear channels drift linearly by 0.6 N (summed) from the tare to the release:
+    while held the load reads up to 0.06 kg light; once the released sensors show the drift,
+    the held load is corrected back to the mass."""
+    drift = np.zeros(80)
+    drift[[22, 23]] = 0.3                  # both sensors' global y: the pads' summed vertical shear
+    te = TouchEvidence()
+    k, total = 0, 28
+    plan = [(PALPATION, 0.0, 0.0)] * 6 + [(GRASP, 0.8 * j, 0.0) for j in range(6)] + \
+        [(LIFT, 4.0, 0.5 * 9.81 if j >= 2 else 0.0) for j in range(12)] + [(PLACE, 0.0, 0.0)] * 4
+    held = []
+    for phase, normal, load in plan:
+        w = window(normal, load, offset=drift * k / (total - 1))
+        width = 0.07 - 0.003 * min(max(k - 6, 0), 5) if phase != PLACE else 0.09
+        te.add(w, np.array([width, 0.01 if phase == LIFT and k > 12 else 0.0, 0]), phase)
+        if phase == LIFT:
+            held.append(te.features()[index("held_load_kg")])
+        k += 1
+    assert held[-1] < 0.5 - 0.02                          # drifted while held (before the release)
+    assert te.features()[index("held_load_kg")] == pytest.approx(0.5, abs=0.005)

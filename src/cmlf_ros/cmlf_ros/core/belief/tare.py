@@ -41,6 +41,8 @@ class BaselineTare:
 
     def reset(self) -> None:
         self._windows: list[np.ndarray] = []   # the most recent unloaded window means (80,)
+        self._steps: list[int] = []            # their step numbers
+        self._after_steps: list[int] = []
         self._noise: list[float] = []          # their smoothed summed-normal stds (N)
         self._first: np.ndarray | None = None  # the first window's mean: the raw offset before any tare
         self._after: list[np.ndarray] = []     # unloaded window means after the release
@@ -64,9 +66,10 @@ class BaselineTare:
         """Summed normal force (N, tared, smoothed) above which the pads touch something."""
         return max(CONTACT_N, CONTACT_SIGMAS * self.noise_n)
 
-    def offer(self, w: np.ndarray) -> bool:
+    def offer(self, w: np.ndarray, k: int = 0) -> bool:
         """Offer a pre-contact window (80, 80); True when it was unloaded and re-tared the sensors.
-        The first window of an episode is unloaded by the protocol (the fingers are open)."""
+        The first window of an episode is unloaded by the protocol (the fingers are open); `k`
+        is the step number."""
         mean = w.mean(axis=0)
         normal = smooth(w[:, _NORMAL].sum(axis=1))
         if self._first is None:
@@ -74,14 +77,17 @@ class BaselineTare:
         elif np.abs(normal - self.mean[_NORMAL].sum()).max() >= self.contact_n:
             return False
         self._windows = (self._windows + [mean])[-TARE_WINDOWS:]
+        self._steps = (self._steps + [k])[-TARE_WINDOWS:]
         self._noise = (self._noise + [float(np.std(normal - normal.mean()))])[-TARE_WINDOWS:]
         return True
 
-    def offer_after_release(self, w: np.ndarray) -> None:
-        """A window after the object was released: kept if unloaded, for :attr:`drift_n`."""
-        normal = smooth(w[:, _NORMAL].sum(axis=1))
-        if self._windows and np.abs(normal - self.mean[_NORMAL].sum()).max() < self.contact_n:
+    def offer_after_release(self, w: np.ndarray, k: int = 0) -> None:
+        """A window after the release whose fingers are open wider than where the contact began
+        (the caller knows the geometry; a force threshold would reject exactly the drifted
+        readings this is for), for :attr:`drift_n`."""
+        if self._windows:
             self._after.append(w.mean(axis=0))
+            self._after_steps.append(k)
 
     @property
     def offset_n(self) -> float:
@@ -90,6 +96,14 @@ class BaselineTare:
         if self._first is None:
             return 0.0
         return float(math.sqrt(np.mean(self._first[_PILLAR_CHANNELS] ** 2)))
+
+    def drift_between(self) -> tuple[tuple[float, float], np.ndarray] | None:
+        """((step of the tare, step of the post-release reading), drift (80,) between them), or
+        None before an unloaded window after the release."""
+        if not self._after or not self._windows:
+            return None
+        d = np.mean(self._after[-TARE_WINDOWS:], axis=0) - self.mean
+        return (float(np.mean(self._steps)), float(np.mean(self._after_steps[-TARE_WINDOWS:]))), d
 
     @property
     def drift_n(self) -> float:

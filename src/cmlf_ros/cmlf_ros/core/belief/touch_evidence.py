@@ -6,7 +6,10 @@ What the signals carry (DESIGN.md section 5), and what is kept of each window:
   summed tangential force of both pads is ``m g``. Its magnitude is used, not its component
   along the sensors' y axis: the in-hand rotation turns the sensors about their normal, and the
   weight with them. Kept: the mean and spread over held windows (LIFT or ROTATE, from the second
-  window of the lift on) of each window's median load.
+  window of the lift on) of each window's median load. Once the released sensors show how far
+  their baseline drifted since the tare, each window's load is corrected by the drift
+  interpolated linearly to its time (for a random-walk drift the expected drift given both
+  ends, the Brownian bridge).
 * **stiffness**: during GRASP the fingers close at a steady speed and the normal force
   follows the foam, ``F = E * G_shape(delta)``. Kept: the closing ``delta`` (m, per finger,
   from the contact onset) at which the summed normal force first crosses each of
@@ -34,6 +37,7 @@ from .tare import BaselineTare, smooth
 IDLE, PALPATION, GRASP, LIFT, ROTATE, PLACE = 0, 1, 2, 3, 4, 5
 G = 9.81                                   # m/s^2
 FORCE_LEVELS_N = (0.5, 1.0, 2.0, 3.0, 4.0)  # summed normal force (two pads) of the loading curve
+RELEASE_MARGIN_M = 0.002                   # fingers this much wider than at contact onset: released
 PILLAR_MIN_N = 0.12                        # pillars carrying less normal force are too noisy for a ratio
 
 # channel offsets of one axis block (22 channels): global s0, s1, pillars s0, pillars s1, torque s0, s1
@@ -74,7 +78,10 @@ class TouchEvidence:
         self._grasp_force = 0.0
         self._n_grasp = 0
         self._n_held = 0
-        self._load_sum = self._load_sq = self._normal_sum = 0.0
+        self._normal_sum = 0.0
+        self._k = 0                                   # steps seen (the time axis of the drift correction)
+        self._held_k: list[int] = []                  # step of each held window
+        self._held_xy: list[tuple[float, float]] = []  # its median tool-x and vertical shear (N)
         self._n_ratio = 0
         self._r90_sum = self._r90_max = 0.0
         self._r99 = 0.0
@@ -89,6 +96,7 @@ class TouchEvidence:
     def add(self, window: np.ndarray | None, action: np.ndarray, phase: int) -> None:
         """One step: `window` (80, 80) SI or None (missing), `action` (3,) [d (m), v_z, v_beta]
         at t_k, `phase` the InteractionAction phase at t_k."""
+        self._k += 1
         d = float(action[0])
         d_prev = self._d_prev if self._d_prev is not None else d
         self._d_prev = d
@@ -100,10 +108,10 @@ class TouchEvidence:
         if window is None:
             return
         w = np.asarray(window, np.float64)
-        if not self._contact and phase in (IDLE, PALPATION) and self.tare.offer(w):
+        if not self._contact and phase in (IDLE, PALPATION) and self.tare.offer(w, self._k):
             return
-        if phase == PLACE and self._n_held:
-            self.tare.offer_after_release(w)
+        if phase == PLACE and self._n_held and self._d_contact is not None and d > self._d_contact + RELEASE_MARGIN_M:
+            self.tare.offer_after_release(w, self._k)
         held = phase in (LIFT, ROTATE) and self._lifted and not lifted_now
         if phase != GRASP and not held:
             return                                                # PLACE and after: nothing to read
@@ -135,11 +143,10 @@ class TouchEvidence:
     def _held(self, w: np.ndarray, normal: np.ndarray) -> None:
         self._contact = True
         # the weight's magnitude in the pads' plane (tool x is +x on the left pad, -x on the right)
-        load = np.hypot(w[:, _X] - w[:, _X + 1], w[:, _Y] + w[:, _Y + 1])
-        m = float(np.partition(load, 40)[40]) / G
+        sx, sy = w[:, _X] - w[:, _X + 1], w[:, _Y] + w[:, _Y + 1]
+        self._held_k.append(self._k)
+        self._held_xy.append((float(np.partition(sx, 40)[40]), float(np.partition(sy, 40)[40])))
         self._n_held += 1
-        self._load_sum += m
-        self._load_sq += m * m
         self._normal_sum += float(normal.mean())
         # every second sample (120 Hz) is plenty for the ratio quantiles and halves their cost
         pz = w[::2, _Z + PILLARS]
@@ -176,6 +183,19 @@ class TouchEvidence:
         if np.abs(np.diff(normal)).max() > 0.25:   # a re-grip after slip: the normal force steps up
             self._n_slip += 1
 
+    def _held_load(self) -> tuple[float, float]:
+        """(mean, spread) in kg of the held windows' load, drift-corrected once the drift is known."""
+        if not self._held_xy:
+            return 0.0, 0.0
+        xy = np.array(self._held_xy)
+        drift = self.tare.drift_between()
+        if drift is not None:
+            (k0, k1), d = drift
+            frac = (np.array(self._held_k, float) - k0) / max(k1 - k0, 1.0)
+            xy = xy - np.outer(frac, [d[_X] - d[_X + 1], d[_Y] + d[_Y + 1]])
+        m = np.hypot(xy[:, 0], xy[:, 1]) / G
+        return float(m.mean()), float(m.std())
+
     # ------------------------------------------------------------------ read-out
     @property
     def counts(self) -> tuple[int, int]:
@@ -195,8 +215,7 @@ class TouchEvidence:
                 reached += 1
             logk.append(last)
         nh = max(n_held, 1)
-        load = self._load_sum / nh
-        spread = math.sqrt(max(self._load_sq / nh - load * load, 0.0))
+        load, spread = self._held_load()
         normal = self._normal_sum / nh
         return np.array([
             n_grasp, n_held, self._n_slip, *logk, reached, math.log(max(self._grasp_force, 1e-3)),
