@@ -16,6 +16,12 @@ python -m cmlf_ros.training.evaluate --data "$DATA" --out models/eval --threads 
 BELIEF_EVAL=${BELIEF_EVAL:-data/belief_eval}
 python -m cmlf_ros.training.evaluate_belief --data "$BELIEF_EVAL" --model models/cmlf_w-cm \
   --decorrelated-prior runs/w-cm-decor --aligned-evidence runs/w-cm-aligned-ev --out models/eval/belief
+# the belief on unseen random rigs, uncalibrated and calibrated with N episodes (docs/rigs.md)
+if [ -d data/rig_eval ]; then
+  python -m cmlf_ros.training.evaluate_rigs --rigs data/rig_eval --nominal "$BELIEF_EVAL" --model models/cmlf_w-cm \
+    --kinds data/rig_kind_gain data/rig_kind_offset data/rig_kind_camera data/rig_kind_rate data/rig_kind_clock \
+    --out models/eval/rigs
+fi
 # Table 1 over training seeds (models/train_seeds.sh), paired tests and the paper's four findings
 SEEDS=(models/cmlf_w-cm models/cmlf_wo-cm models/cmlf_joint)
 for d in runs/seeds/*-s[0-9]/model; do

@@ -34,7 +34,18 @@ wait
 #     --reps 1 --max-surprise 0 --random-objects 200 --random-seed 3 --seed 3 --workers 2
 #   python -m cmlf_ros.training.build_dataset --out data/belief_eval --configs-per-object 1 --reps 1 \
 #     --surprise-configs 4 --random-objects 48 --random-seed 202 --seed 101 --workers 2
-BELIEF_DATA=${BELIEF_DATA:-data/belief_train data/belief_train2}
+# and across rigs (docs/rigs.md): every trial on its own random rig, for the read-out, and six
+# unseen rigs of 30 unseen episodes each for models/evaluate_all.sh:
+#   python -m cmlf_ros.training.build_dataset --out data/rig_train --configs-per-object 1 --reps 1 \
+#     --max-surprise 0 --random-objects 160 --random-seed 11 --seed 11 --rig random --rig-seed 1000
+#   python -m cmlf_ros.training.build_dataset --out data/rig_eval --configs-per-object 1 --reps 1 \
+#     --surprise-configs 4 --random-objects 81 --random-seed 404 --seed 505 --rig random --rig-seed 5000 \
+#     --episodes-per-rig 30
+#   for k in gain offset camera rate clock; do python -m cmlf_ros.training.build_dataset \
+#     --out data/rig_kind_$k --max-objects 10 --configs-per-object 1 --reps 1 --max-surprise 2 \
+#     --surprise-configs 2 --random-objects 16 --random-seed 606 --seed 607 --rig random:$k \
+#     --rig-seed 7000 --episodes-per-rig 6; done
+BELIEF_DATA=${BELIEF_DATA:-data/belief_train data/belief_train2 data/rig_train}
 for m in cmlf_w-cm cmlf_wo-cm cmlf_joint; do
   python -m cmlf_ros.training.fit_belief --data $BELIEF_DATA --model "models/$m" --no-progress
 done

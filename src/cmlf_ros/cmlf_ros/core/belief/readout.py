@@ -62,7 +62,9 @@ SLIP_GROWTH = 1.05             # held normal force / its first held value beyond
 BASES: dict[str, tuple[tuple[str, ...], str | None, bool]] = {
     "size": (("sq_a3",), None, False),   # one regression: the bias is the same for every shape
     "visual_texture": (("gray_median", "gray_q25", "gray_q75"), "n_frames", False),
-    "stiffness": (tuple(f"log_k_at_{lv}N" for lv in ("0.5", "1", "2", "3", "4")) + ("log_grasp_force",),
+    "stiffness": (tuple(f"log_k_at_{lv}N" for lv in ("0.5", "1", "2", "3", "4"))
+                  + tuple(f"log_slope_{a}_{b}N" for a, b in (("0.5", "1"), ("1", "2"), ("2", "3"), ("3", "4")))
+                  + ("log_grasp_force",),
                   "n_grasp", True),
     "mass": (("held_load_kg",), "n_held", False),
     "friction": (("ratio_p90_max", "ratio_p99_max", "ratio_max", "ratio_mean_p90", "global_ratio_max", "demand",
@@ -75,6 +77,7 @@ _COLS = {name: np.array([index(c) for c in cols]) for name, (cols, *_) in BASES.
 _ALL = np.unique(np.concatenate(list(_COLS.values())))
 _POS = {int(c): k for k, c in enumerate(_ALL)}
 NUM_FEATURE_COLUMNS = len(_ALL)
+_PROP_POS = {name: np.array([_POS[int(c)] for c in cols]) for name, cols in _COLS.items()}
 
 
 def _row_index(name: str) -> np.ndarray:
@@ -211,6 +214,7 @@ class EvidenceReadout:
     def __post_init__(self) -> None:
         self._cache: tuple[bytes | None, tuple] = (None, ())
         self._edge_lists = {name: [float(v) for v in edges] for name, edges in self.edges.items()}
+        self._feature_span = np.maximum(np.asarray(self.feature_hi) - np.asarray(self.feature_lo), 1e-12)
 
     def predict_rows(self, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, NUM_EVIDENCE) -> (N, 6) means and stds."""
@@ -258,9 +262,9 @@ class EvidenceReadout:
         """Per property, how far (in spans of the training range) the furthest of its basis
         columns in evidence `e` (NUM_EVIDENCE,) lies outside that range (0: inside)."""
         x = np.asarray(e, np.float64)[_ALL]
-        span = np.maximum(self.feature_hi - self.feature_lo, 1e-12)
-        excess = np.nan_to_num(np.maximum(self.feature_lo - x, x - self.feature_hi) / span, nan=0.0).clip(0.0)
-        return {name: float(excess[[_POS[int(c)] for c in _COLS[name]]].max()) for name in BASES}
+        excess = np.maximum(self.feature_lo - x, x - self.feature_hi) / self._feature_span
+        excess[~(excess > 0.0)] = 0.0           # inside the range, or not a number
+        return {name: float(excess[pos].max()) for name, pos in _PROP_POS.items()}
 
     # ---------------------------------------------------------------- fitting
     @classmethod

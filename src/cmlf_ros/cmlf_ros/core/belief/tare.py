@@ -18,7 +18,9 @@ import math
 import numpy as np
 
 CONTACT_N = 0.08          # summed normal force (N, both pads) that counts as contact on a quiet rig
-CONTACT_SIGMAS = 5.0      # on a noisy rig: this many noise stds of the smoothed summed normal force
+CONTACT_SIGMAS = 8.0      # on a noisy rig: this many noise stds of the smoothed summed normal force
+BAND_SIGMAS = 2.0         # the noise band the force leaves at the contact onset
+BAND_MIN_N = 0.02
 TARE_WINDOWS = 6          # unloaded windows averaged for the tare
 SMOOTH_SAMPLES = 8        # moving average (33 ms at 240 Hz) of the summed normal force before thresholds
 _NORMAL = slice(44, 46)   # global normal force channels (s0, s1)
@@ -65,6 +67,11 @@ class BaselineTare:
     def contact_n(self) -> float:
         """Summed normal force (N, tared, smoothed) above which the pads touch something."""
         return max(CONTACT_N, CONTACT_SIGMAS * self.noise_n)
+
+    @property
+    def noise_band_n(self) -> float:
+        """Summed normal force (N, tared, smoothed) within which an unloaded reading stays."""
+        return max(BAND_MIN_N, BAND_SIGMAS * self.noise_n)
 
     def offer(self, w: np.ndarray, k: int = 0) -> bool:
         """Offer a pre-contact window (80, 80); True when it was unloaded and re-tared the sensors.

@@ -49,6 +49,7 @@ PILLARS = np.arange(2, 2 + 2 * NUM_PILLARS)
 FEATURE_NAMES: tuple[str, ...] = (
     "n_grasp", "n_held", "n_slip",
     *(f"log_k_at_{lv:g}N" for lv in FORCE_LEVELS_N),
+    *(f"log_slope_{a:g}_{b:g}N" for a, b in zip(FORCE_LEVELS_N, FORCE_LEVELS_N[1:])),
     "levels_reached", "log_grasp_force",
     "held_load_kg", "held_load_spread_kg",
     "ratio_p90_max", "ratio_p99_max", "ratio_max", "ratio_mean_p90", "global_ratio_max", "demand",
@@ -58,6 +59,11 @@ FEATURE_NAMES: tuple[str, ...] = (
 # torsion enters the grasp's friction limit divided by the pressure distribution's friction
 # radius; a typical pad patch radius makes torque and force one slip index (N / N)
 FRICTION_RADIUS_M = 0.006
+
+
+def _widths(d_prev: float, d: float, n: int) -> np.ndarray:
+    """(n,) the commanded width (m) at each sample of a window, linear from the previous step's."""
+    return d_prev + (d - d_prev) * (np.arange(1, n + 1) / n)
 
 
 class TouchEvidence:
@@ -70,7 +76,7 @@ class TouchEvidence:
         """New episode: nothing is carried over."""
         self.tare = BaselineTare()
         self._contact = False
-        self._released = False
+        self._pre_contact: tuple[np.ndarray, np.ndarray] | None = None   # last unloaded GRASP window
         self._lifted = False
         self._d_prev: float | None = None
         self._d_contact: float | None = None
@@ -108,7 +114,11 @@ class TouchEvidence:
         if window is None:
             return
         w = np.asarray(window, np.float64)
-        if not self._contact and phase in (IDLE, PALPATION) and self.tare.offer(w, self._k):
+        # before the first contact every unloaded window re-tares, the closing fingers' included:
+        # the freshest tare leaves the least drift for the contact threshold to mistake for touch
+        if not self._contact and phase in (IDLE, PALPATION, GRASP) and self.tare.offer(w, self._k):
+            if phase == GRASP:       # the onset may begin in this window's tail: keep it for the next
+                self._pre_contact = (w[:, _Z + GLOBAL].sum(axis=1), _widths(d_prev, d, w.shape[0]))
             return
         if phase == PLACE and self._n_held and self._d_contact is not None and d > self._d_contact + RELEASE_MARGIN_M:
             self.tare.offer_after_release(w, self._k)
@@ -124,15 +134,22 @@ class TouchEvidence:
 
     def _grasp(self, normal: np.ndarray, d_prev: float, d: float) -> None:
         self._n_grasp += 1
-        n = normal.size
-        widths = d_prev + (d - d_prev) * (np.arange(1, n + 1) / n)   # commanded width per sample
+        widths = _widths(d_prev, d, normal.size)
         self._grasp_force = max(self._grasp_force, float(normal.max()))
         if self._d_contact is None:
             on = np.flatnonzero(normal > self.tare.contact_n)
             if not on.size:
                 return
+            # the onset is where the force left the noise band, before it crossed the threshold:
+            # a noisy rig's higher threshold then does not move the onset
+            rise, at = normal[: on[0] + 1], widths[: on[0] + 1]
+            if self._pre_contact is not None:   # the window before, tared as this one is now
+                raw, w_prev = self._pre_contact
+                rise = np.concatenate([smooth(raw - self.tare.mean[_Z + GLOBAL].sum()), rise])
+                at = np.concatenate([w_prev, at])
+            quiet = np.flatnonzero(rise <= self.tare.noise_band_n)
             self._contact = True
-            self._d_contact = float(widths[on[0]])
+            self._d_contact = float(at[quiet[-1]] if quiet.size else widths[on[0]])
         delta = np.maximum(0.5 * (self._d_contact - widths), 0.0)    # per finger
         for j, level in enumerate(FORCE_LEVELS_N):
             if math.isnan(self._delta_at[j]):
@@ -214,11 +231,19 @@ class TouchEvidence:
                 last = math.log(level / max(delta, 1e-5))
                 reached += 1
             logk.append(last)
+        # secant stiffness between consecutive levels: free of the contact onset's error and of
+        # any constant offset the tare left (a rig's drift or noise moves the onset, not the slope)
+        slopes = []
+        last = 0.0
+        for (la, da), (lb, db) in zip(zip(FORCE_LEVELS_N, self._delta_at), zip(FORCE_LEVELS_N[1:], self._delta_at[1:])):
+            if not (math.isnan(da) or math.isnan(db)):
+                last = math.log((lb - la) / max(db - da, 1e-5))
+            slopes.append(last)
         nh = max(n_held, 1)
         load, spread = self._held_load()
         normal = self._normal_sum / nh
         return np.array([
-            n_grasp, n_held, self._n_slip, *logk, reached, math.log(max(self._grasp_force, 1e-3)),
+            n_grasp, n_held, self._n_slip, *logk, *slopes, reached, math.log(max(self._grasp_force, 1e-3)),
             load, spread, self._r90_max, self._r99, self._rmax, self._r90_sum / max(self._n_ratio, 1),
             self._gmax, load * G / max(normal, 1e-3),
             self._imax, self._i90_sum / nh, self._tmax,
