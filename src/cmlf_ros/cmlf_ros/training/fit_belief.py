@@ -47,10 +47,13 @@ def main(argv=None) -> int:
     p.add_argument("--splits", nargs="+", default=["train", "val"], choices=["train", "val", "test", "surprise"])
     p.add_argument("--aligned-only", action="store_true", help="leave out decorrelated / bag objects (index "
                                                                ">= 81): the ablation of decorrelated training")
+    p.add_argument("--std-data", nargs="+", default=None, metavar="DIR",
+                   help="of the --data datasets, those whose errors calibrate the std (default: all); the "
+                        "randomised-rig datasets, so that the std covers the documented range of rigs")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     t0 = time.time()
-    evs, props, obj = [], [], []
+    evs, props, obj, for_std = [], [], [], []
     try:
         for root in a.data:
             store = EpisodeStore.open(root)
@@ -62,6 +65,7 @@ def main(argv=None) -> int:
             evs.append(store_evidence(store, idx, not a.no_progress))
             props.append(store.arr["props"][idx])
             obj.append(store.arr["obj_index"][idx])
+            for_std.append(np.full(len(idx), a.std_data is None or root in a.std_data))
         if len({e.shape[1] for e in evs}) > 1:
             raise DatasetError(f"datasets {a.data} have different numbers of steps per episode "
                                f"({sorted({e.shape[1] for e in evs})})")
@@ -72,13 +76,19 @@ def main(argv=None) -> int:
     if not (model_dir / "config.json").is_file():
         print(f"fit_belief: error: {model_dir} is not a model directory (no config.json)", file=sys.stderr)
         return 2
+    unknown = sorted(set(a.std_data or []) - set(a.data))
+    if unknown:
+        print(f"fit_belief: error: --std-data {unknown} not among --data {a.data}", file=sys.stderr)
+        return 2
     ev, props, obj = np.concatenate(evs), np.concatenate(props), np.concatenate(obj)
+    for_std = np.repeat(np.concatenate(for_std), ev.shape[1])
     n, T, D = ev.shape
     Y = np.repeat(props, T, axis=0)
     episode = np.repeat(np.arange(n), T)
-    ro = EvidenceReadout.fit(ev.reshape(n * T, D), Y, episode)
+    ro = EvidenceReadout.fit(ev.reshape(n * T, D), Y, episode, std_rows=for_std)
     ro.save(model_dir / "belief.npz")
-    info = {"data": [str(d) for d in a.data], "splits": a.splits, "episodes": int(n),
+    info = {"data": [str(d) for d in a.data], "std_data": a.std_data or [str(d) for d in a.data],
+            "splits": a.splits, "episodes": int(n),
             "decorrelated_episodes": int((obj >= 81).sum()),
             "command": "python -m cmlf_ros.training.fit_belief " + " ".join(argv if argv is not None else sys.argv[1:]),
             "seconds": round(time.time() - t0, 1), **ro.meta,

@@ -269,9 +269,11 @@ class EvidenceReadout:
     # ---------------------------------------------------------------- fitting
     @classmethod
     def fit(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: int = 5,
-            seed: int = 0) -> "EvidenceReadout":
+            seed: int = 0, std_rows: np.ndarray | None = None) -> "EvidenceReadout":
         """E (N, NUM_EVIDENCE) evidence rows (every step of every episode), Y (N, 6) SI truth,
-        episode (N,) episode id per row (folds never split an episode)."""
+        episode (N,) episode id per row (folds never split an episode). `std_rows` (N,) bool
+        picks the rows whose cross-validated errors calibrate the std (default: all): the
+        episodes of randomised rigs, so that the std covers any rig of the documented range."""
         E, Y, episode = np.asarray(E, np.float64), np.asarray(Y, np.float64), np.asarray(episode)
         cols = E[:, _ALL]
         with np.errstate(all="ignore"):
@@ -281,6 +283,7 @@ class EvidenceReadout:
         ids = np.unique(episode)
         fold_of = dict(zip(ids, np.random.default_rng(seed).permutation(len(ids)) % folds))
         fold = np.array([fold_of[e] for e in episode])
+        std_rows = np.ones(len(E), bool) if std_rows is None else np.asarray(std_rows, bool)
         weights, sigma, edges, cv_rms = {}, {}, {}, {}
         for name in PROPERTY_NAMES[1:]:
             j = PROPERTY_NAMES.index(name)
@@ -305,8 +308,8 @@ class EvidenceReadout:
                 vbin, nbins = _groups(E, SIGMA_GROUPING[name]), _num(SIGMA_GROUPING[name])
             else:
                 vbin, nbins = np.searchsorted(edges[name], np.nan_to_num(pred)), VALUE_BINS
-            pooled = _envelope(np.abs(resid), cnt, ok, n_max)
-            tables = [_envelope(np.abs(resid), cnt, (vbin == b) & ok, n_max) for b in range(nbins)]
+            pooled = _envelope(np.abs(resid), cnt, ok & std_rows, n_max)
+            tables = [_envelope(np.abs(resid), cnt, (vbin == b) & ok & std_rows, n_max) for b in range(nbins)]
             sigma[name] = np.stack([t if np.isfinite(t[1:]).any() else pooled for t in tables])
             cv_rms[name] = float(np.sqrt(np.nanmean(resid[ok] ** 2))) if ok.any() else float("nan")
         # shape: one verdict per episode (the fit happens once)
