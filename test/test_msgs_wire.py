@@ -14,6 +14,7 @@ sys.path.insert(0, str(HELPERS))
 from msg_fill import CMLF_TYPES, diff, fill, msg_class  # noqa: E402
 
 from cmlf_ros.bagio.typestore import typestore  # noqa: E402
+from cmlf_ros.core import phases  # noqa: E402
 
 
 def test_every_type_crosses_dds_between_processes():
@@ -86,3 +87,6 @@ def test_typestore_lists_every_cmlf_type_with_definition_from_msg_files():
     # constants survive registration (InteractionAction phases)
     action = store.types["cmlf_msgs/msg/InteractionAction"]
     assert (action.IDLE, action.PALPATION, action.ROTATE, action.PLACE) == (0, 1, 4, 5)
+    # the ROS-free phase constants of core are the message's
+    for i, name in enumerate(phases.PHASE_NAMES):
+        assert getattr(action, name) == getattr(phases, name) == i

@@ -11,7 +11,8 @@ from cmlf_ros.core.step_grid import NUM_STEPS, step_times_ns
 from cmlf_ros.core.catalog import (PROPERTY_NAMES, PROPERTY_RANGES, SHAPES, aligned_objects, get_object,
                                   surprise_objects)
 from cmlf_ros.sim.episode import simulate_episode
-from cmlf_ros.sim.protocol import GRASP, IDLE, LIFT, PALPATION, ROTATE, configurations, get_config
+from cmlf_ros.core.phases import GRASP, IDLE, LIFT, PALPATION, ROTATE
+from cmlf_ros.sim.protocol import configurations, get_config
 
 
 @functools.lru_cache(maxsize=None)

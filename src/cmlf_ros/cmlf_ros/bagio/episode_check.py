@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.phases import IDLE
 from ..core.step_grid import NUM_STEPS, step_index
 from .errors import EpisodeBagError, EpisodeIncompleteError
 from .reader import BagReader
@@ -26,7 +27,6 @@ from .reader import BagReader
 __all__ = ["ACTION_TOPIC", "EpisodeCoverage", "check_episode_bag", "episode_coverage"]
 
 ACTION_TOPIC = "/gripper/action"
-PHASE_IDLE = 0
 
 
 @dataclass(frozen=True)
@@ -64,12 +64,12 @@ def episode_coverage(action_stamps_ns, phases, last_read_ns: int | None, num_ste
     """The rule of the module docstring. `action_stamps_ns`, `phases`: (n,) /gripper/action in
     recorded order; `last_read_ns`: log time of the last message read (None: nothing read)."""
     stamps = np.asarray(action_stamps_ns, np.int64)
-    active = np.flatnonzero(np.asarray(phases) != PHASE_IDLE)
+    active = np.flatnonzero(np.asarray(phases) != IDLE)
     if active.size == 0 or last_read_ns is None:
         return EpisodeCoverage(0, num_steps, tuple(damage))
     first = int(active[0])
     t0 = int(stamps[first])
-    idle_after = np.flatnonzero(np.asarray(phases)[first:] == PHASE_IDLE)
+    idle_after = np.flatnonzero(np.asarray(phases)[first:] == IDLE)
     expected = num_steps
     if idle_after.size:
         t_end = int(stamps[first + int(idle_after[0])])

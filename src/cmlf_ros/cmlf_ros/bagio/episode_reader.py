@@ -27,6 +27,7 @@ from ..cdr import TactileCdrError, decode_tactile
 from ..core.geometry import pose_to_matrix
 from ..core.catalog import ObjectSpec, aligned_objects, surprise_objects
 from ..core.episode import CameraModel, Episode, TactileStream
+from ..core.phases import IDLE
 from .episode_check import EpisodeCoverage, episode_coverage
 from .errors import EpisodeBagError
 from .frames import FrameStore, cloud_xyz, decode_color, decode_depth, small_page_array, stack_small_pages
@@ -266,7 +267,7 @@ def read_episode_checked(path: str | Path, allow_partial: bool = False) -> Episo
     if not stamps:
         raise EpisodeBagError(f"{path}: no color frame with a depth frame of the same stamp")
     phase_a = np.asarray(st.phase, np.uint8)
-    active = np.flatnonzero(phase_a != 0)
+    active = np.flatnonzero(phase_a != IDLE)
     if active.size == 0:
         raise EpisodeBagError(f"{path}: /gripper/action never leaves IDLE, so the episode has no start (t0)")
     episode = Episode(

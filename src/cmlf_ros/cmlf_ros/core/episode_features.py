@@ -22,13 +22,13 @@ from typing import Any
 import numpy as np
 
 from .geometry import pose_to_matrix
+from .phases import IDLE
 from .step_grid import NUM_STEPS, step_times_ns
 from .superquadric import SHAPE_CLASSES
 from .tactile_channels import pack_sensor_sample
 from .tactile_restructure import WINDOW_INPUT_SAMPLES, restructure_window
 from .visual_observer import EpisodeVisualObserver, VisualObserverConfig, fit_exploration_clouds
 
-PHASE_IDLE = 0
 
 
 def _latest(stamps: np.ndarray, t: int) -> int:
@@ -37,7 +37,7 @@ def _latest(stamps: np.ndarray, t: int) -> int:
 
 
 def interaction_start_ns(action_stamps_ns, phase) -> int:
-    nz = np.flatnonzero(np.asarray(phase) != PHASE_IDLE)
+    nz = np.flatnonzero(np.asarray(phase) != IDLE)
     if not len(nz):
         raise ValueError("episode has no non-IDLE action (no palpation onset)")
     return int(np.asarray(action_stamps_ns)[nz[0]])

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .phases import IDLE, PALPATION, PLACE
+
 STEP_RATE_HZ: float = 3.0
 STEP_PERIOD_S: float = 1.0 / STEP_RATE_HZ
 NUM_STEPS: int = 99
@@ -48,10 +50,6 @@ class EpisodeTracker:
     last call (t_k <= now_ns), capped at `num_steps` per episode.
     """
 
-    IDLE = 0
-    PALPATION = 1
-    PLACE = 5
-
     def __init__(self, num_steps: int = NUM_STEPS):
         self._step_time_ns = step_time_ns
         self.num_steps = int(num_steps)
@@ -59,22 +57,22 @@ class EpisodeTracker:
         self.active = False
         self.episode = 0
         self.next_k = 0
-        self.phase = self.IDLE
+        self.phase = IDLE
 
     def update(self, stamp_ns: int, phase: int) -> str | None:
         previous, self.phase = self.phase, int(phase)
-        if self.active and int(phase) == self.PALPATION and previous == self.PLACE:
+        if self.active and int(phase) == PALPATION and previous == PLACE:
             self.t0_ns = int(stamp_ns)
             self.next_k = 0
             self.episode += 1
             return "start"
-        if int(phase) != self.IDLE and not self.active:
+        if int(phase) != IDLE and not self.active:
             self.active = True
             self.t0_ns = int(stamp_ns)
             self.next_k = 0
             self.episode += 1
             return "start"
-        if int(phase) == self.IDLE and self.active:
+        if int(phase) == IDLE and self.active:
             self.active = False
             return "end"
         return None
@@ -83,7 +81,7 @@ class EpisodeTracker:
         """:meth:`update` for one /gripper/action, and the steps its IDLE released: an IDLE that
         ends the episode makes every step up to its stamp due (no later stamp of the episode
         will come); so does a PALPATION that restarts it. Returns (event, [(k, t_k), ...])."""
-        ends = int(phase) == self.IDLE or (int(phase) == self.PALPATION and self.phase == self.PLACE)
+        ends = int(phase) == IDLE or (int(phase) == PALPATION and self.phase == PLACE)
         ended = self.due_steps(stamp_ns) if ends and self.active else []
         return self.update(stamp_ns, phase), ended
 

@@ -26,12 +26,12 @@ import numpy as np
 from .geometry import matrix_to_pose, pose_to_matrix
 from .inhand_pose import FingerGeometry, SlipCorrection, SlipRefineConfig, drop_finger_pixels, refine_slip, slip_points
 from .mask_projection import ObjectPoseTracker, object_mask
+from .phases import GRASP, PLACE
 from .stamped_buffer import StampedBuffer
 from .step_grid import NS_PER_S
 from .superquadric import SuperquadricFit, fit_superquadric
 from .visual_preproc import CropSpec, VisualObs, crop_for_episode, invalid_observation, make_visual_observation
 
-PHASE_GRASP, PHASE_PLACE = 2, 5
 
 
 @dataclass(frozen=True)
@@ -100,13 +100,13 @@ class EpisodeObjectPose:
         stamped actions, so it does not matter how far ahead of the frames they arrive)."""
         width = float(gripper_width)
         if self.grasp_ns is None:
-            if int(phase) >= PHASE_GRASP:
+            if int(phase) >= GRASP:
                 self.grasp_ns = int(stamp_ns)
                 self._min_width = width
             return
         if self.release_ns is None:
             self._min_width = min(self._min_width, width)
-            if int(phase) == PHASE_PLACE and width > self._min_width + self.open_margin_m:
+            if int(phase) == PLACE and width > self._min_width + self.open_margin_m:
                 self.release_ns = int(stamp_ns)
 
     def held(self, t_ns: int) -> bool:

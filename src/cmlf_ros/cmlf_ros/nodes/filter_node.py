@@ -418,7 +418,7 @@ class FilterNode(EpochAdmission, Node):
         for stamp, phase, _ in reversed(self.episode_actions):
             if stamp <= t_k_ns:
                 return phase
-        return 0
+        return InteractionAction.IDLE
 
     def to_msg(self, k: int, t_k_ns: int, out, belief=None) -> ObjectProperties:
         msg = ObjectProperties()

@@ -221,7 +221,7 @@ class TactileRestructurerNode(EpochAdmission, Node):
                                    f"epoch; finishing the current episode first")
             if self.tracker.active:
                 # the old episode gets no more actions: every step up to its last one is due
-                _, ended = self.tracker.on_action(self.last_action_ns, 0)
+                _, ended = self.tracker.on_action(self.last_action_ns, InteractionAction.IDLE)
                 self._enqueue(ended)
         elif gate_stream is not None and gate_stream not in self.gate.moved_on:
             self._flush()   # this sensor's samples of the old epoch go in first

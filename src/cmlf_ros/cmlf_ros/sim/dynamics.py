@@ -17,8 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.catalog import ObjectSpec
+from ..core.phases import GRASP, IDLE, LIFT, PALPATION, PLACE, ROTATE
 from .contact import G_INF, K_PILLAR_T, MU_KINETIC_RATIO, TAU_RELAX, FoamContact, contact_mu
-from .protocol import GRASP, IDLE, LIFT, PALPATION, PLACE, ROTATE, InteractionConfig
+from .protocol import InteractionConfig
 from .scene import Placement
 from .trajectory import Timeline, ToolPlan
 

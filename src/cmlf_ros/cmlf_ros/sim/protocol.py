@@ -19,8 +19,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-IDLE, PALPATION, GRASP, LIFT, ROTATE, PLACE = 0, 1, 2, 3, 4, 5
-PHASE_NAMES = ("IDLE", "PALPATION", "GRASP", "LIFT", "ROTATE", "PLACE")
+from ..core.phases import GRASP, LIFT, PALPATION, PLACE, ROTATE
+
 
 GRIP_FORCES: tuple[float, ...] = (2.5, 2.5 + 1.0 / 3.0, 2.5 + 2.0 / 3.0, 3.5)
 LIFT_VELOCITIES: tuple[float, ...] = (0.010, 0.015, 0.020, 0.025)

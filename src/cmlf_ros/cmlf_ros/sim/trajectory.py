@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .protocol import GRASP, LIFT, PALPATION, PLACE, ROTATE, InteractionConfig
+from ..core.phases import GRASP, LIFT, PALPATION, PLACE, ROTATE
+from .protocol import InteractionConfig
 from .scene import Placement, rot_y
 
 NS = 1_000_000_000

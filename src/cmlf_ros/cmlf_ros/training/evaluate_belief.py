@@ -28,10 +28,10 @@ from ..core.belief.acceptance import TOLERANCE, acceptance_failures
 from ..core.belief.friction_bound import NO_BOUND
 from ..core.belief.readout import PROPERTY_NAMES
 from ..core.model import load_model
+from ..core.phases import LIFT
 from .dataset import DatasetError, EpisodeStore
 from .evaluate import run_episodes
 
-LIFT, ROTATE = 3, 4
 # row name -> (prior: the model's read-out "paper" or the refit "decor"; evidence read-out: the
 # model's "mixed" one, the same without the friction bound of held grasps "unbounded", or the
 # "aligned"-only one; fusion options, None = the CMLF read-out alone)

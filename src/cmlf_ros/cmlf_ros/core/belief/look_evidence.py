@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-GRASP = 2                     # InteractionAction phase
+from ..phases import GRASP
+
 SQ_FIELDS: tuple[str, ...] = ("a1", "a2", "a3", "eps1", "eps2", "rmse", "shape_class")
 MIN_OBJECT_PIXELS = 10        # of the 64 x 64 subsampled pixels: fewer and the frame says little
 VISUAL_FEATURE_NAMES: tuple[str, ...] = ("n_frames", "gray_median", "gray_q25", "gray_q75")

@@ -25,9 +25,9 @@ import math
 
 import numpy as np
 
+from ..phases import GRASP, IDLE, LIFT, PALPATION, ROTATE
 from ..tactile_channels import NUM_PILLARS
 
-IDLE, PALPATION, GRASP, LIFT, ROTATE, PLACE = 0, 1, 2, 3, 4, 5
 G = 9.81                                   # m/s^2
 FORCE_LEVELS_N = (0.5, 1.0, 2.0, 3.0, 4.0)  # summed normal force (two pads) of the loading curve
 CONTACT_N = 0.08                           # summed normal force (N) that counts as contact
