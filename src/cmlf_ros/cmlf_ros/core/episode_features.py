@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .belief.look_evidence import superquadric_vector
 from .geometry import pose_to_matrix
 from .phases import IDLE
 from .step_grid import NUM_STEPS, step_times_ns
@@ -96,12 +97,7 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS,
             obs, _, _ = obs_v.observe(int(tk), frame, depth, tool_pose)
             vision[k, 0], vision[k, 1] = obs.gray, obs.depth
             mask_v[k] = obs.valid
-        info.update(shape_class=fit.shape_class, fit_height=fit.height, superquadric=superquadric_vector(fit))
+        info.update(shape_class=fit.shape_class, fit_height=fit.height, superquadric=superquadric_vector(
+            fit.scale, fit.epsilon, fit.rmse, SHAPE_CLASSES.index(fit.shape_class)))
     return {"vision": vision, "tactile": tactile, "action": action, "phase": phase, "mask_v": mask_v,
             "mask_t": mask_t, "t_k": tks, "info": info}
-
-
-def superquadric_vector(fit: Any) -> np.ndarray:
-    """(7,) [a1, a2, a3, eps1, eps2, rmse, class index] of a SuperquadricFit, the belief's shape evidence."""
-    return np.array([*np.asarray(fit.scale, float), *np.asarray(fit.epsilon, float), float(fit.rmse),
-                     float(SHAPE_CLASSES.index(fit.shape_class))])
