@@ -113,11 +113,9 @@ class FilterNode(EpochAdmission, Node):
         # an early observation waits until the actions passed its stamp (its episode has
         # started by then, if it ever does) or went quiet (core.step_gate)
         self._early_gate = StepGate(("action",), float(self.p.step_timeout))
-        self._seen_idle = False  # an IDLE action in this epoch: the episode start was seen
         # Observations may arrive out of stamp order within an episode (the step pairing takes
         # them in any order): only a step back of more than half an episode is a new epoch.
-        self.epochs = EpisodeEpochs(back_tolerance_ns=step_time_ns(0, int(self.p.num_steps)) // 2)
-        self._replaying = False
+        self._init_epochs(EpisodeEpochs(back_tolerance_ns=step_time_ns(0, int(self.p.num_steps)) // 2))
         self.next_sq: Superquadric | None = None   # a fit for the episode after the current one
         # steps released before this episode's superquadric arrived (the fit travels on its own
         # topic and can come in after the first observations): they wait for it, as long as a
@@ -148,7 +146,6 @@ class FilterNode(EpochAdmission, Node):
             f"model '{self.model_id}' ({self.filter.config.variant}), cross_modal={bool(self.p.cross_modal)}, "
             f"step_timeout={self.p.step_timeout} s, warm-up {warm_s * 1e3:.0f} ms")
 
-    # ------------------------------------------------------------------ inputs
     # ------------------------------------------------------------------ episode epochs
     def _new_epoch_message(self, stream: str, stamp_ns: int) -> None:
         if stream in ("visual", "tactile") and stream not in self.sync.moved_on:
@@ -159,39 +156,29 @@ class FilterNode(EpochAdmission, Node):
     def _after_hold(self) -> None:
         self._maybe_advance()
 
-    def _maybe_advance(self) -> None:
-        """Start the held episode epoch once the current episode is out: every step released,
-        or both observation streams moved on (what is left is released predict-only)."""
-        while (self.epochs.pending and not self._replaying
-               and (self.sync.finished or self.sync.t0_ns is None or {"visual", "tactile"} <= self.sync.moved_on)):
-            self._finish_episode()
-            items = self.epochs.advance()
-            episode = self.tracker.episode
-            self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
-            self.tracker.episode = episode
-            self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
-            self._early = []
-            self._early_gate.reset()
-            self._seen_idle = False
-            self.episode_actions = []
-            self.pose_track = None
-            self.tool_poses.clear()
-            if self.next_sq is not None:
-                self._set_superquadric(self.next_sq)
-            elif self._episode_has_visual:
-                self.sq, self.T_world_obj0 = None, None   # the finished episode's fit
-            self.next_sq = None
-            self._episode_has_visual = False
-            self.reset_belief()
-            self.diag.inc("episode_resets")
-            self.get_logger().info(f"episode epoch {self.epochs.epoch}: step pairing, actions, poses and "
-                                   f"belief reset, {len(items)} held messages")
-            self._replaying = True
-            try:
-                for handler, args in items:
-                    handler(*args)
-            finally:
-                self._replaying = False
+    def _episode_out(self) -> bool:
+        """Every step released, or both observation streams moved on (what is left is then
+        released predict-only by :meth:`_before_advance`)."""
+        return self.sync.finished or self.sync.t0_ns is None or {"visual", "tactile"} <= self.sync.moved_on
+
+    def _before_advance(self) -> None:
+        self._finish_episode()
+
+    def _reset_epoch(self) -> str:
+        self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
+        self._early = []
+        self._early_gate.reset()
+        self.episode_actions = []
+        self.pose_track = None
+        self.tool_poses.clear()
+        if self.next_sq is not None:
+            self._set_superquadric(self.next_sq)
+        elif self._episode_has_visual:
+            self.sq, self.T_world_obj0 = None, None   # the finished episode's fit
+        self.next_sq = None
+        self._episode_has_visual = False
+        self.reset_belief()
+        return "step pairing, actions, poses and belief"
 
     # ------------------------------------------------------------------ inputs
     def on_action(self, msg: InteractionAction) -> None:
@@ -199,12 +186,7 @@ class FilterNode(EpochAdmission, Node):
         if not self._admit("action", stamp, self.on_action, msg):
             return
         self._early_gate.arrived("action", stamp, time.monotonic())
-        if msg.phase == InteractionAction.IDLE:
-            self._seen_idle = True
-        elif not self.tracker.active and not self._seen_idle:
-            self.diag.inc("missed_starts")
-            self.warn.warn("missed_start", f"first action seen is phase {msg.phase}, not IDLE: the start of this "
-                                           f"episode may have been missed (t0 = {stamp} ns taken from it)")
+        self._check_start(int(msg.phase), stamp)
         event = self.tracker.update(stamp, msg.phase)
         if event == "start":
             self._finish_episode()

@@ -55,8 +55,8 @@ from cmlf_msgs.msg import InteractionAction, Superquadric, VisualObservation
 
 from ..core.stamped_buffer import StampedBuffer
 from ..core.step_gate import EpisodeEpochs, StepGate
-from ..core.step_grid import NS_PER_S, NUM_STEPS, EpisodeTracker
-from ..core.visual_observer import EpisodeVisualObserver, VisualObserverConfig
+from ..core.step_grid import NS_PER_S, EpisodeTracker
+from ..core.visual_observer import EpisodeVisualObserver
 from ..core.visual_preproc import invalid_observation
 from .. import cdr
 from .arrays import ImageFormatError, compressed_to_numpy, depth_image_to_metres, image_to_rgb, numpy_to_image
@@ -64,7 +64,8 @@ from .conversions import (msg_to_fit, ns_to_stamp, pose_msg_problem, pose_stampe
                           stamp_to_ns, tool_pose_at)
 from .diagnostics import Diagnostics, ThrottledWarner
 from .epoch_admission import EpochAdmission
-from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
+from .mask_projector_params import MASK_PROJECTOR_PARAMS, observer_config
+from .params import declare_parameters
 from .qos import action_qos, input_qos, reliable_qos, subscribe_latched
 from .runtime import create_wall_timer, run_node, watch_clock_jumps
 
@@ -72,48 +73,7 @@ from .runtime import create_wall_timer, run_node, watch_clock_jumps
 class MaskProjectorNode(EpochAdmission, Node):
     def __init__(self):
         super().__init__("mask_projector_node")
-        P = Param
-        self.p = declare_parameters(self, {
-            "color_topic": P("/camera/color/image_raw", "raw color images", read_only=True),
-            "compressed_topic": P("/camera/color/image_raw/compressed", "compressed color images", read_only=True),
-            "depth_topic": P("/camera/depth/image_raw", "depth images (32FC1 m or 16UC1 mm)", read_only=True),
-            "camera_info_topic": P("/camera/color/camera_info", "camera intrinsics", read_only=True),
-            "camera_pose_topic": P("/camera/pose", "world <- camera optical frame", read_only=True),
-            "superquadric_topic": P("/object/superquadric", "fitted superquadric", read_only=True),
-            "gripper_pose_topic": P("/gripper/pose", "world <- tool", read_only=True),
-            "action_topic": P("/gripper/action", "gripper actions", read_only=True),
-            "world_frame": P("world", "frame of the camera pose, gripper pose and superquadric"),
-            "crop_size_px": P(240, "side of the fixed square crop (pixels, clamped to the image)", min=16, max=8192),
-            "lift_margin_m": P(0.12, "crop centred this much / 2 above the initial object centre (m)",
-                               min=0.0, max=2.0),
-            "dilate_px": P(1, "mask dilation (pixels)", min=0, max=50),
-            "refine_with_depth": P(True, "depth-consistency refinement of the projected mask"),
-            "margin_front_m": P(0.005, "occluder threshold in front of the rendered surface (m)", min=0.0, max=1.0),
-            "margin_back_m": P(0.015, "background threshold behind the rendered surface (m)", min=0.0, max=1.0),
-            "release_open_margin_m": P(0.003, "finger opening in PLACE that releases the object (m)",
-                                       min=0.0, max=0.1),
-            "max_frame_age_s": P(1.0 / 3.0, "a frame older than this before t_k is not used (s)", min=0.0, max=10.0),
-            "step_timeout_s": P(0.5, "process a step after this much wall time without newer frames (s)",
-                                min=0.0, max=30.0),
-            "frame_buffer": P(1000, "at most this many frames kept per stream; frames too old for the next "
-                                    "step are dropped as steps are processed", min=2, max=100000),
-            "reliable_inputs": RELIABLE_INPUTS_PARAM,
-            "qos_depth": P(300, "image subscription queue depth", min=1, max=10000, read_only=True),
-            "num_steps": P(NUM_STEPS, "steps per episode", min=1, max=100000),
-            "superquadric_timeout_s": P(3.0, "wait this long (wall) for the episode's superquadric before "
-                                        "processing steps without it (s)", min=0.0, max=120.0),
-            "min_coverage": P(1e-3, "mask coverage of the crop below which the observation is invalid",
-                              min=0.0, max=1.0),
-            "refine_slip": P(True, "correct the attached object pose for in-grasp slip (tool x/z, about tool y) "
-                                   "from the depth image while the object is held"),
-            "drop_finger_pixels": P(True, "drop mask pixels whose depth puts them on a finger while held"),
-            "finger_margin_m": P(0.002, "margin of the finger footprint test (m)", min=0.0, max=0.05),
-            "finger_half_width_x_m": P(0.011, "finger half-width along tool x (m)", min=0.0, max=0.5),
-            "finger_z_min_m": P(-0.042, "finger base along tool z (palm side, m)", min=-1.0, max=1.0),
-            "finger_z_max_m": P(0.018, "fingertip along tool z (m)", min=-1.0, max=1.0),
-            "table_z": P(0.0, "height of the support plane in the world frame (m; as superquadric_node)",
-                         min=-5.0, max=5.0),
-        })
+        self.p = declare_parameters(self, MASK_PROJECTOR_PARAMS)
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
                                                 "invalid_steps", "episode_resets", "stale", "clock_jumps",
                                                 "missed_starts"))
@@ -138,22 +98,11 @@ class MaskProjectorNode(EpochAdmission, Node):
         # a step waits until every stream has passed t_k, and gives a stream up only when it
         # went quiet (a backlog of queued messages at max-rate replay is not a dead stream)
         self.gate = StepGate(self.STEP_STREAMS, float(self.p.step_timeout_s))
-        self.epochs = EpisodeEpochs(max_held=4 * nb + 20000)
-        self._replaying = False
+        self._init_epochs(EpisodeEpochs(max_held=4 * nb + 20000))
         self.fit_wall = None              # when self.fit arrived (wall)
         self.observer_wall = None         # when this episode's observer was built from self.fit
         self.next_fit = None              # a superquadric that arrived while the old epoch drained
-        self.seen_idle = False            # an IDLE action was seen in this epoch: t0 is the real start
-        self.cfg = VisualObserverConfig(
-            crop_size_px=int(self.p.crop_size_px), lift_margin_m=float(self.p.lift_margin_m),
-            dilate_px=int(self.p.dilate_px), refine_with_depth=bool(self.p.refine_with_depth),
-            margin_front_m=float(self.p.margin_front_m), margin_back_m=float(self.p.margin_back_m),
-            release_open_margin_m=float(self.p.release_open_margin_m),
-            max_frame_age_s=float(self.p.max_frame_age_s), min_coverage=float(self.p.min_coverage),
-            refine_slip=bool(self.p.refine_slip), drop_finger_pixels=bool(self.p.drop_finger_pixels),
-            finger_margin_m=float(self.p.finger_margin_m), finger_half_width_x_m=float(self.p.finger_half_width_x_m),
-            finger_z_min_m=float(self.p.finger_z_min_m), finger_z_max_m=float(self.p.finger_z_max_m),
-            table_z_m=float(self.p.table_z))
+        self.cfg = observer_config(self.p)
         self._new_episode_state()
 
         self.pub_mask = self.create_publisher(Image, "/object/mask", reliable_qos(10))
@@ -291,12 +240,7 @@ class MaskProjectorNode(EpochAdmission, Node):
         phase = int(msg.phase)
         self._arrived("action", stamp)
         was_active = self.tracker.active
-        if phase == InteractionAction.IDLE:
-            self.seen_idle = True
-        elif not was_active and not self.seen_idle:
-            self.diag.inc("missed_starts")
-            self.warn.warn("missed_start", f"first action seen is phase {phase}, not IDLE: the start of this "
-                                           f"episode may have been missed (t0 = {stamp} ns taken from it)")
+        self._check_start(phase, stamp)
         ev, ended = self.tracker.on_action(stamp, phase)
         self._enqueue(ended)
         if ev == "end" or (ev == "start" and was_active):
@@ -332,31 +276,21 @@ class MaskProjectorNode(EpochAdmission, Node):
     def _after_hold(self) -> None:
         self._process()
 
-    def _maybe_advance(self) -> None:
-        """Start the held episode epoch once the current episode has nothing left to emit."""
-        while self.epochs.pending and not self.pending and not self.tracker.active and not self._replaying:
-            items = self.epochs.advance()
-            self._reset_episode_epoch()
-            self._replaying = True
-            try:
-                for handler, args in items:
-                    handler(*args)
-            finally:
-                self._replaying = False
-            self._process()
+    def _episode_out(self) -> bool:
+        """No step left to emit and no step to come."""
+        return not self.pending and not self.tracker.active
 
-    def _reset_episode_epoch(self) -> None:
-        """Nothing of the finished epoch carries over: frames, poses, grid, gate, superquadric."""
+    def _after_advance(self) -> None:
+        self._process()
+
+    def _reset_epoch(self) -> str:
+        """Nothing of the finished epoch carries over: frames, poses, gate, superquadric."""
         self.color.clear()
         self.depth.clear()
         self.gripper.clear()
         self.gate.reset()
-        episode = self.tracker.episode
-        self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
-        self.tracker.episode = episode
         self.prev_episode_end_ns = None
         self.episode_wall = None
-        self.seen_idle = False
         if self.next_fit is not None:
             self.fit, self.fit_stamp, self.fit_wall = self.next_fit
         elif self.fit is not None and self.observer_wall is not None and self.fit_wall <= self.observer_wall:
@@ -364,9 +298,7 @@ class MaskProjectorNode(EpochAdmission, Node):
         self.next_fit = None
         self.observer_wall = None
         self._new_episode_state()
-        self.diag.inc("episode_resets")
-        self.get_logger().info(f"episode epoch {self.epochs.epoch}: state reset "
-                               f"({'a new' if self.fit is not None else 'no'} superquadric yet)")
+        return f"frames, poses, step grid and superquadric ({'a new' if self.fit is not None else 'none'} yet)"
 
     # ----------------------------------------------------------------- steps
     def _enqueue(self, steps) -> None:

@@ -168,11 +168,9 @@ class TactileRestructurerNode(EpochAdmission, Node):
         self.decoder = TactileCdrDecoder()
         # a window waits until both sensors passed t_k + lookahead, or went quiet (core.step_gate)
         self.gate = StepGate(("0", "1"), float(self.p.step_timeout_s), {"0": LOOKAHEAD_NS, "1": LOOKAHEAD_NS})
-        self.epochs = EpisodeEpochs(max_held=int(self.p.buffer_s * 1200))
-        self._replaying = False
+        self._init_epochs(EpisodeEpochs(max_held=int(self.p.buffer_s * 1200)))
         self._reset_samples()
         self.epochs_action_moved = False      # the action stream already delivers the next epoch
-        self.seen_idle = False                # an IDLE action in this epoch: the episode start was seen
         self.last_action_ns = 0
         self.latency_ms: deque[float] = deque(maxlen=2000)  # publish - arrival of the sample that completed it
         self.arrival_wall: float | None = None
@@ -227,27 +225,18 @@ class TactileRestructurerNode(EpochAdmission, Node):
             self._flush()   # this sensor's samples of the old epoch go in first
             self.gate.move_on(gate_stream, time.monotonic())
 
-    def _maybe_advance(self) -> None:
-        """Start the held episode epoch once the current episode has nothing left to publish."""
-        while self.epochs.pending and not self.pending and not self.tracker.active and not self._replaying:
-            items = self.epochs.advance()
-            self._reset_samples()
-            self.gate.reset()
-            self.epochs_action_moved = False
-            self.seen_idle = False
-            episode = self.tracker.episode
-            self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
-            self.tracker.episode = episode
-            self.diag.inc("episode_resets")
-            self.get_logger().info(f"episode epoch {self.epochs.epoch}: sample rings and step grid reset, "
-                                   f"{len(items)} held messages")
-            self._replaying = True
-            try:
-                for handler, args in items:
-                    handler(*args)
-            finally:
-                self._replaying = False
-            self._emit_ready()
+    def _episode_out(self) -> bool:
+        """No window left to publish and no step to come."""
+        return not self.pending and not self.tracker.active
+
+    def _reset_epoch(self) -> str:
+        self._reset_samples()
+        self.gate.reset()
+        self.epochs_action_moved = False
+        return "sample rings and step grid"
+
+    def _after_advance(self) -> None:
+        self._emit_ready()
 
     def on_raw(self, sid: int, raw: bytes) -> None:
         if len(raw) < 12:
@@ -257,7 +246,7 @@ class TactileRestructurerNode(EpochAdmission, Node):
             return
         sec, nsec = _I32U32.unpack_from(raw, 4)
         stamp = sec * 1_000_000_000 + nsec
-        if not self._replaying and not self._admit(f"tactile{sid}", stamp, self.on_raw, sid, raw):
+        if not self._admit(f"tactile{sid}", stamp, self.on_raw, sid, raw):
             return
         stage = self.stage[sid]
         stage.append(raw)
@@ -333,12 +322,7 @@ class TactileRestructurerNode(EpochAdmission, Node):
             self._emit_ready()
             return
         self.last_action_ns = stamp
-        if msg.phase == InteractionAction.IDLE:
-            self.seen_idle = True
-        elif not self.tracker.active and not self.seen_idle:
-            self.diag.inc("missed_starts")
-            self.warn.warn("missed_start", f"first action seen is phase {msg.phase}, not IDLE: the start of this "
-                                           f"episode may have been missed (t0 = {stamp} ns taken from it)")
+        self._check_start(int(msg.phase), stamp)
         ev, ended = self.tracker.on_action(stamp, int(msg.phase))
         self._enqueue(ended)
         if ev == "start":
