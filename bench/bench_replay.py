@@ -173,7 +173,7 @@ def run_replay(bag: Path, args: list[str], subscriber_topics: dict | None, tmp: 
         args = args + ["--wait-for-subscribers", *subscriber_topics, "--wait-timeout", "20"]
     else:
         args = args + ["--no-wait"]   # nobody listens: do not wait for the nodes' subscribers
-    res = subprocess.run([sys.executable, "-m", "cmlf_ros.nodes.replay_node", str(bag), "-q",
+    res = subprocess.run([sys.executable, "-m", "cmlf_ros.tools.replay", str(bag), "-q",
                           "--stats-json", str(stats), *args], env=env(), capture_output=True, text=True, timeout=600)
     if res.returncode != 0:
         raise SystemExit(f"replay failed ({res.returncode}): {res.stderr[-2000:]}")

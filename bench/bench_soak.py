@@ -211,7 +211,7 @@ def start_nodes(env: dict, logs: Path, params: str | None) -> dict[str, subproce
 
 
 def replay_cmd(bag: Path, loop: bool, lossless: bool, stats: Path) -> list[str]:
-    cmd = [sys.executable, "-m", "cmlf_ros.nodes.replay_node", str(bag), "--rate", "1", "-q",
+    cmd = [sys.executable, "-m", "cmlf_ros.tools.replay", str(bag), "--rate", "1", "-q",
            "--stats-json", str(stats)]
     if loop:
         cmd.append("--loop")

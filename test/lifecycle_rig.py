@@ -157,7 +157,7 @@ class Rig:
         self.replays += 1
         start = self.collector.count()
         want = start + NUM_STEPS * loops
-        cmd = [sys.executable, "-m", "cmlf_ros.nodes.replay_node", str(bag), "--rate", str(rate), "-q",
+        cmd = [sys.executable, "-m", "cmlf_ros.tools.replay", str(bag), "--rate", str(rate), "-q",
                "--qos-profile-overrides-path", str(CONFIG / "replay_qos_lossless.yaml"),
                "--wait-for-subscribers", "/camera/points", "/tactile/left/state", "/tactile/right/state",
                "/gripper/action:4", "--wait-timeout", "30", "--delay", "0.5",

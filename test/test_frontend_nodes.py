@@ -130,7 +130,7 @@ def pipeline(simbag, tmp_path_factory):
     col = Collector()
     try:
         assert col.wait_publishers(["/cmlf/tactile_obs", "/cmlf/visual_obs", "/object/superquadric", "/object/mask"])
-        r = subprocess.run([sys.executable, "-m", "cmlf_ros.nodes.replay_node", str(bag), "-q", "-r", "2",
+        r = subprocess.run([sys.executable, "-m", "cmlf_ros.tools.replay", str(bag), "-q", "-r", "2",
                             "--qos-profile-overrides-path", str(SRC / "config" / "replay_qos_lossless.yaml"),
                             "--wait-for-subscribers", "/camera/points", "/tactile/left/state", "/tactile/right/state",
                             "/camera/depth/image_raw", "/camera/color/image_raw/compressed", "/gripper/pose",

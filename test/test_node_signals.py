@@ -64,7 +64,7 @@ def test_signal_while_data_flows(tmp_path):
     try:
         rig.wait_up()
         replay = subprocess.Popen(
-            [sys.executable, "-m", "cmlf_ros.nodes.replay_node", str(BAG), "--rate", "0", "-q",
+            [sys.executable, "-m", "cmlf_ros.tools.replay", str(BAG), "--rate", "0", "-q",
              "--qos-profile-overrides-path", str(CONFIG / "replay_qos_lossless.yaml"),
              "--wait-for-subscribers", "/gripper/action:4", "--wait-timeout", "30"],
             env=rig.env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

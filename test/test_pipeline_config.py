@@ -85,7 +85,7 @@ def test_config_errors(tmp_path, text, msg):
 
 def test_source_tree_entry_points():
     cmd = pl.resolve_executable("cmlf_ros", "replay")
-    assert cmd[0].endswith("replay") or "cmlf_ros.nodes.replay_node" in " ".join(cmd)
+    assert cmd[0].endswith("replay") or "cmlf_ros.tools.replay" in " ".join(cmd)
     assert pl.source_entry_point("cmlf_ros", "pipeline") == "cmlf_ros.tools.pipeline:main"
 
 

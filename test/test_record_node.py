@@ -23,7 +23,7 @@ def recorded(tmp_path_factory):
     try:
         # the topics appear only now; the recorders subscribe when they see the publishers and
         # the replay waits for those subscriptions
-        res = run_module("cmlf_ros.nodes.replay_node", str(d / "in"), "-q", "--wait-for-subscribers",
+        res = run_module("cmlf_ros.tools.replay", str(d / "in"), "-q", "--wait-for-subscribers",
                          *[f"{t}:2" for t in TOPICS],  # both recorders
                          "--wait-timeout", "30", timeout=90)
         assert res.returncode == 0, res.stderr

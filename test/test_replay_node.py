@@ -10,7 +10,7 @@ import pytest
 from test_replay_util import (T0, assert_same, popen_module, popen_probe, run_module, same_payload, single_file,
                               wait_ready, write_test_bag)
 
-MOD = "cmlf_ros.nodes.replay_node"
+MOD = "cmlf_ros.tools.replay"
 TYPES = {
     "/tactile/left/state": ("cmlf_msgs/msg/TactileSensorState", "best_effort"),
     "/tactile/right/state": ("cmlf_msgs/msg/TactileSensorState", "best_effort"),

@@ -1,5 +1,5 @@
 """The replay's ROS-free parts: the reader process's wire format (one encode / decode pair),
-the three ways of reading ahead, and the playback loop (bagio.playback.Player) at max rate,
+the three ways of reading ahead, and the playback loop (bagio.player.Player) at max rate,
 with fake publishers and an injected clock: no ROS graph, no sleeping."""
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import io
 import pytest
 
 from cmlf_ros.bagio import wire
-from cmlf_ros.bagio.player import PlaybackClock
-from cmlf_ros.bagio.playback import Player, publish_with_backpressure
+from cmlf_ros.bagio.playback_clock import PlaybackClock
+from cmlf_ros.bagio.player import Player, publish_with_backpressure
 from cmlf_ros.bagio.prefetch import InlineSource, ThreadPrefetch, open_source
 from cmlf_ros.bagio.reader import BagReader
 from test_replay_util import T0, write_test_bag

@@ -38,7 +38,7 @@ def test_sim_bag_replays_byte_identical(simbag, tmp_path):
     probe = popen_probe(out, want, seconds=20, until=sum(map(len, recorded.values())), clock=True)
     try:
         wait_ready(probe)
-        res = run_module("cmlf_ros.nodes.replay_node", str(simbag), "--playback-duration", "1.5",
+        res = run_module("cmlf_ros.tools.replay", str(simbag), "--playback-duration", "1.5",
                          "-q", "--wait-for-subscribers", *want, "--wait-timeout", "15", timeout=60)
         probe.wait(timeout=40)
     finally:

@@ -8,7 +8,7 @@ import json
 from cmlf_ros.bagio.subscriber_wait import NODE_SUBSCRIBERS, SubscriberWait, default_wanted, parse_wanted
 from test_replay_util import assert_same, popen_module, popen_probe, wait_ready, write_test_bag
 
-MOD = "cmlf_ros.nodes.replay_node"
+MOD = "cmlf_ros.tools.replay"
 
 
 class FakeClock:

@@ -4,7 +4,7 @@ import time
 
 import pytest
 
-from cmlf_ros.bagio.player import PlaybackClock, percentile, playback_window
+from cmlf_ros.bagio.playback_clock import PlaybackClock, percentile, playback_window
 
 S = 1_000_000_000
 
