@@ -46,9 +46,8 @@ from scipy.spatial import cKDTree  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from cmlf_ros.core.geometry import pose_to_matrix, transform_points  # noqa: E402
-from cmlf_ros.core.superquadric import (SHAPE_CLASSES, SuperquadricFit, fit_superquadric,  # noqa: E402
-
-                                        sq_radial_residual, superquadric_surface_points)
+from cmlf_ros.core.superquadric import SHAPE_CLASSES, SuperquadricFit, fit_superquadric  # noqa: E402
+from cmlf_ros.core.superquadric_geometry import sq_radial_residual, superquadric_surface_points  # noqa: E402
 import machine_info  # noqa: E402  (bench/ is on sys.path when a bench script runs)
 
 HEIGHTS = (0.12, 0.15, 0.175)

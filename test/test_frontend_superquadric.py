@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from cmlf_ros.core.geometry import pose_to_matrix
-from cmlf_ros.core.superquadric import (SHAPE_CLASSES, fit_superquadric, sq_implicit, superquadric_mesh,
-                                        superquadric_surface_points)
+from cmlf_ros.core.superquadric import SHAPE_CLASSES, fit_superquadric
+from cmlf_ros.core.superquadric_geometry import sq_implicit, superquadric_mesh, superquadric_surface_points
 
 R_CYL, A_ELL, H_CUBE, CUBOID, R_HEX = 0.035, 0.040, 0.032, (0.042, 0.028), 0.036
 

@@ -33,7 +33,8 @@ import numpy as np
 
 from .geometry import invert, transform_points
 from .mask_projection import project_points, surface_samples
-from .superquadric import SuperquadricFit, sq_radial_residual
+from .superquadric import SuperquadricFit
+from .superquadric_geometry import sq_radial_residual
 
 
 def backproject(us: np.ndarray, vs: np.ndarray, z: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray) -> np.ndarray:

@@ -18,7 +18,8 @@ import cv2
 import numpy as np
 
 from .geometry import invert, transform_points
-from .superquadric import SuperquadricFit, superquadric_surface_points
+from .superquadric import SuperquadricFit
+from .superquadric_geometry import superquadric_surface_points
 
 _SHIFT = 4  # sub-pixel bits for cv2 polygon filling
 

@@ -37,7 +37,7 @@ from cmlf_msgs.msg import InteractionAction, Superquadric
 
 from ..core.step_gate import EpisodeEpochs
 from ..core.step_grid import NUM_STEPS, step_time_ns
-from ..core.superquadric import superquadric_mesh
+from ..core.superquadric_geometry import superquadric_mesh
 from ..core.visual_observer import fit_exploration_clouds
 from .arrays import pointcloud2_to_xyz
 from .conversions import fit_to_msg, matrix_to_pose_msg, matrix_to_pose_stamped, ns_to_stamp, stamp_to_ns
