@@ -16,8 +16,6 @@ from cmlf_ros.core.catalog import STIFFNESS_BY_SHAPE, SHAPES, random_object
 
 REPO = Path(__file__).resolve().parents[1]
 SEED = 7
-pytestmark = pytest.mark.skipif(not (REPO / "models" / "cmlf_w-cm" / "belief.npz").is_file(),
-                                reason="no shipped belief read-out")
 
 
 @pytest.fixture(scope="module")

@@ -24,7 +24,6 @@ from cmlf_ros.core.episode_features import episode_features
 REPO = Path(__file__).resolve().parents[1]
 BAGS = sorted(p for p in (REPO / "bags").iterdir() if (p / "metadata.yaml").is_file())
 MODEL = REPO / "models" / "cmlf_w-cm"   # the shipped default model (filter_node's default)
-pytestmark = pytest.mark.skipif(not (MODEL / "config.json").is_file(), reason=f"no shipped model in {MODEL}")
 
 
 def run_pipeline(bag: Path, out: Path) -> subprocess.CompletedProcess:

@@ -17,7 +17,6 @@ REPO = Path(__file__).resolve().parents[1]
 BAG_A = REPO / "bags" / "hexagonal_prism_h175_t4__c05__r0"
 BAG_B = REPO / "bags" / "cylinder_h120_t0__c05__r0"
 MODEL = REPO / "models" / "cmlf_w-cm"
-pytestmark = pytest.mark.skipif(not (MODEL / "config.json").is_file(), reason=f"no shipped model in {MODEL}")
 NODE_NAMES = ("superquadric_node", "mask_projector_node", "tactile_restructurer_node", "filter_node")
 
 

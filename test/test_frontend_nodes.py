@@ -3,6 +3,7 @@ output values are checked against the simulator truth and the core batch functio
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -16,6 +17,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / "src" / "cmlf_ros"
 NODES = ("superquadric_node", "mask_projector_node", "tactile_restructurer_node")
+# every console script setup.py declares ("name = module:function" lines)
+EXECUTABLE_NAMES = re.findall(r'^\s*"(\w+) = cmlf_ros\.[\w.]+:\w+",$', (SRC / "setup.py").read_text(), flags=re.M)
 
 
 def _env():
@@ -28,7 +31,6 @@ def _env():
 
 @pytest.fixture(scope="module")
 def simbag(tmp_path_factory):
-    pytest.importorskip("cmlf_ros.sim.bag_writer")
     from cmlf_ros.sim.bag_writer import write_episode_bag
     from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode
@@ -257,7 +259,9 @@ def test_nodes_survive_bad_input(pipeline):
 def test_executables_registered():
     env = _env()
     r = subprocess.run(["ros2", "pkg", "executables", "cmlf_ros"], env=env, capture_output=True, text=True, timeout=30)
-    if r.returncode != 0:
-        pytest.skip(f"ros2 shim unavailable: {r.stderr.strip()[:200]}")
-    for name in NODES:
-        assert f"cmlf_ros {name}" in r.stdout
+    # a broken install (no ros2, no ament index entry) fails here rather than reading as skipped
+    assert r.returncode == 0, f"ros2 pkg executables cmlf_ros failed: {r.stderr.strip()[:500]}"
+    assert set(NODES) <= set(EXECUTABLE_NAMES), EXECUTABLE_NAMES   # setup.py parsed
+    listed = set(r.stdout.split())
+    for name in EXECUTABLE_NAMES:
+        assert name in listed, f"{name} not among the installed executables: {r.stdout}"

@@ -76,7 +76,6 @@ def test_analytic_partial_views(shape, outliers):
 
 @pytest.fixture(scope="module")
 def sim_clouds():
-    pytest.importorskip("cmlf_ros.sim.episode")
     from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode
     from cmlf_ros.sim.protocol import get_config

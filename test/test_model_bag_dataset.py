@@ -9,8 +9,6 @@ import json
 import numpy as np
 import pytest
 
-pytest.importorskip("cmlf_ros.sim.episode")
-
 from cmlf_ros.bagio.episode_reader import read_episode
 from cmlf_ros.core.model import load_model
 from cmlf_ros.sim import bag_writer as bw

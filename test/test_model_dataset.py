@@ -7,8 +7,6 @@ import json
 import numpy as np
 import pytest
 
-pytest.importorskip("cmlf_ros.sim.episode")
-
 from cmlf_ros.training import build_dataset
 from cmlf_ros.training.dataset import EpisodeStore, compute_normalisation
 

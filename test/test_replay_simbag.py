@@ -8,7 +8,6 @@ from test_replay_util import assert_same, popen_probe, run_module, wait_ready
 
 @pytest.fixture(scope="module")
 def simbag(tmp_path_factory):
-    pytest.importorskip("cmlf_ros.sim.bag_writer")
     from cmlf_ros.sim.bag_writer import write_episode_bag
     from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode

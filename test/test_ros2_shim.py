@@ -4,12 +4,14 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
-import pytest
 
-ROS2 = shutil.which("ros2")
-pytestmark = pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: run through `make test`")
+REPO = Path(__file__).resolve().parents[1]
+SHIM = REPO / "tools" / "ros2_shim.py"
+# the workspace's ros2 (the shim, or a real ros2cli); missing means a broken install: the tests fail
+ROS2 = shutil.which("ros2") or "ros2"
 
 
 def make_prefix(root: Path, package: str, exes: dict[str, str]) -> Path:
@@ -72,8 +74,7 @@ def test_installed_cmlf_ros_executables_are_found():
     assert "cylinder_h120_t0" in run_out.stdout and "surprise_5" in run_out.stdout
 
 
-def test_help_says_it_is_a_shim_when_no_ros2cli():
-    out = subprocess.run([ROS2, "--help"], capture_output=True, text=True, timeout=60)
-    if "cmlf's minimal ros2 shim" not in out.stdout:
-        pytest.skip("a real ros2cli is installed")
+def test_shim_help_says_it_is_a_shim():
+    out = subprocess.run([sys.executable, str(SHIM), "--help"], capture_output=True, text=True, timeout=60)
+    assert "cmlf's minimal ros2 shim" in out.stdout
     assert "ros2 run" in out.stdout and "not ros2cli" in out.stdout.lower()

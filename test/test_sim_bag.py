@@ -20,6 +20,8 @@ from cmlf_ros.tools import simulate as cli
 REPO = Path(__file__).resolve().parents[1]
 COMMITTED = (sorted(p for p in (REPO / "bags").iterdir() if (p / "metadata.yaml").is_file())
              if (REPO / "bags").is_dir() else [])
+# the sample episodes the README, the demo and the end-to-end tests use
+BUNDLED = ["cylinder_h120_t0__c05__r0", "hexagonal_prism_h175_t4__c05__r0", "surprise_2__c05__r0"]
 
 
 def _episode(seed=1, rate=30.0):
@@ -164,7 +166,6 @@ def test_fresh_bag_reads_with_mcap_ros2(bags):
     assert counts["/gripper/action"] == e.action_stamps_ns.size
 
 
-@pytest.mark.skipif(not COMMITTED, reason="no committed bags")
 @pytest.mark.parametrize("path", COMMITTED, ids=[p.name for p in COMMITTED])
 def test_committed_bag_reads_with_both_readers(path):
     counts_rb: Counter = Counter()
@@ -181,9 +182,10 @@ def test_committed_bag_reads_with_both_readers(path):
     assert counts_rb["/tactile/left/state"] > 600 * 33 and counts_rb[bw.COLOR_TOPIC] > 30 * 33
 
 
-def test_committed_bags_size_budget():
+def test_committed_bags_are_the_bundled_ones_within_the_size_budget():
+    assert [p.name for p in COMMITTED] == BUNDLED
     total = sum(bw.bag_size_bytes(p) for p in COMMITTED)
-    assert total <= 80e6
+    assert 0 < total <= 80e6
 
 
 def test_interrupted_write_leaves_nothing(tmp_path, monkeypatch):
