@@ -10,7 +10,8 @@ import pytest
 
 from cmlf_ros.core.belief import EVIDENCE_NAMES, EpisodeEvidence, EvidenceReadout, PublishedBelief
 from cmlf_ros.core.belief.evidence import index
-from cmlf_ros.core.belief.touch_evidence import G, GRASP, LIFT, PALPATION, ROTATE, TouchEvidence
+from cmlf_ros.core.belief.touch_evidence import G, TouchEvidence
+from cmlf_ros.core.phases import GRASP, LIFT, PALPATION, ROTATE
 
 sys.path.insert(0, str(Path(__file__).parent / "helpers"))
 from belief_rows import mass_rows
@@ -77,20 +78,22 @@ def _synthetic_rows(n_ep: int = 60, T: int = 30):
 
 
 def test_readout_learns_the_mass_and_its_std_never_grows_with_evidence(tmp_path):
-    E, Y, ep = _synthetic_rows()
-    ro = EvidenceReadout.fit(E, Y, ep)
+    E, Y, ep = _synthetic_rows(n_ep=61)
+    fit = ep < 60                    # the last episode is held out of the fit
+    ro = EvidenceReadout.fit(E[fit], Y[fit], ep[fit])
     for sig in ro.sigma["mass"]:     # one table per quartile of the predicted mass
         assert np.isinf(sig[0])
         assert np.all(np.diff(sig[1:]) <= 0)
         # about 0.03 kg with one held window, about 0.03 / sqrt(19) with nineteen
         assert 0.02 < sig[1] < 0.06 and sig[-1] < 0.014
-    mean, std, count = ro.predict(E[29])
+    last = len(E) - 1                # the held-out episode's final step, nineteen held windows
+    mean, std, count = ro.predict(E[last])
     assert count[4] == 19
-    assert mean[4] == pytest.approx(Y[29, 4], abs=0.03)
+    assert mean[4] == pytest.approx(Y[last, 4], abs=0.03)
     assert mean[0] == 2 and std[0] < 0.2
     ro.save(tmp_path / "belief.npz")
     back = EvidenceReadout.load(tmp_path / "belief.npz")
-    assert np.array_equal(back.predict(E[29])[0], mean)
+    assert np.array_equal(back.predict(E[last])[0], mean)
     # the filter's per-step path equals the batch path used for fitting and evaluation
     rows_mean, rows_std = ro.predict_rows(E[::7])
     for i, r in enumerate(range(0, len(E), 7)):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cmlf_ros.core.phases import PHASE_NAMES
 from cmlf_ros.core.geometry import pose_to_matrix
 from cmlf_ros.core.mask_projection import (RigidAttachment, mask_iou, project_mask, project_points)
 from cmlf_ros.core.visual_observer import (EpisodeObjectPose, EpisodeVisualObserver, VisualObserverConfig,
@@ -12,7 +13,6 @@ from cmlf_ros.core.visual_observer import (EpisodeObjectPose, EpisodeVisualObser
 from cmlf_ros.core.visual_preproc import (OBS_SIZE, CropSpec, clamp_crop, crop_for_episode, depth_mm_to_m,
                                           invalid_observation, make_visual_observation)
 
-PHASES = ("IDLE", "PALPATION", "GRASP", "LIFT", "ROTATE", "PLACE")
 
 
 def _latest(st, t):
@@ -58,7 +58,6 @@ def episode_masks(ep, cfg: VisualObserverConfig = VisualObserverConfig()):
 
 @pytest.fixture(scope="module")
 def episodes():
-    pytest.importorskip("cmlf_ros.sim.episode")
     from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode
     from cmlf_ros.sim.protocol import get_config
@@ -75,12 +74,18 @@ def test_mask_iou_per_phase(episodes):
         for p, iou in res:
             allv.append(iou)
             (before if p <= 1 else after).append(iou)
-        per_phase = {PHASES[p]: round(float(np.median([i for q, i in res if q == p])), 3) for p in {q for q, _ in res}}
+        per_phase = {PHASE_NAMES[p]: round(float(np.median([i for q, i in res if q == p])), 3)
+                     for p in {q for q, _ in res}}
         print(ep.obj.object_id, per_phase)
-    assert np.median(allv) >= 0.93
-    assert np.median(before) >= 0.93
-    # measured 0.957; 0.940 without the finger-pixel removal and the slip correction
-    assert np.median(after) >= 0.95
+    # the design's mask target (median IoU >= 0.9, docs/performance.md) holds in every phase,
+    # also while the fingers cover part of the object
+    assert np.median(allv) >= 0.9
+    assert np.median(before) >= 0.9
+    assert np.median(after) >= 0.9
+    # and the finger-pixel removal and the slip correction are what hold it there once grasped
+    plain = VisualObserverConfig(refine_slip=False, drop_finger_pixels=False)
+    after_plain = [iou for ep in episodes for p, iou in episode_masks(ep, plain)[2] if p > 1]
+    assert np.median(after) > np.median(after_plain)
 
 
 def test_projection_of_a_known_point():
@@ -284,7 +289,6 @@ def test_episode_object_pose_attaches_at_grasp_and_stays_where_released():
 @pytest.fixture(scope="module")
 def slipping_episode():
     """A full-length episode whose grasp slips in ROTATE (~10 mm and ~10 degrees in one event)."""
-    pytest.importorskip("cmlf_ros.sim.episode")
     from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode
     from cmlf_ros.sim.protocol import get_config

@@ -31,14 +31,23 @@ def test_catalog():
     assert len(al) == 75 and len(su) == 6
     assert [o.index for o in al + su] == list(range(81))
     assert len({o.object_id for o in al + su}) == 81
-    o = get_object("cylinder_h120_t0")
-    assert (o.shape, o.height, o.stiffness, o.mass, o.friction, o.brightness) == ("cylinder", 0.12, 3e3, 0.3, 0.1, 1.0)
-    o = get_object("hexagonal_prism_h175_t4")
-    assert (o.stiffness, o.mass, o.friction, o.brightness) == (25e3, 0.7, 0.8, 0.0)
-    assert list(o.properties()) == list(PROPERTY_NAMES)
-    assert o.properties()["shape"] == float(SHAPES.index("hexagonal_prism"))
-    assert PROPERTY_RANGES["stiffness"] == (3e3, 25e3) and PROPERTY_RANGES["mass"] == (0.3, 0.7)
-    assert PROPERTY_RANGES["friction"] == (0.1, 0.8) and PROPERTY_RANGES["size"] == (0.12, 0.175)
+    # the aligned set's cross-modal link: each intrinsic property is a one-to-one function of one
+    # thing the camera sees (stiffness of the shape, mass of the height, friction and brightness
+    # of the texture), so the look predicts the touch
+    for look, prop in (("shape", "stiffness"), ("height", "mass"), ("texture", "friction"), ("texture", "brightness")):
+        by_look: dict = {}
+        for o in al:
+            by_look.setdefault(getattr(o, look), set()).add(getattr(o, prop))
+        assert all(len(v) == 1 for v in by_look.values()), (look, prop, by_look)
+        assert len(set().union(*by_look.values())) == len(by_look), (look, prop, by_look)
+    for o in al + su:
+        props = o.properties()
+        assert list(props) == list(PROPERTY_NAMES)
+        assert props["shape"] == float(SHAPES.index(o.shape)) and props["size"] == o.height
+    # the published ranges (normalisation, tolerances) are the span of the aligned objects
+    for name in ("size", "stiffness", "mass", "friction"):
+        values = [o.properties()[name] for o in al]
+        assert PROPERTY_RANGES[name] == (min(values), max(values)), name
     with pytest.raises(ValueError, match="valid ids: cylinder_h120_t0"):
         get_object("banana")
     # each surprise object breaks a link of the aligned set
@@ -179,7 +188,12 @@ def test_rotation_torque_grows_with_mass():
         e = ep(f"cube_h{h}_t4", 12)
         rot = sim_phase(e, ROTATE)
         tq.append(np.mean([np.abs(s.global_torque[rot, 2]).max() for s in e.tactile]))
-        # tangential pillar pattern: outer pillars carry opposite tangential loads under torsion
+        # tangential pillar pattern: under torsion about the normal the outer rows carry opposite
+        # x shear, so their difference follows the torque through every turn of the rotation
+        for s in e.tactile:
+            f = s.pillar_force[rot]                                   # (n, 9, 3), pillar = 3 * row + col
+            row_diff = f[:, 6:9, 0].mean(axis=1) - f[:, 0:3, 0].mean(axis=1)
+            assert np.corrcoef(row_diff, s.global_torque[rot, 2])[0, 1] > 0.9
     assert tq[1] > 1.5 * tq[0]
 
 
