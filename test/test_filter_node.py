@@ -11,18 +11,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
-from cmlf_msgs.msg import InteractionAction, ObjectProperties, TactileObservation, VisualObservation
+from cmlf_msgs.msg import InteractionAction, ObjectProperties, Superquadric, TactileObservation, VisualObservation
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 sys.path.insert(0, str(Path(__file__).parent / "helpers"))
+from belief_rows import mass_rows
 from tiny_model import NAMES, UNITS, make_tiny_model
 
+from cmlf_ros.core.belief import BeliefTracker, EvidenceReadout, prior_std_floor, superquadric_vector
 from cmlf_ros.core.model import CMLFFilter, load_model
+from cmlf_ros.core.superquadric import SHAPE_CLASSES
 from cmlf_ros.core.step_grid import step_time_ns
 from cmlf_ros.nodes.arrays import numpy_to_image
 from cmlf_ros.nodes.conversions import ns_to_stamp, stamp_to_ns
-from cmlf_ros.nodes.qos import reliable_qos
+from cmlf_ros.nodes.qos import latched_qos, reliable_qos
 
 T0 = 1_765_000_000_000_000_000
 N_STEPS = 6
@@ -67,6 +70,15 @@ def action_msg(stamp_ns, act, phase):
 @pytest.fixture(scope="module")
 def model_dir(tmp_path_factory):
     return make_tiny_model(tmp_path_factory.mktemp("model") / "tiny-w-cm")
+
+
+@pytest.fixture(scope="module")
+def belief_model_dir(tmp_path_factory):
+    """The tiny model with a real evidence read-out (belief.npz), fitted on synthetic rows whose
+    mass feature is the held load: the node then publishes the sensing belief."""
+    path = make_tiny_model(tmp_path_factory.mktemp("model") / "tiny-belief")
+    EvidenceReadout.fit(*mass_rows(np.random.default_rng(0))).save(path / "belief.npz")
+    return path
 
 
 @pytest.fixture
@@ -221,3 +233,95 @@ def test_observations_arriving_before_the_first_action_are_kept(model_dir, ros):
         pa.publish(action_msg(T0, act[0], InteractionAction.PALPATION))
         assert spin_until(ex, lambda: len(got) >= 1, 20)
         assert got[0].step == 0 and got[0].visual_observed and got[0].tactile_observed
+
+
+# Touch script of the belief test: palpation without contact, a grasp closing with the force
+# rising, then a lift carrying MASS_KG (channel blocks of core.tactile_channels: x 0, y 22, z 44;
+# per block both pads' global forces at +0, +1 and their nine pillars each from +2).
+MASS_KG = 0.55
+PHASES = [InteractionAction.PALPATION] * 4 + [InteractionAction.GRASP] * 4 + [InteractionAction.LIFT] * 10
+
+
+def touch_window(normal_n: float, vertical_load_n: float, rng) -> np.ndarray:
+    """(80, 80) float32 window: the normal force and the vertical load shared by the two pads
+    and their pillars, over a small sensor bias and noise."""
+    w = np.full((80, 80), 0.01) + rng.normal(0, 1e-4, (80, 80))
+    for pad in (0, 1):
+        w[:, 44 + pad] += normal_n / 2
+        w[:, 22 + pad] -= vertical_load_n / 2
+        w[:, 46 + 9 * pad: 55 + 9 * pad] += normal_n / 18
+        w[:, 24 + 9 * pad: 33 + 9 * pad] -= vertical_load_n / 18
+    return w.astype(np.float32)
+
+
+def touch_script(seed: int):
+    """Per step: visual obs, tactile window, action (3,) float32, phase."""
+    rng = np.random.default_rng(seed)
+    vis, tac, act = [], [], []
+    for k, ph in enumerate(PHASES):
+        vis.append(np.stack([rng.uniform(0, 1, (128, 128)), rng.uniform(0.4, 0.6, (128, 128))]).astype(np.float32))
+        if ph == InteractionAction.PALPATION:
+            tac.append(touch_window(0.0, 0.0, rng))
+            act.append(np.array([0.09, 0.0, 0.0], np.float32))
+        elif ph == InteractionAction.GRASP:
+            j = k - 4
+            tac.append(touch_window(0.8 * j, 0.0, rng))
+            act.append(np.array([0.07 - 0.003 * j, 0.0, 0.0], np.float32))
+        else:
+            j = k - 8
+            tac.append(touch_window(4.0, MASS_KG * 9.81 if j >= 2 else 0.0, rng))
+            act.append(np.array([0.055, 0.01 if j >= 1 else 0.0, 0.0], np.float32))
+    return vis, tac, act
+
+
+def superquadric_msg() -> Superquadric:
+    m = Superquadric()
+    m.header.stamp = ns_to_stamp(T0 - 1_000_000_000)      # fitted during the exploration before t0
+    m.header.frame_id = "world"
+    m.a1, m.a2, m.a3, m.epsilon1, m.epsilon2, m.fit_rmse = 0.04, 0.03, 0.075, 0.2, 0.2, 0.001
+    m.shape_class = Superquadric.CUBOID
+    m.pose.orientation.w = 1.0
+    m.num_points = 500
+    return m
+
+
+def test_filter_node_publishes_the_sensing_belief_of_its_model(belief_model_dir, ros):
+    """With a model that has belief.npz the node publishes the evidence belief (the superquadric
+    and the touch, the CMLF read-out as a gated prior): the same numbers as the core tracker fed
+    the same inputs, and a mass read from the held load rather than from the untrained look."""
+    node, ex = ros
+    sq_pub = node.create_publisher(Superquadric, "/object/superquadric", latched_qos())
+    with running_filter(belief_model_dir, node, ex) as (got, pv, pt, pa, output):
+        assert wait_for_subscribers(ex, [sq_pub])
+        sq = superquadric_msg()
+        sq_pub.publish(sq)
+        spin_until(ex, lambda: False, 0.5)
+        vis, tac, act = touch_script(5)
+        for k, ph in enumerate(PHASES):
+            pa.publish(action_msg(step_time_ns(T0, k), act[k], ph))
+            pt.publish(tactile_msg(k, tac[k]))
+            pv.publish(visual_msg(k, vis[k]))
+        assert spin_until(ex, lambda: len(got) >= len(PHASES), 60), f"got {len(got)} of {len(PHASES)}"
+        spin_until(ex, lambda: False, 0.3)
+    assert "no belief.npz" not in output["text"] and "no /object/superquadric" not in output["text"], output["text"]
+    assert [m.step for m in got] == list(range(len(PHASES)))
+
+    # offline: the node's calls on the same inputs (core.belief.BeliefTracker over core.model.CMLFFilter)
+    loaded = load_model(belief_model_dir)
+    f = CMLFFilter(loaded)
+    tracker = BeliefTracker(loaded.belief, prior_std_floor(loaded.alignment))
+    tracker.set_superquadric(superquadric_vector((sq.a1, sq.a2, sq.a3), (sq.epsilon1, sq.epsilon2), sq.fit_rmse,
+                                                 SHAPE_CLASSES.index(sq.shape_class)))
+    for k, msg in enumerate(got):
+        f.compute_properties = tracker.needs_prior
+        out = f.step(vis[k], tac[k], act[k])
+        b = tracker.step(vis[k], tac[k], act[k], PHASES[k], out.property_mean, out.property_std, True)
+        np.testing.assert_allclose([p.mean for p in msg.properties], b.mean, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose([p.std for p in msg.properties], b.std, rtol=1e-5, atol=1e-6)
+        assert msg.v2t_prior_weight == pytest.approx(b.v2t_prior_weight, abs=1e-6)
+        assert msg.t2v_prior_weight == pytest.approx(b.t2v_prior_weight, abs=1e-6)
+
+    mass = [next(p for p in m.properties if p.name == "mass") for m in got]
+    assert mass[-1].mean == pytest.approx(MASS_KG, abs=0.05)       # the touch read the held load
+    assert mass[-1].std < mass[7].std                              # and the held windows narrowed it
+    assert got[-1].v2t_prior_weight < 1.0                          # the look's prior no longer rules alone
