@@ -2,6 +2,8 @@
 
 Thin adapter over core.visual_observer (EpisodeVisualObserver: object_mask, the object pose,
 the slip correction of core.inhand_pose, the crop and observation of core.visual_preproc).
+Its parameters are declared in nodes.mask_projector_params, its frames read and decoded by
+nodes.camera_frames, its episode epochs advanced by nodes.epoch_admission.
 
 Subscribes
   /camera/color/image_raw              sensor_msgs/Image rgb8 / bgr8 (sensor QoS)
@@ -47,9 +49,8 @@ from collections import deque
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from geometry_msgs.msg import PoseStamped
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image, RegionOfInterest
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from cmlf_msgs.msg import InteractionAction, Superquadric, VisualObservation
 
@@ -58,8 +59,8 @@ from ..core.step_gate import EpisodeEpochs, StepGate
 from ..core.step_grid import NS_PER_S, EpisodeTracker
 from ..core.visual_observer import EpisodeVisualObserver
 from ..core.visual_preproc import invalid_observation
-from .. import cdr
-from .arrays import ImageFormatError, compressed_to_numpy, depth_image_to_metres, image_to_rgb, numpy_to_image
+from .arrays import numpy_to_image
+from .camera_frames import FrameError, color_rgb, depth_m, stored_frame, visual_observation_msg
 from .conversions import (msg_to_fit, ns_to_stamp, pose_msg_problem, pose_stamped_to_matrix, read_tool_pose,
                           stamp_to_ns, tool_pose_at)
 from .diagnostics import Diagnostics, ThrottledWarner
@@ -135,28 +136,26 @@ class MaskProjectorNode(EpochAdmission, Node):
         self.cam_size = (int(msg.width), int(msg.height))
         self.cam_frame = msg.header.frame_id
 
-    def on_cam_pose(self, msg: PoseStamped) -> None:
+    def _world_pose_problem(self, msg: PoseStamped | Superquadric) -> tuple[str, str] | None:
+        """(warning key, what is wrong) when `msg` is not a finite pose in the world frame."""
         if msg.header.frame_id and msg.header.frame_id != self.p.world_frame:
-            self.diag.inc("rejected")
-            self.warn.warn("campose", f"/camera/pose frame_id '{msg.header.frame_id}' != world_frame "
-                                      f"'{self.p.world_frame}': ignored")
-            return
+            return "frame", f"frame_id '{msg.header.frame_id}' != world_frame '{self.p.world_frame}'"
         bad = pose_msg_problem(msg.pose)
+        return ("value", bad) if bad else None
+
+    def on_cam_pose(self, msg: PoseStamped) -> None:
+        bad = self._world_pose_problem(msg)
         if bad:
             self.diag.inc("rejected")
-            self.warn.warn("campose_value", f"/camera/pose rejected: {bad}; keeping the previous camera pose")
+            self.warn.warn(f"campose_{bad[0]}", f"/camera/pose rejected: {bad[1]}; keeping the previous camera pose")
             return
         self.T_world_cam = pose_stamped_to_matrix(msg)
 
     def on_superquadric(self, msg: Superquadric) -> None:
-        if msg.header.frame_id and msg.header.frame_id != self.p.world_frame:
-            self.diag.inc("rejected")
-            self.warn.warn("sqframe", f"superquadric frame_id '{msg.header.frame_id}' != '{self.p.world_frame}'")
-            return
-        bad = pose_msg_problem(msg.pose)
+        bad = self._world_pose_problem(msg)
         if bad:
             self.diag.inc("rejected")
-            self.warn.warn("sqvalue", f"superquadric rejected: its pose: {bad}")
+            self.warn.warn(f"sq_{bad[0]}", f"superquadric rejected: {bad[1]}")
             return
         stamp = stamp_to_ns(msg.header.stamp)
         now = time.monotonic()
@@ -197,41 +196,25 @@ class MaskProjectorNode(EpochAdmission, Node):
         self._arrived(stream, stamp_ns)
         self._process()
 
-    def _unreadable(self, kind: str, e: Exception) -> None:
-        self.diag.inc("rejected")
-        self.warn.warn(f"{kind}_cdr", f"{kind} image unreadable: {e}")
+    def _on_frame(self, kind: str, raw: bytes) -> None:
+        """An arriving frame of `kind` ("color", "compressed color", "depth"), still serialized."""
+        self.diag.inc("received")
+        try:
+            stamp, frame_id, value = stored_frame(kind, raw)
+        except FrameError as e:
+            self.diag.inc("rejected")
+            self.warn.warn(e.key, str(e))
+            return
+        self._add_frame(kind, "depth" if kind == "depth" else "color", stamp, frame_id, value)
 
     def on_color(self, raw: bytes) -> None:
-        self.diag.inc("received")
-        try:
-            h = cdr.image_header(raw)
-        except cdr.CdrError as e:
-            return self._unreadable("color", e)
-        if h.encoding not in ("rgb8", "bgr8", "rgba8", "bgra8", "mono8"):
-            self.diag.inc("rejected")
-            self.warn.warn("color_enc", f"color image encoding '{h.encoding}' not supported (rgb8/bgr8/mono8)")
-            return
-        self._add_frame("color", "color", h.stamp_ns, h.frame_id, ("raw", raw))
+        self._on_frame("color", raw)
 
     def on_compressed(self, raw: bytes) -> None:
-        self.diag.inc("received")
-        try:
-            stamp, frame, _fmt = cdr.compressed_image_header(raw)
-        except cdr.CdrError as e:
-            return self._unreadable("compressed color", e)
-        self._add_frame("compressed color", "color", stamp, frame, ("compressed", raw))
+        self._on_frame("compressed color", raw)
 
     def on_depth(self, raw: bytes) -> None:
-        self.diag.inc("received")
-        try:
-            h = cdr.image_header(raw)
-        except cdr.CdrError as e:
-            return self._unreadable("depth", e)
-        if h.encoding not in ("32FC1", "16UC1", "mono16"):
-            self.diag.inc("rejected")
-            self.warn.warn("depth_enc", f"depth image encoding '{h.encoding}' not supported (32FC1 m / 16UC1 mm)")
-            return
-        self._add_frame("depth", "depth", h.stamp_ns, h.frame_id, raw)
+        self._on_frame("depth", raw)
 
     def on_action(self, msg: InteractionAction) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
@@ -358,15 +341,7 @@ class MaskProjectorNode(EpochAdmission, Node):
     def _emit(self, k: int, t_k: int) -> None:
         obs, mask, frame_id = self._observe(k, t_k)
         stamp = ns_to_stamp(t_k)
-        m = VisualObservation()
-        m.header.stamp = stamp
-        m.header.frame_id = frame_id
-        m.gray = numpy_to_image(obs.gray, "32FC1", stamp=stamp, frame_id=frame_id)
-        m.depth = numpy_to_image(obs.depth, "32FC1", stamp=stamp, frame_id=frame_id)
-        x, y, w, h = (int(v) for v in obs.roi)
-        m.roi = RegionOfInterest(x_offset=max(x, 0), y_offset=max(y, 0), width=w, height=h, do_rectify=False)
-        m.mask_coverage = float(obs.mask_coverage)
-        m.valid = bool(obs.valid)
+        m = visual_observation_msg(obs, t_k, frame_id)
         if mask is not None and self.pub_mask.get_subscription_count() > 0:  # a full-size image: only when wanted
             self.pub_mask.publish(numpy_to_image(mask.astype(np.uint8) * 255, "mono8", stamp=stamp,
                                                  frame_id=frame_id))
@@ -399,37 +374,8 @@ class MaskProjectorNode(EpochAdmission, Node):
             self.observer_wall = time.monotonic()
             for a in self.episode_actions:
                 self.observer.on_action(*a)
-        got = self.color.at_or_before(t_k)
-        color = None
-        if got is not None:
-            cs, citem = got
-            try:
-                kind, raw = citem
-                rgb = (image_to_rgb(deserialize_message(raw, Image)) if kind == "raw" else
-                       compressed_to_numpy(deserialize_message(raw, CompressedImage)))
-                if rgb.shape[:2] != (H, W):
-                    self.diag.inc("rejected")
-                    self.warn.warn("colorsize", f"step {k}: color frame {rgb.shape[1]}x{rgb.shape[0]} "
-                                                f"!= camera_info {W}x{H}")
-                else:
-                    color = (cs, rgb)
-            except (ImageFormatError, ValueError) as e:
-                self.diag.inc("rejected")
-                self.warn.warn("colordec", f"step {k}: color frame unusable: {e}")
-        got = self.depth.at_or_before(t_k)
-        depth = None
-        if got is not None:
-            ds, draw = got
-            try:
-                d = depth_image_to_metres(deserialize_message(draw, Image))
-                if d.shape != (H, W):
-                    self.diag.inc("rejected")
-                    self.warn.warn("depthsize", f"depth {d.shape[1]}x{d.shape[0]} != camera_info {W}x{H}")
-                else:
-                    depth = (ds, d)
-            except ImageFormatError as e:
-                self.diag.inc("rejected")
-                self.warn.warn("depthdec", f"depth frame unusable: {e}")
+        color = self._decoded(k, self.color.at_or_before(t_k), color_rgb, W, H)
+        depth = self._decoded(k, self.depth.at_or_before(t_k), depth_m, W, H)
         obs, mask, status = self.observer.observe(t_k, color, depth, self._tool_pose)
         if status == "no_frame":
             self.diag.inc("dropped")
@@ -439,6 +385,17 @@ class MaskProjectorNode(EpochAdmission, Node):
             self.diag.inc("repaired")
             self.warn.warn("nodepth", f"step {k}: no usable depth frame; depth channel zero, mask unrefined")
         return obs, mask, frame_id
+
+    def _decoded(self, k: int, got, decode, width: int, height: int):
+        """(stamp, decoded frame) of a stored (stamp, frame), None if none or unusable (counted)."""
+        if got is None:
+            return None
+        try:
+            return got[0], decode(got[1], width, height)
+        except FrameError as e:
+            self.diag.inc("rejected")
+            self.warn.warn(e.key, f"step {k}: {e}")
+            return None
 
     def _tool_pose(self, t_ns: int):
         return tool_pose_at(self.gripper, t_ns)
