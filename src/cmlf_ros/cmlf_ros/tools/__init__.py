@@ -1,1 +1,1 @@
-"""Command-line programs (simulator, dataset builder, trainer, evaluator, bag tools)."""
+"""Command-line programs (simulator, replay, pipeline, offline inference, belief report, bag tools)."""
