@@ -384,3 +384,8 @@ def _spin(executor, node: ReplayNode) -> None:
     except Exception:  # noqa: BLE001 - shutdown races
         pass
 
+
+
+if __name__ == "__main__":
+    # the executable is cmlf_ros.tools.replay; running this module would otherwise do nothing
+    raise SystemExit("replay: run `ros2 run cmlf_ros replay` or `python -m cmlf_ros.tools.replay`")
