@@ -31,10 +31,10 @@ import math
 
 import numpy as np
 
+from ..phases import GRASP, IDLE, LIFT, PALPATION, ROTATE
 from ..tactile_channels import NUM_PILLARS
 from .tare import BaselineTare, smooth
 
-IDLE, PALPATION, GRASP, LIFT, ROTATE, PLACE = 0, 1, 2, 3, 4, 5
 G = 9.81                                   # m/s^2
 FORCE_LEVELS_N = (0.5, 1.0, 2.0, 3.0, 4.0)  # summed normal force (two pads) of the loading curve
 RELEASE_MARGIN_M = 0.002                   # fingers this much wider than at contact onset: released
