@@ -12,7 +12,8 @@ from cmlf_ros.core.belief.bounds import DEPTH_SCALE_STD, bound_belief, published
 from cmlf_ros.core.belief.evidence import EVIDENCE_NAMES, index
 from cmlf_ros.core.belief.rig_calibration import RigCalibration
 from cmlf_ros.core.belief.rig_check import LIMITS, check_rig
-from cmlf_ros.core.belief.touch_evidence import GRASP, LIFT, PALPATION, PLACE, TouchEvidence
+from cmlf_ros.core.belief.touch_evidence import TouchEvidence
+from cmlf_ros.core.phases import GRASP, LIFT, PALPATION, PLACE
 from cmlf_ros.core.catalog import get_object
 from cmlf_ros.sim.episode import simulate_episode
 from cmlf_ros.sim.protocol import get_config

@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from ..phases import GRASP, IDLE, LIFT, PALPATION, ROTATE
+from ..phases import GRASP, IDLE, LIFT, PALPATION, PLACE, ROTATE
 from ..tactile_channels import NUM_PILLARS
 from .tare import BaselineTare, smooth
 
