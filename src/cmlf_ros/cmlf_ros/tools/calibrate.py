@@ -177,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
               + ", ".join(f"{n} ({c} < --min-episodes {a.min_episodes})" for n, c in sorted(few.items())),
               file=sys.stderr)
         return 2
-    cal = fit_from_rows(rows, bags=used, model=str(loaded.path),
+    cal = fit_from_rows(rows, loaded.belief.rig_shrinkage, bags=used, model=str(loaded.path),
                         command="calibrate " + " ".join(argv if argv is not None else sys.argv[1:]))
     if a.out.exists():
         shutil.rmtree(a.out)
@@ -190,10 +190,11 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def fit_from_rows(rows: list, **meta) -> RigCalibration:
-    """A calibration from (z, sig, truth, evidence) rows (target space, truth NaN = unlabelled),
-    with the rig limits the rig check compares later episodes against: twice the worst noise,
-    drift and offset of the calibration episodes."""
+def fit_from_rows(rows: list, shrinkage: np.ndarray | None = None, **meta) -> RigCalibration:
+    """A calibration from (z, sig, truth, evidence) rows (target space, truth NaN = unlabelled)
+    with `shrinkage` (6,) pseudo-episodes (the read-out's ``rig_shrinkage``), and the rig limits
+    the rig check compares later episodes against: twice the worst noise, drift and offset of the
+    calibration episodes."""
     from ..core.belief.rig_check import LIMITS, _I_DRIFT, _I_NOISE, _I_OFFSET
     z, sig, truth, ev = (np.stack([r[k] for r in rows]) for k in range(4))
     size = z[:, PROPERTY_NAMES.index("size")]
@@ -201,7 +202,7 @@ def fit_from_rows(rows: list, **meta) -> RigCalibration:
     for key, i in (("noise_n", _I_NOISE), ("drift_n", _I_DRIFT), ("offset_n", _I_OFFSET)):
         v = ev[:, i][np.isfinite(ev[:, i])]
         limits[key] = float(min(max(2.0 * v.max(), 0.5 * LIMITS[key]), LIMITS[key])) if v.size else LIMITS[key]
-    return RigCalibration.fit(z, sig, truth, size, rig_limits=limits, episodes_used=len(rows), **meta)
+    return RigCalibration.fit(z, sig, truth, size, shrinkage, rig_limits=limits, episodes_used=len(rows), **meta)
 
 
 if __name__ == "__main__":

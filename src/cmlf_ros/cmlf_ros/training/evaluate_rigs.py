@@ -102,7 +102,7 @@ def evaluate(loaded, rigs: str, pool: int, nominal: str | None, kinds: list[str]
         mean, std, alarm = [], [], []
         for r in rig_ids:
             mine = np.flatnonzero(seeds == r)
-            cal = fit_from_rows(_rows(base, res, truth, mine[:N]))
+            cal = fit_from_rows(_rows(base, res, truth, mine[:N]), base.rig_shrinkage)
             ro = replace(base, calibration=cal)
             t_idx = mine[pool:]
             pm, ps = res["prior"]

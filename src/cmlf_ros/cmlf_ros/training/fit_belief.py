@@ -39,6 +39,28 @@ def store_evidence(store: EpisodeStore, idx, progress: bool = True) -> np.ndarra
     return np.stack(out) if out else np.zeros((0, 0, len(EVIDENCE_NAMES)))
 
 
+def rig_shrinkage(ro: EvidenceReadout, store: EpisodeStore, progress: bool = True) -> np.ndarray:
+    """(6,) per property: the final-step error variance of `ro` within one rig over its variance
+    between rigs, on a dataset of several episodes per rig (its trials' ``rig_seed``); how many
+    pseudo-episodes a rig calibration shrinks its correction by. In the read-out's target space."""
+    seeds = np.array([t.get("rig_seed") for t in store.meta["trials"]], dtype=object)
+    if any(s is None for s in seeds) or len(set(seeds.tolist())) < 2:
+        raise DatasetError(f"dataset {store.root} is not built with --rig random --episodes-per-rig K (K > 1, "
+                           f"two rigs at least)")
+    idx = np.arange(len(seeds))
+    E = store_evidence(store, idx, progress)[:, -1]
+    mean, _ = ro.predict_rows(E)
+    truth = store.arr["props"][idx].astype(float)
+    log = [j for j, n in enumerate(PROPERTY_NAMES) if n == "stiffness"]
+    mean[:, log], truth[:, log] = np.log(np.maximum(mean[:, log], 1e-9)), np.log(truth[:, log])
+    r = truth - mean
+    groups = [np.flatnonzero(seeds == s) for s in sorted(set(seeds.tolist()))]
+    within = np.mean([r[g].var(axis=0, ddof=1) for g in groups], axis=0)
+    n = np.mean([len(g) for g in groups])
+    between = np.maximum(np.var([r[g].mean(axis=0) for g in groups], axis=0, ddof=1) - within / n, 1e-12)
+    return np.clip(within / between, 0.2, 50.0)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", required=True, nargs="+", help="dataset directories (build_dataset); their "
@@ -50,6 +72,13 @@ def main(argv=None) -> int:
     p.add_argument("--std-data", nargs="+", default=None, metavar="DIR",
                    help="of the --data datasets, those whose errors calibrate the std (default: all); the "
                         "randomised-rig datasets, so that the std covers the documented range of rigs")
+    p.add_argument("--nominal-mean", nargs="*", default=[], metavar="PROPERTY",
+                   help="properties whose regression is fitted on the datasets not in --std-data only (the "
+                        "nominal rig's), e.g. visual_texture: its errors on other rigs still set the std")
+    p.add_argument("--rig-groups", default=None, metavar="DIR",
+                   help="a dataset of several episodes per random rig (build_dataset --episodes-per-rig K), not "
+                        "fitted on: its final errors split into within- and between-rig variance, the shrinkage "
+                        "of a rig calibration (docs/rigs.md)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     t0 = time.time()
@@ -85,14 +114,28 @@ def main(argv=None) -> int:
     n, T, D = ev.shape
     Y = np.repeat(props, T, axis=0)
     episode = np.repeat(np.arange(n), T)
-    ro = EvidenceReadout.fit(ev.reshape(n * T, D), Y, episode, std_rows=for_std)
+    bad = sorted(set(a.nominal_mean) - set(PROPERTY_NAMES[1:]))
+    if bad:
+        print(f"fit_belief: error: --nominal-mean {bad}: expected names of {PROPERTY_NAMES[1:]}", file=sys.stderr)
+        return 2
+    nominal_rows = ~for_std if a.std_data else np.ones_like(for_std)
+    ro = EvidenceReadout.fit(ev.reshape(n * T, D), Y, episode, std_rows=for_std,
+                             mean_rows={name: nominal_rows for name in a.nominal_mean})
+    if a.rig_groups:
+        try:
+            ro.rig_shrinkage = rig_shrinkage(ro, EpisodeStore.open(a.rig_groups), not a.no_progress)
+        except DatasetError as e:
+            print(f"fit_belief: error: --rig-groups: {e}", file=sys.stderr)
+            return 2
     ro.save(model_dir / "belief.npz")
     info = {"data": [str(d) for d in a.data], "std_data": a.std_data or [str(d) for d in a.data],
+            "nominal_mean": a.nominal_mean,
             "splits": a.splits, "episodes": int(n),
             "decorrelated_episodes": int((obj >= 81).sum()),
             "command": "python -m cmlf_ros.training.fit_belief " + " ".join(argv if argv is not None else sys.argv[1:]),
             "seconds": round(time.time() - t0, 1), **ro.meta,
             "sigma_final_per_bin": {k: v[:, -1].tolist() for k, v in ro.sigma.items()},
+            "rig_groups": a.rig_groups, "rig_shrinkage": ro.rig_shrinkage.tolist(),
             "properties": list(PROPERTY_NAMES)}
     (model_dir / "belief.json").write_text(json.dumps(info, indent=2) + "\n")
     cv = ", ".join(f"{k} {v:.4g}" for k, v in ro.meta["cv_rms_target_space"].items())

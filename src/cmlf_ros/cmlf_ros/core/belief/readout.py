@@ -161,6 +161,9 @@ class EvidenceReadout:
     feature_hi: np.ndarray = field(default_factory=lambda: np.full(NUM_FEATURE_COLUMNS, np.inf))
     size_std_fraction: float = DEPTH_SCALE_STD   # the size std's floor, a fraction of the size (.bounds)
     calibration: RigCalibration | None = None    # a rig's correction of the read-out (.rig_calibration)
+    # (6,) within-rig over between-rig error variance of the final read-out: the pseudo-episodes a
+    # rig calibration shrinks by (.rig_calibration; fit_belief --rig-groups measures them)
+    rig_shrinkage: np.ndarray = field(default_factory=lambda: np.ones(len(PROPERTY_NAMES)))
 
     # ---------------------------------------------------------------- prediction
     def predict(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -269,11 +272,14 @@ class EvidenceReadout:
     # ---------------------------------------------------------------- fitting
     @classmethod
     def fit(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: int = 5,
-            seed: int = 0, std_rows: np.ndarray | None = None) -> "EvidenceReadout":
+            seed: int = 0, std_rows: np.ndarray | None = None,
+            mean_rows: dict[str, np.ndarray] | None = None) -> "EvidenceReadout":
         """E (N, NUM_EVIDENCE) evidence rows (every step of every episode), Y (N, 6) SI truth,
         episode (N,) episode id per row (folds never split an episode). `std_rows` (N,) bool
         picks the rows whose cross-validated errors calibrate the std (default: all): the
-        episodes of randomised rigs, so that the std covers any rig of the documented range."""
+        episodes of randomised rigs, so that the std covers any rig of the documented range.
+        `mean_rows` maps a property name to the (N,) bool rows its regression is fitted on
+        (default: all); the other rows' errors are those of that regression."""
         E, Y, episode = np.asarray(E, np.float64), np.asarray(Y, np.float64), np.asarray(episode)
         cols = E[:, _ALL]
         with np.errstate(all="ignore"):
@@ -295,12 +301,13 @@ class EvidenceReadout:
             g, ng = group_index(E, name), num_groups(name)
             resid = np.full(len(E), np.nan)
             pred = np.full(len(E), np.nan)
+            fit_rows = ok if mean_rows is None or name not in mean_rows else ok & np.asarray(mean_rows[name], bool)
             for f in range(folds):
-                tr, te = ok & (fold != f), ok & (fold == f)
+                tr, te = fit_rows & (fold != f), ok & (fold == f)
                 W = _ridge_groups(X[tr], t[tr], g[tr], ng)
                 pred[te] = (X[te] * W[g[te]]).sum(axis=1)
             resid[ok] = t[ok] - pred[ok]
-            weights[name] = _ridge_groups(X[ok], t[ok], g[ok], ng)
+            weights[name] = _ridge_groups(X[fit_rows], t[fit_rows], g[fit_rows], ng)
             n_max = int(cnt.max()) if ok.any() else 0
             edges[name] = np.quantile(pred[ok], np.arange(1, VALUE_BINS) / VALUE_BINS) if ok.any() \
                 else np.zeros(VALUE_BINS - 1)

@@ -5,7 +5,8 @@ Format ``cmlf-belief-readout/3``: per property ``<name>__weights`` (groups, basi
 ``spans`` (6,) and ``ranges`` (6, 2) of the training truth (SI); ``friction__bound`` (3,);
 ``features__lo`` / ``features__hi`` (the basis columns' training range, to which a reading is
 clamped before the regression); ``size_std_fraction`` (the size std's floor as a fraction of
-the size). /3 adds the last three to /2.
+the size); ``rig_shrinkage`` (6,) (the pseudo-episodes of a rig calibration). /3 adds the last
+four to /2.
 """
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ def save_readout(ro, path: str | Path) -> None:
     arrays = {"shape_error_rate": np.array(ro.shape_error_rate), "spans": np.asarray(ro.spans, float),
               "ranges": np.asarray(ro.ranges, float), "friction__bound": np.asarray(ro.friction_bound, float),
               "features__lo": np.asarray(ro.feature_lo, float), "features__hi": np.asarray(ro.feature_hi, float),
-              "size_std_fraction": np.array(float(ro.size_std_fraction))}
+              "size_std_fraction": np.array(float(ro.size_std_fraction)),
+              "rig_shrinkage": np.asarray(ro.rig_shrinkage, float)}
     for name in ro.weights:
         arrays[f"{name}__weights"] = ro.weights[name]
         arrays[f"{name}__sigma"] = ro.sigma[name]
@@ -72,4 +74,5 @@ def load_readout(cls, path: str | Path):
                    ranges=_field(z, path, "ranges", (n, 2)),
                    feature_lo=_field(z, path, "features__lo", (NUM_FEATURE_COLUMNS,)),
                    feature_hi=_field(z, path, "features__hi", (NUM_FEATURE_COLUMNS,)),
-                   size_std_fraction=float(_field(z, path, "size_std_fraction", ())))
+                   size_std_fraction=float(_field(z, path, "size_std_fraction", ())),
+                   rig_shrinkage=_field(z, path, "rig_shrinkage", (n,)))

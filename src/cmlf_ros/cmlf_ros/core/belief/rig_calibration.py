@@ -5,13 +5,20 @@ scale) shows up in the read-out as a per-property error that repeats from episod
 A calibration learns it from the final-step measurement ``z`` of N labelled episodes (in each
 property's target space: log Pa for stiffness, SI otherwise) against the user's labels ``t``:
 
-* N < ``AFFINE_MIN`` labelled episodes: an offset, ``t = z + a``, shrunk towards 0 by one
-  pseudo-episode (``a = sum(t - z) / (N + 1)``), and the std stays what the read-out
-  trained across rigs says;
-* N >= ``AFFINE_MIN``: an affine map ``t = a + b z`` with a ridge pull of ``b`` towards 1, and the
-  std rescaled so that the leave-one-out errors of the calibration episodes are covered (68 %
-  within 1 std, >= 92 % within 2 std), never by less than ``MIN_STD_SCALE``. For the size the
-  floor of its std (a fraction of the size) becomes the leave-one-out fraction.
+* N < ``AFFINE_MIN`` labelled episodes: an offset, ``t = z + a``, shrunk towards 0 by ``k``
+  pseudo-episodes (``a = sum(t - z) / (N + k)``), and the std stays what the read-out trained
+  across rigs says;
+* N >= ``AFFINE_MIN``: an affine map ``t = a + b z`` with a ridge pull of ``b`` towards 1, shrunk
+  towards the identity by ``N / (N + k)``, and the std rescaled so that the leave-one-out errors
+  of the calibration episodes are covered (68 % within 1 std, >= 92 % within 2 std), never by
+  less than ``MIN_STD_SCALE``. For the size the floor of its std (a fraction of the size)
+  becomes the leave-one-out fraction.
+
+``k`` per property is the ratio of the read-out's error variance within one rig to its variance
+between rigs (``EvidenceReadout.rig_shrinkage``, measured by ``fit_belief --rig-groups`` on
+training rigs of several episodes each): a property whose error is mostly the rig's (texture
+under another camera) is corrected from one episode, one whose error is mostly the episode's
+(friction of a grasp that held) barely moves until many episodes agree.
 
 Stored as ``rig_calibration.json`` in a model directory (format ``cmlf-rig-calibration/1``).
 """
@@ -53,23 +60,26 @@ class RigCalibration:
     # ---------------------------------------------------------------- fitting
     @classmethod
     def fit(cls, z: np.ndarray, sig: np.ndarray, truth: np.ndarray, size: np.ndarray | None = None,
-            **meta) -> "RigCalibration":
+            shrinkage: np.ndarray | None = None, **meta) -> "RigCalibration":
         """`z`, `sig` (N, 6) the uncalibrated final-step measurement and its std in target space,
         `truth` (N, 6) the labels in target space (NaN = not labelled), `size` (N,) the
-        measured size (m) for the size floor. Properties without labels stay uncorrected."""
+        measured size (m) for the size floor, `shrinkage` (6,) the pseudo-episodes ``k`` (default
+        1). Properties without labels stay uncorrected."""
         cal = cls(meta=dict(meta))
+        k_all = np.ones(6) if shrinkage is None else np.asarray(shrinkage, float)
         for j in range(1, 6):
             ok = np.isfinite(truth[:, j]) & np.isfinite(z[:, j]) & np.isfinite(sig[:, j])
             n = int(ok.sum())
             cal.episodes[j] = n
             if n == 0:
                 continue
-            zj, tj, sj = z[ok, j], truth[ok, j], sig[ok, j]
+            zj, tj, sj, k = z[ok, j], truth[ok, j], sig[ok, j], float(k_all[j])
             if n < AFFINE_MIN:
-                cal.offset[j] = float((tj - zj).sum() / (n + 1))
+                cal.offset[j] = float((tj - zj).sum() / (n + k))
                 continue
-            a, b = _affine(zj, tj)
-            loo = np.array([tj[i] - _predict(_affine(np.delete(zj, i), np.delete(tj, i)), zj[i]) for i in range(n)])
+            a, b = _affine(zj, tj, k)
+            loo = np.array([tj[i] - _predict(_affine(np.delete(zj, i), np.delete(tj, i), k), zj[i])
+                            for i in range(n)])
             cal.offset[j], cal.slope[j] = a, b
             q68, q92 = np.quantile(np.abs(loo) / np.maximum(sj, 1e-12), (0.6827, 0.92))
             cal.std_scale[j] = float(np.clip(max(q68, q92 / 2.0), MIN_STD_SCALE, 4.0))
@@ -119,14 +129,17 @@ class RigCalibration:
         return cal
 
 
-def _affine(z: np.ndarray, t: np.ndarray) -> tuple[float, float]:
-    """Least squares ``t = a + b z`` with ``SLOPE_PULL * n * var(z) * (b - 1)^2`` added."""
+def _affine(z: np.ndarray, t: np.ndarray, k: float) -> tuple[float, float]:
+    """Least squares ``t = a + b z`` with ``SLOPE_PULL * n * var(z) * (b - 1)^2`` added, then the
+    correction shrunk towards the identity by ``n / (n + k)``."""
     n = z.size
     zm, tm = z.mean(), t.mean()
     dz, dt = z - zm, t - tm
     lam = SLOPE_PULL * n * max(float(np.var(z)), 1e-12)
     b = float((dz @ dt + lam) / (dz @ dz + lam))
-    return float(tm - b * zm), b
+    a = float(tm - b * zm)
+    w = n / (n + k)                  # w * (a + b z) + (1 - w) * z
+    return w * a, 1.0 + w * (b - 1.0)
 
 
 def _predict(ab: tuple[float, float], z: float) -> float:
