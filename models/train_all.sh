@@ -41,13 +41,20 @@ wait
 #   python -m cmlf_ros.training.build_dataset --out data/rig_eval --configs-per-object 1 --reps 1 \
 #     --surprise-configs 4 --random-objects 81 --random-seed 404 --seed 505 --rig random --rig-seed 5000 \
 #     --episodes-per-rig 30
+#   python -m cmlf_ros.training.build_dataset --out data/rig_groups --max-objects 20 --configs-per-object 1 \
+#     --reps 1 --max-surprise 0 --random-objects 60 --random-seed 808 --seed 809 --rig random --rig-seed 9000 \
+#     --episodes-per-rig 20
 #   for k in gain offset camera rate clock; do python -m cmlf_ros.training.build_dataset \
 #     --out data/rig_kind_$k --max-objects 10 --configs-per-object 1 --reps 1 --max-surprise 2 \
 #     --surprise-configs 2 --random-objects 16 --random-seed 606 --seed 607 --rig random:$k \
 #     --rig-seed 7000 --episodes-per-rig 6; done
 BELIEF_DATA=${BELIEF_DATA:-data/belief_train data/belief_train2 data/rig_train}
+# means on every dataset (texture's on the nominal rig's: its errors on other cameras are not
+# correctable without a reference), the std on the randomised rigs, the calibration's shrinkage
+# from data/rig_groups (docs/rigs.md)
+BELIEF_FIT=(--std-data data/rig_train --nominal-mean visual_texture --rig-groups data/rig_groups)
 for m in cmlf_w-cm cmlf_wo-cm cmlf_joint; do
-  python -m cmlf_ros.training.fit_belief --data $BELIEF_DATA --model "models/$m" --no-progress
+  python -m cmlf_ros.training.fit_belief --data $BELIEF_DATA "${BELIEF_FIT[@]}" --model "models/$m" --no-progress
 done
 # ablation models of models/evaluate_all.sh: the prior refit with decorrelated objects, and the
 # evidence read-out fitted on aligned objects only
@@ -55,4 +62,5 @@ rm -rf runs/w-cm-decor runs/w-cm-aligned-ev
 cp -r models/cmlf_w-cm runs/w-cm-decor && rm -f runs/w-cm-decor/belief.*
 python -m cmlf_ros.training.refit_alignment --data data/belief_train --model runs/w-cm-decor
 cp -r models/cmlf_w-cm runs/w-cm-aligned-ev
-python -m cmlf_ros.training.fit_belief --data $BELIEF_DATA --model runs/w-cm-aligned-ev --aligned-only --no-progress
+python -m cmlf_ros.training.fit_belief --data $BELIEF_DATA "${BELIEF_FIT[@]}" --model runs/w-cm-aligned-ev --aligned-only \
+  --no-progress

@@ -195,13 +195,13 @@ def fit_from_rows(rows: list, shrinkage: np.ndarray | None = None, **meta) -> Ri
     with `shrinkage` (6,) pseudo-episodes (the read-out's ``rig_shrinkage``), and the rig limits
     the rig check compares later episodes against: twice the worst noise, drift and offset of the
     calibration episodes."""
-    from ..core.belief.rig_check import LIMITS, _I_DRIFT, _I_NOISE, _I_OFFSET
+    from ..core.belief.rig_check import _I_DRIFT, _I_NOISE, _I_OFFSET, LIMITS, REFERENCE
     z, sig, truth, ev = (np.stack([r[k] for r in rows]) for k in range(4))
     size = z[:, PROPERTY_NAMES.index("size")]
     limits = {}
     for key, i in (("noise_n", _I_NOISE), ("drift_n", _I_DRIFT), ("offset_n", _I_OFFSET)):
         v = ev[:, i][np.isfinite(ev[:, i])]
-        limits[key] = float(min(max(2.0 * v.max(), 0.5 * LIMITS[key]), LIMITS[key])) if v.size else LIMITS[key]
+        limits[key] = float(min(max(2.0 * v.max(), REFERENCE[key]), LIMITS[key])) if v.size else LIMITS[key]
     return RigCalibration.fit(z, sig, truth, size, shrinkage, rig_limits=limits, episodes_used=len(rows), **meta)
 
 

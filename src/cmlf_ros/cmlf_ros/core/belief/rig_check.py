@@ -5,16 +5,19 @@ one rig (``rig_calibration.json``). Each episode's own evidence shows where its 
 
 * **out of range**: a basis column of a property's read-out outside its training range (the
   read-out clamps it, so the number it gives is an extrapolation): that property;
-* **tactile noise**: the unloaded noise of the summed normal force above what the calibration
-  saw: stiffness (the contact threshold rises with it) and friction;
-* **drift**: the unloaded reading after the release differs from the tare before the grasp by
-  more than the calibration saw: the held load, so mass and friction, carried that offset;
-* **tare offset**: the sensors read far from zero before the episode's tare (an informative
-  warning: the suite re-tares, but a rig that leaves such offsets usually drifts).
+* **tactile noise**: the unloaded noise of the summed normal force: stiffness (the contact
+  threshold rises with it) and friction;
+* **drift**: the unloaded reading after the release minus the tare before the grasp: the held
+  load, so mass and friction, carried that offset;
+* **tare offset**: the sensors read far from zero before the episode's tare: stiffness, mass
+  and friction (the suite re-tares, but a rig that leaves such offsets is not the reference).
 
-Where a check fails, the property's std widens by the error the check implies (the drift's
-share of the load, or a fixed factor) and the cause is named. The limits of a model trained
-across rigs are the documented range's; a calibration stores its own rig's values.
+Each signal has two limits. Above the **reference** (the rig the model's means were fitted on:
+the simulator's nominal rig for the shipped model, the calibration episodes' rig for a
+calibrated one) the property and cause are named: the belief is not as good as on that rig.
+Above what the std was trained to **cover** (the documented range's worst case; for a
+calibrated model its own rig's values) the std also widens, by the error the check implies
+(the drift's share of the load) or a fixed factor.
 """
 from __future__ import annotations
 
@@ -27,20 +30,28 @@ from .evidence import index
 
 G = 9.81
 PROPERTY_NAMES: tuple[str, ...] = ("shape", "size", "visual_texture", "stiffness", "mass", "friction")
-# the documented range's worst case (docs/rigs.md): smoothed summed-normal noise, RMS drift per
-# pillar-axis over a 35 s episode, the raw offset before the tare
-LIMITS = {"noise_n": 0.25, "drift_n": 0.025 * math.sqrt(35.0), "offset_n": 0.15, "out_of_range": 0.10}
+# the simulator's nominal rig, the rig the shipped read-out's means are fitted on: twice the 99th
+# percentile of its episodes (smoothed summed-normal noise, tare offset RMS, RMS drift per pillar-axis)
+REFERENCE = {"noise_n": 0.006, "drift_n": 0.01, "offset_n": 0.015}
+# the documented range's worst case (docs/rigs.md): beyond it the trained std no longer covers the rig
+LIMITS = {"noise_n": 0.12, "drift_n": 0.025 * math.sqrt(35.0), "offset_n": 0.10, "out_of_range": 0.10}
 NOISE_INFLATION = 1.5
+OFFSET_INFLATION = 1.5
 OUT_OF_RANGE_INFLATION = 2.0
 PILLAR_AXES = 2 * 9       # per axis, both sensors: the summed load adds 18 independent drifts
 _I_NOISE, _I_DRIFT, _I_OFFSET = index("tare_noise_n"), index("drift_n"), index("tare_offset_n")
+# which properties each tactile signal touches
+_AFFECTS = {"noise_n": ("stiffness", "friction"), "offset_n": ("stiffness", "mass", "friction"),
+            "drift_n": ("mass", "friction")}
+_WHAT = {"noise_n": "tactile noise {v:.3g} N", "offset_n": "unloaded offset {v:.3g} N RMS before the tare",
+         "drift_n": "baseline drift {v:.3g} N per pillar-axis over the grasp"}
 
 
 @dataclass
 class RigCheck:
-    """One step's verdict: `causes` maps a property name to why its rig looks uncalibrated;
-    `inflation` (6,) the factor its std is widened by (1 = consistent) and `extra` (6,) SI an
-    error it adds in quadrature."""
+    """One step's verdict: `causes` maps a property name to why its rig does not look like the one
+    the model was calibrated on; `inflation` (6,) the factor its std is widened by (1 where the
+    trained std still covers the rig) and `extra` (6,) SI an error it adds in quadrature."""
 
     causes: dict[str, list[str]] = field(default_factory=dict)
     inflation: np.ndarray = field(default_factory=lambda: np.ones(6))
@@ -52,19 +63,22 @@ class RigCheck:
         return not self.causes
 
     def summary(self) -> str:
-        """One line naming each property and cause, e.g. ``mass: drift 0.21 N (limit 0.15 N)``."""
+        """One line naming each property and cause, e.g. ``mass: baseline drift 0.21 N ...``."""
         return "; ".join(f"{p}: {', '.join(c)}" for p, c in self.causes.items()) or "rig consistent"
 
 
 def check_rig(evidence: np.ndarray, outside: dict[str, float], mass: float,
-              limits: dict[str, float] | None = None) -> RigCheck:
+              reference: dict[str, float] | None = None, covered: dict[str, float] | None = None) -> RigCheck:
     """`evidence` (NUM_EVIDENCE,), `outside` the read-out's :meth:`.readout.EvidenceReadout.outside_training`
-    of it, `mass` the current mass estimate (kg, for the drift's share of the load), `limits`
-    (default :data:`LIMITS`) what the calibration saw."""
-    lim = dict(LIMITS, **(limits or {}))
+    of it, `mass` the current mass estimate (kg, for the drift's share of the load). A signal above
+    `reference` (default :data:`REFERENCE`, the rig the model was calibrated on) is named; above
+    `covered` (default :data:`LIMITS`, what its std was trained to cover) it also widens the std."""
+    ref = dict(REFERENCE, **(reference or {}))
+    cov = dict(LIMITS, **(covered or {}))
     out = RigCheck()
-    noise, drift, offset = (float(evidence[i]) for i in (_I_NOISE, _I_DRIFT, _I_OFFSET))
-    out.values = {"noise_n": noise, "drift_n": drift, "offset_n": offset}
+    vals = {key: float(evidence[i]) for key, i in (("noise_n", _I_NOISE), ("drift_n", _I_DRIFT),
+                                                    ("offset_n", _I_OFFSET))}
+    out.values = dict(vals)
 
     def flag(prop: str, cause: str, factor: float = 1.0, extra: float = 0.0) -> None:
         out.causes.setdefault(prop, []).append(cause)
@@ -73,20 +87,23 @@ def check_rig(evidence: np.ndarray, outside: dict[str, float], mass: float,
         out.extra[j] = max(out.extra[j], extra)
 
     for prop, excess in outside.items():
-        if excess > lim["out_of_range"]:
+        if excess > cov["out_of_range"]:
             flag(prop, f"evidence {excess:.0%} of its training span outside the training range (extrapolated)",
                  OUT_OF_RANGE_INFLATION)
-    if noise > lim["noise_n"]:
-        for prop in ("stiffness", "friction"):
-            flag(prop, f"tactile noise {noise:.3g} N (calibrated for <= {lim['noise_n']:.3g} N)", NOISE_INFLATION)
-    if math.isfinite(drift) and drift > lim["drift_n"]:
-        load_error_kg = drift * math.sqrt(PILLAR_AXES) / G
-        flag("mass", f"baseline drift {drift:.3g} N per pillar-axis over the grasp "
-                     f"(calibrated for <= {lim['drift_n']:.3g} N)", extra=load_error_kg)
-        flag("friction", f"baseline drift {drift:.3g} N per pillar-axis", 1.0 + load_error_kg / max(abs(mass), 0.05))
-    if offset > lim["offset_n"]:
-        out.causes.setdefault("touch", []).append(
-            f"sensors read {offset:.3g} N RMS unloaded before the tare (re-tared; expect drift)")
+    for key, v in vals.items():
+        if not (math.isfinite(v) and v > ref[key]):
+            continue
+        what = _WHAT[key].format(v=v)
+        beyond = v > cov[key]
+        note = (f"beyond the trained range ({cov[key]:.3g} N): std widened" if beyond else
+                f"above the calibration rig's {ref[key]:.3g} N, inside the trained range")
+        for prop in _AFFECTS[key]:
+            factor, extra = 1.0, 0.0
+            if beyond and key == "drift_n" and prop == "mass":
+                extra = v * math.sqrt(PILLAR_AXES) / G
+            elif beyond:
+                factor = OFFSET_INFLATION if key == "offset_n" else NOISE_INFLATION
+            flag(prop, f"{what} ({note})", factor, extra)
     return out
 
 

@@ -42,6 +42,7 @@ class BeliefTracker:
         self.prior_floor = None if prior_floor is None else np.asarray(prior_floor, np.float64)
         self.readout = readout
         cal = readout.calibration
+        # a calibrated model's own rig is both its reference and what its std covers
         self.rig_limits = cal.meta.get("rig_limits") if cal is not None else None
         self.k = 0
         self.rig: RigCheck = RigCheck()
@@ -75,7 +76,7 @@ class BeliefTracker:
         b = self.fusion.step(prior_mean, prior_std, e, visual_observed)
         # the rig check widens what is published, not the fusion's own state: a later step
         # re-checks from the evidence it has then
-        self.rig = check_rig(e, self.readout.outside_training(e), float(b.mean[4]), self.rig_limits)
+        self.rig = check_rig(e, self.readout.outside_training(e), float(b.mean[4]), self.rig_limits, self.rig_limits)
         if not self.rig.consistent:
             b.std = apply_check(b.std, self.rig)
         b.rig = self.rig
