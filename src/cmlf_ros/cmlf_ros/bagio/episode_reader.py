@@ -9,7 +9,9 @@ Topics read (DESIGN.md section 3): /camera/color/image_raw (rgb8/bgr8/mono8) or
 .../compressed, /camera/depth/image_raw (32FC1 m or 16UC1 mm),
 /camera/color/camera_info, /camera/pose, /camera/points, /gripper/pose,
 /gripper/action, /tactile/{left,right}/state, /mocap/object_pose and
-/ground_truth/object_properties (matched to the catalog to name the object).
+/ground_truth/object_properties (matched to the catalog to name the object). Instead of the
+two /tactile topics a bag may carry the PapillArray driver's ``SensorState`` messages
+(:mod:`.vendor_tactile`: decoded from the definition stored in the bag, converted to SI).
 
 The ~40 k tactile messages are decoded in bulk (:mod:`cmlf_ros.cdr.tactile`, the layout the tactile
 restructurer node reads): 0.03 s per sensor instead of ~1 s through rosbags' message
@@ -25,6 +27,7 @@ import numpy as np
 
 from ..cdr import TactileCdrError, decode_tactile
 from ..core.geometry import pose_to_matrix
+from ..core.papillarray import SENSOR_STATE_TYPE
 from ..core.catalog import ObjectSpec, aligned_objects, surprise_objects
 from ..core.episode import CameraModel, Episode, TactileStream
 from .episode_check import EpisodeCoverage, episode_coverage
@@ -32,6 +35,7 @@ from .errors import EpisodeBagError
 from .frames import FrameStore, cloud_xyz, decode_color, decode_depth, small_page_array, stack_small_pages
 from .reader import BagReader
 from .typestore import typestore
+from .vendor_tactile import bag_typestore, read_vendor_stream, vendor_topics
 
 __all__ = ["COLOR_TOPICS", "DEPTH_TOPIC", "EPISODE_TOPICS", "GROUND_TRUTH_TOPIC", "OPTIONAL_TOPICS",
            "REQUIRED_TOPICS", "EpisodeBagError", "EpisodeRead", "FrameStore", "decode_color", "decode_depth",
@@ -137,12 +141,20 @@ class EpisodeRead:
     notes: list[str] = field(default_factory=list)
 
 
-def _topics_to_read(path, types: dict[str, str]) -> tuple[list[str], str, list[str]]:
+def _topics_to_read(path, types: dict[str, str], vendor: tuple[str, str] | None = None
+                    ) -> tuple[list[str], str, list[str]]:
     """(topics to decode, the color topic, notes on ignored optional topics); EpisodeBagError
-    naming every required topic that is missing or of another type."""
+    naming every required topic that is missing or of another type. `vendor`: the (left, right)
+    SensorState topics that replace the two /tactile topics."""
     color_topic = next((t for t in COLOR_TOPICS if t in types), None)
     missing, wrong, notes = [], [], []
-    for topic, (why, ok) in REQUIRED_TOPICS.items():
+    required = dict(REQUIRED_TOPICS)
+    if vendor is not None:
+        for topic in TACTILE_TOPICS:
+            del required[topic]
+        for topic, side in zip(vendor, ("left", "right")):
+            required[topic] = (f"{side} tactile", (SENSOR_STATE_TYPE,))
+    for topic, (why, ok) in required.items():
         if topic not in types:
             missing.append(f"{topic} ({why})")
         elif types[topic] not in ok:
@@ -154,7 +166,7 @@ def _topics_to_read(path, types: dict[str, str]) -> tuple[list[str], str, list[s
     if missing or wrong:
         raise EpisodeBagError(f"{path}: " + "; ".join(
             (["episode bag lacks " + ", ".join(missing)] if missing else []) + wrong))
-    read = [*REQUIRED_TOPICS, color_topic]
+    read = [*required, color_topic]
     for topic, ok in OPTIONAL_TOPICS.items():
         if topic not in types:
             continue
@@ -165,9 +177,10 @@ def _topics_to_read(path, types: dict[str, str]) -> tuple[list[str], str, list[s
     return read, color_topic, notes
 
 
-def read_episode(path: str | Path, allow_partial: bool = False) -> tuple[Episode, dict[str, float]]:
+def read_episode(path: str | Path, allow_partial: bool = False,
+                 tactile_topics: tuple[str, str] | None = None) -> tuple[Episode, dict[str, float]]:
     """(Episode, ground-truth properties) of an episode bag: :func:`read_episode_checked`."""
-    r = read_episode_checked(path, allow_partial)
+    r = read_episode_checked(path, allow_partial, tactile_topics)
     return r.episode, r.truth
 
 
@@ -225,7 +238,8 @@ class _Streams:
             self.props = _ground_truth(msg)
 
 
-def read_episode_checked(path: str | Path, allow_partial: bool = False) -> EpisodeRead:
+def read_episode_checked(path: str | Path, allow_partial: bool = False,
+                         tactile_topics: tuple[str, str] | None = None) -> EpisodeRead:
     """Decode an episode bag into an ``Episode`` plus its ground-truth properties.
 
     Only the topics of ``REQUIRED_TOPICS`` / ``OPTIONAL_TOPICS`` are read, so a topic of a
@@ -233,6 +247,10 @@ def read_episode_checked(path: str | Path, allow_partial: bool = False) -> Episo
     counted (``coverage.damage``). ``Episode.obj`` is the catalog object matching the ground
     truth (None if the bag has none or it matches no catalog entry); ``config``, ``seed``,
     ``repetition`` are not recorded in a bag and are None / -1. ``true_mask`` is empty (F, 0, 0).
+
+    `tactile_topics`: the (left, right) topics of a bag with the PapillArray driver's
+    SensorState messages (default ``core.papillarray.DEFAULT_TOPICS``); a bag with both
+    /tactile topics is read as before.
 
     Errors: BagError (cannot open the bag), EpisodeBagError (a required topic is missing or of
     another type), EpisodeIncompleteError (the readable part ends before the episode does,
@@ -243,20 +261,34 @@ def read_episode_checked(path: str | Path, allow_partial: bool = False) -> Episo
     last_read: int | None = None
     with BagReader(path) as bag:
         types = {name: info.msgtype for name, info in bag.topics.items()}
-        read, color_topic, notes = _topics_to_read(path, types)
+        vendor = None if all(t in types for t in TACTILE_TOPICS) else vendor_topics(path, bag.topics, tactile_topics)
+        read, color_topic, notes = _topics_to_read(path, types, vendor)
+        side_of = dict(zip(vendor or TACTILE_TOPICS, ("left", "right")))
+        vstore = bag_typestore(bag.topics) if vendor else None
         st = _Streams(bag, color_topic)
         for topic, t_log, raw in bag.messages(topics=read):
             last_read = t_log if last_read is None else max(last_read, t_log)
-            if topic in TACTILE_TOPICS:            # decoded per sensor after the loop (cdr.tactile)
-                st.tac_raw[topic.split("/")[2]].append(raw)
+            if topic in side_of:                   # decoded per sensor after the loop
+                st.tac_raw[side_of[topic]].append(raw)
                 continue
             try:
                 st.add(topic, store.deserialize_cdr(raw, types[topic]), types[topic])
             except Exception:  # noqa: BLE001 - a damaged message of any kind is dropped, counted, reported
                 malformed[topic] = malformed.get(topic, 0) + 1
         damage = [str(s) for s in bag.skipped]
-    streams = [_tactile_stream(sid, side, st.tac_raw[side], types[f"/tactile/{side}/state"], store, path, malformed)
-               for sid, side in enumerate(("left", "right"))]
+    if vendor is None:
+        streams = [_tactile_stream(sid, side, st.tac_raw[side], types[f"/tactile/{side}/state"], store, path,
+                                   malformed) for sid, side in enumerate(("left", "right"))]
+    else:
+        streams = []
+        for sid, (side, topic) in enumerate(zip(("left", "right"), vendor)):
+            vr = read_vendor_stream(path, topic, st.tac_raw[side], vstore, sid, f"tactile_{side}")
+            streams.append(vr.stream)
+            if vr.malformed:
+                malformed[topic] = vr.malformed
+                notes.append(f"{topic}: first malformed message: {vr.first_problem}")
+            if vr.note(topic):
+                notes.append(vr.note(topic))
     damage += [f"{topic}: {n} malformed messages dropped" for topic, n in malformed.items()]
     coverage = episode_coverage(st.act_t, st.phase, last_read, damage=tuple(damage))
     coverage.check(path, allow_partial)

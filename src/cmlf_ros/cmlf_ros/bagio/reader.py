@@ -77,7 +77,7 @@ class BagReader:
                 have = self.topics.get(name)
                 if have is None:
                     self.topics[name] = TopicInfo(name, info.msgtype, info.count, list(info.qos),
-                                                  info.serialization_format)
+                                                  info.serialization_format, info.msgdef)
                 else:
                     have.count += info.count
                     have.qos.extend(q for q in info.qos if q not in have.qos)

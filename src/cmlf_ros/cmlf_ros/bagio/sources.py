@@ -35,6 +35,7 @@ class TopicInfo:
     count: int = 0
     qos: list[QosProfile] = field(default_factory=list)
     serialization_format: str = "cdr"
+    msgdef: str = ""  # the message definition the bag stores (ros2msg text), "" when none
 
     @property
     def latched(self) -> bool:
@@ -117,7 +118,8 @@ class RosbagsSource:
             fmt = getattr(c.ext, "serialization_format", "cdr")
             info = self.topics.get(c.topic)
             if info is None:
-                self.topics[c.topic] = TopicInfo(c.topic, c.msgtype, c.msgcount, qos, fmt)
+                msgdef = getattr(c.msgdef, "data", "") or ""
+                self.topics[c.topic] = TopicInfo(c.topic, c.msgtype, c.msgcount, qos, fmt, msgdef)
             else:
                 info.count += c.msgcount
                 info.qos.extend(qos)
@@ -172,6 +174,7 @@ class McapScanSource:
         self._classes = (Channel, Message, Schema)
         self._stream_reader = StreamReader
         schemas: dict[int, str] = {}
+        schema_text: dict[int, str] = {}
         self.channels: dict[int, str] = {}
         self.topics: dict[str, TopicInfo] = {}
         self.start_ns, self.end_ns = 0, 0
@@ -183,6 +186,7 @@ class McapScanSource:
                 for rec in StreamReader(f).records:
                     if isinstance(rec, Schema):
                         schemas[rec.id] = rec.name
+                        schema_text[rec.id] = bytes(rec.data).decode("utf-8", errors="replace")
                     elif isinstance(rec, Channel):
                         qos = QosProfile.parse(rec.metadata.get("offered_qos_profiles", ""))
                         if not qos and qos_hint:
@@ -190,7 +194,8 @@ class McapScanSource:
                         msgtype = schemas.get(rec.schema_id, "")
                         self.channels[rec.id] = rec.topic
                         if rec.topic not in self.topics:
-                            self.topics[rec.topic] = TopicInfo(rec.topic, msgtype, 0, qos, rec.message_encoding)
+                            self.topics[rec.topic] = TopicInfo(rec.topic, msgtype, 0, qos, rec.message_encoding,
+                                                               schema_text.get(rec.schema_id, ""))
                     elif isinstance(rec, Message):
                         topic = self.channels.get(rec.channel_id)
                         if topic is None:

@@ -15,11 +15,13 @@ Method (identical for the batch function and the streaming class, by constructio
    ``t_k - (79 - m) / 240 s``, m = 0..79, so the last row is at t_k. It is the polyphase
    filter of an up-2/down-5 resampler written as one constant (80 × J) matrix.
    Measured response: 10 Hz passes (gain ≈ 1.000), 200 Hz is attenuated by > 50 dB.
-4. ``missing_samples`` counts, over both sensors, the expected 600 Hz samples inside the
-   window (t_k - 1/3 s, t_k] that were absent or non-finite: gaps between consecutive
-   valid stamps (``round(dt / period) - 1`` missing samples placed at the nominal period),
-   plus leading/trailing gaps when the stream starts/ends inside the window
-   (at most 200 per sensor, 400 in all).
+4. ``missing_samples`` counts, over both sensors, the expected samples inside the window
+   (t_k - 1/3 s, t_k] that were absent or non-finite: gaps between consecutive valid stamps
+   (``round(dt / period) - 1`` missing samples placed at the nominal period), plus
+   leading/trailing gaps when the stream starts/ends inside the window. The period is the
+   stream's own (:func:`nominal_period_ns`: 100-1000 Hz); the count is expressed in 600 Hz
+   samples (``n * period / (1/600 s)``, rounded), at most 200 per sensor, 400 in all, so a
+   window whose sensors are both silent has 400 at any input rate.
 
 The window needs input up to ``t_k + lookahead_ns`` (M); the streaming class reports ready
 once both sensors have a stamp at or beyond that, or when forced (episode end, timeout).
@@ -34,6 +36,7 @@ from .step_grid import NS_PER_S, window_start_ns
 from .tactile_channels import NUM_CHANNELS, SENSOR0_CHANNELS, SENSOR1_CHANNELS, SENSOR_SAMPLE_SIZE
 
 INPUT_RATE_HZ: int = 600
+KNOWN_INPUT_RATES_HZ: tuple[int, ...] = (100, 250, 500, 600, 1000)  # the PapillArray driver's, and the simulator's 600
 OUTPUT_RATE_HZ: int = 240
 WINDOW_ROWS: int = 80
 INPUT_PERIOD_NS: float = NS_PER_S / INPUT_RATE_HZ
@@ -91,11 +94,27 @@ def frequency_response(freq_hz: float) -> float:
     return float(np.abs(z).mean())
 
 
+def nominal_period_ns(stamps_ns: np.ndarray, default_ns: float = INPUT_PERIOD_NS) -> float:
+    """A stream's sample period (ns) from the median of its positive stamp steps, snapped to the
+    rates tactile drivers run at (100, 250, 500, 600, 1000 Hz) when within 10 %; `default_ns`
+    with fewer than 3 stamps. Gaps and repeated stamps do not move the median."""
+    d = np.diff(np.asarray(stamps_ns, np.int64))
+    d = d[d > 0]
+    if d.size < 2:
+        return float(default_ns)
+    p = float(np.median(d))
+    for hz in KNOWN_INPUT_RATES_HZ:
+        q = NS_PER_S / hz
+        if abs(p - q) <= 0.1 * q:
+            return q
+    return p
+
+
 def _count_missing(valid_stamps: np.ndarray, ws: int, t_k: int, range_lo: int, range_hi: int) -> int:
-    """Expected samples inside (ws, t_k] not covered by valid stamps (see module doc)."""
-    P = INPUT_PERIOD_NS
+    """Expected samples inside (ws, t_k] not covered by valid stamps, in 600 Hz samples (module doc)."""
     if valid_stamps.size == 0:
         return WINDOW_INPUT_SAMPLES
+    P = nominal_period_ns(valid_stamps)
     s = valid_stamps.astype(np.int64)
     missing = 0
     # gaps between consecutive valid samples
@@ -119,6 +138,8 @@ def _count_missing(valid_stamps: np.ndarray, ws: int, t_k: int, range_lo: int, r
         n = int((t_k - last) // P) + 1
         times = last + P * np.arange(1, n + 1)
         missing += int(np.count_nonzero(times <= t_k))
+    if P != INPUT_PERIOD_NS:   # another rate: in 600 Hz samples, like the window's 200 per sensor
+        missing = int(round(missing * P / INPUT_PERIOD_NS))
     return min(missing, WINDOW_INPUT_SAMPLES)
 
 

@@ -6,6 +6,8 @@ builder runs in batch).
 Subscribes (sensor-data QoS, raw CDR bytes decoded with a cached numpy offset table —
 several times cheaper than typed deserialisation of the 9 nested pillars)
   /tactile/left/state, /tactile/right/state   cmlf_msgs/TactileSensorState
+    or, with tactile_layout:=papillarray, the PapillArray driver's SensorState on
+  /hub_0/sensor_0, /hub_0/sensor_1            papillarray_ros2_v2/SensorState (nodes.papillarray_input)
   /gripper/action                             cmlf_msgs/InteractionAction (step grid)
 Publishes
   /cmlf/tactile_obs   cmlf_msgs/TactileObservation, stamp t_k, window (t_k - 1/3 s, t_k]
@@ -39,10 +41,13 @@ from ..cdr import TactileLayout, read_prefix, tactile_layout
 from ..core.step_gate import EpisodeEpochs, StepGate
 from ..core.step_grid import NUM_STEPS, EpisodeTracker
 from ..core.tactile_channels import CHANNEL_NAMES, SENSOR_SAMPLE_SIZE
-from ..core.tactile_restructure import INPUT_PERIOD_NS, LOOKAHEAD_NS, TactileRestructurer
+from ..core.papillarray import DEFAULT_TOPICS as PAPILLARRAY_TOPICS
+from ..core.tactile_restructure import INPUT_PERIOD_NS, LOOKAHEAD_NS, TactileRestructurer, nominal_period_ns
 from .conversions import stamp_to_ns
 from .diagnostics import Diagnostics, ThrottledWarner
 from .epoch_admission import EpochAdmission
+from .papillarray_input import COUNTERS as PAPILLARRAY_COUNTERS
+from .papillarray_input import PapillarrayInput
 from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
 from .qos import action_qos, input_qos, reliable_qos
 from .runtime import create_wall_timer, run_node, set_realtime_priority, watch_clock_jumps
@@ -143,6 +148,14 @@ class TactileRestructurerNode(EpochAdmission, Node):
         self.p = declare_parameters(self, {
             "left_topic": P("/tactile/left/state", "left sensor (s0)", read_only=True),
             "right_topic": P("/tactile/right/state", "right sensor (s1)", read_only=True),
+            "tactile_layout": P("cmlf", "input message layout: 'cmlf' (cmlf_msgs/TactileSensorState on left_topic, "
+                                        "right_topic) or 'papillarray' (the PapillArray driver's SensorState on "
+                                        "papillarray_left_topic, papillarray_right_topic)", read_only=True,
+                                additional_constraints="cmlf or papillarray"),
+            "papillarray_left_topic": P(PAPILLARRAY_TOPICS[0], "SensorState topic of the left sensor (s0)",
+                                        read_only=True),
+            "papillarray_right_topic": P(PAPILLARRAY_TOPICS[1], "SensorState topic of the right sensor (s1)",
+                                         read_only=True),
             "action_topic": P("/gripper/action", "gripper actions (step grid)", read_only=True),
             "output_topic": P("/cmlf/tactile_obs", "tactile observations", read_only=True),
             "raw_decode": P(True, "subscribe raw CDR and decode with the fast decoder", read_only=True),
@@ -160,7 +173,8 @@ class TactileRestructurerNode(EpochAdmission, Node):
                                    min=0, max=99, read_only=True),
         })
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows",
-                                                "episode_resets", "stale", "clock_jumps", "missed_starts"))
+                                                "episode_resets", "stale", "clock_jumps", "missed_starts",
+                                                *PAPILLARRAY_COUNTERS))
         self.warn = ThrottledWarner(self)
         self._clock_jumps = watch_clock_jumps(self, self.diag)
         self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
@@ -183,9 +197,16 @@ class TactileRestructurerNode(EpochAdmission, Node):
                             lambda: float(np.percentile(self.latency_ms, 99)) if self.latency_ms else float("nan"))
         qos = input_qos(bool(self.p.reliable_inputs), int(self.p.qos_depth))
         raw = bool(self.p.raw_decode)
-        for sid, topic in ((0, self.p.left_topic), (1, self.p.right_topic)):
-            cb = (lambda m, s=sid: self.on_raw(s, m)) if raw else (lambda m, s=sid: self.on_typed(s, m))
-            self.create_subscription(TactileSensorState, topic, cb, qos, raw=raw)
+        layout = str(self.p.tactile_layout)
+        if layout == "papillarray":
+            self.vendor = PapillarrayInput(self, (self.p.papillarray_left_topic, self.p.papillarray_right_topic), qos,
+                                           self.diag, self.warn, self.on_vendor)
+        elif layout != "cmlf":
+            raise ValueError(f"tactile_layout {layout!r}: expected 'cmlf' or 'papillarray'")
+        else:
+            for sid, topic in ((0, self.p.left_topic), (1, self.p.right_topic)):
+                cb = (lambda m, s=sid: self.on_raw(s, m)) if raw else (lambda m, s=sid: self.on_typed(s, m))
+                self.create_subscription(TactileSensorState, topic, cb, qos, raw=raw)
         self.create_subscription(InteractionAction, self.p.action_topic, self.on_action,
                                  action_qos(bool(self.p.reliable_inputs)))
         create_wall_timer(self, 0.05, self.on_timer)
@@ -211,6 +232,10 @@ class TactileRestructurerNode(EpochAdmission, Node):
         self.newest = [-1, -1]                # newest stamp received (staged or pushed), per sensor
         self.stage: list[list[bytes]] = [[], []]
         self._need_ns = 0                     # both sensors past this stamp: a window may complete
+        self.period_ns = [INPUT_PERIOD_NS, INPUT_PERIOD_NS]   # per sensor, from its recent stamps
+        self.recent: list[deque[int]] = [deque(maxlen=64), deque(maxlen=64)]
+        if getattr(self, "vendor", None) is not None:
+            self.vendor.reset()
 
     # ----------------------------------------------------------------- episode epochs
     def _new_epoch_message(self, stream: str, stamp_ns: int) -> None:
@@ -278,6 +303,18 @@ class TactileRestructurerNode(EpochAdmission, Node):
         stamp, msg_sid, sample = decode_typed(msg)
         if not self._admit(f"tactile{sid}", stamp, self.on_typed, sid, msg):
             return
+        self._accept_sample(sid, stamp, msg_sid, sample)
+
+    def on_vendor(self, sid: int, msg, stamp: int, sample: np.ndarray) -> None:
+        """A PapillArray SensorState (nodes.papillarray_input), converted and re-stamped."""
+        if not self._replaying:
+            self.diag.inc("received")
+        if not self._admit(f"tactile{sid}", stamp, self.on_vendor, sid, msg, stamp, sample):
+            return
+        self._accept_sample(sid, stamp, sid, sample)
+
+    def _accept_sample(self, sid: int, stamp: int, msg_sid: int, sample: np.ndarray) -> None:
+        """One decoded sample (33,) of sensor `sid` stamped `stamp` ns into the rings."""
         self.newest[sid] = max(self.newest[sid], stamp)
         self.arrival_wall = time.monotonic()
         self.gate.arrived(str(sid), stamp, self.arrival_wall)
@@ -320,7 +357,12 @@ class TactileRestructurerNode(EpochAdmission, Node):
         last = self.last_stamp[sid]
         seq = stamps if last is None else np.concatenate([[last], stamps])
         run = np.maximum.accumulate(seq)
-        gaps = np.rint((seq[1:] - run[:-1]) / INPUT_PERIOD_NS).astype(np.int64) - 1
+        # the stream's own period (500 or 1000 Hz from the PapillArray driver, 600 from the simulator)
+        rec = self.recent[sid]
+        rec.extend(stamps.tolist())
+        if len(rec) >= 8:
+            self.period_ns[sid] = nominal_period_ns(np.fromiter(rec, np.int64, len(rec)), self.period_ns[sid])
+        gaps = np.rint((seq[1:] - run[:-1]) / self.period_ns[sid]).astype(np.int64) - 1
         dropped = int(gaps[gaps > 0].sum())
         if dropped:
             self.diag.inc("dropped", dropped)

@@ -16,6 +16,9 @@ Topics (docs/design.md section 3), bag time = header stamp, messages written in 
 
 The bag is written into a hidden temporary sibling directory and renamed into place
 when complete, so an interrupted run never leaves a bag that looks complete.
+
+A ``BagProfile`` (:mod:`.rig_profile`) records the bag as a lab's rig does instead: the
+PapillArray driver's SensorState on its own topics, other topic names, raw colour frames.
 """
 from __future__ import annotations
 
@@ -40,9 +43,13 @@ from rosbags.rosbag2.storage_mcap import McapWriter, write_record, write_uint16,
 from ..bagio.typestore import typestore
 from ..core.catalog import PROPERTY_NAMES, PROPERTY_UNITS
 from ..core.episode import Episode
+from ..core.papillarray import SENSOR_STATE_TYPE
+from .papillarray_writer import register_vendor_types, vendor_messages
+from .rig_profile import BagProfile
 
 JPEG_QUALITY = 80
 COLOR_TOPIC = "/camera/color/image_raw/compressed"
+RAW_COLOR_TOPIC = "/camera/color/image_raw"
 TOPICS = {
     COLOR_TOPIC: "sensor_msgs/msg/CompressedImage",
     "/camera/depth/image_raw": "sensor_msgs/msg/Image",
@@ -213,8 +220,14 @@ def _tactile_cdr(stream, frame_id: str) -> list[bytes]:
 
 
 # ---------------------------------------------------------------------------- message streams
-def _streams(ep: Episode, M: _Msgs):
-    """Yield one time-ordered iterator of (stamp, order, topic, bytes) per topic."""
+def _tagged(msgs: list[tuple[int, bytes]], order: int, topic: str):
+    """(stamp, order, topic, bytes) of (stamp, bytes) messages (binds order and topic now)."""
+    return ((t, order, topic, d) for t, d in msgs)
+
+
+def _streams(ep: Episode, M: _Msgs, profile: BagProfile | None = None):
+    """Yield one time-ordered iterator of (stamp, order, topic, bytes) per topic (the suite's
+    topic names; the writer renames them for a profile)."""
     T = M.T
     t_start = int(min(ep.tactile[0].stamps_ns[0], ep.frame_stamps_ns[0], ep.gripper_stamps_ns[0],
                       min(s for s, _ in ep.clouds) if ep.clouds else 2 ** 62))
@@ -256,6 +269,14 @@ def _streams(ep: Episode, M: _Msgs):
             yield (int(st), 10, "/camera/points", M.ser(msg, TOPICS["/camera/points"]))
     yield clouds()
 
+    def color_raw():
+        for st, img in zip(ep.frame_stamps_ns, ep.color):
+            img = np.ascontiguousarray(img, dtype=np.uint8)
+            msg = T["sensor_msgs/msg/Image"](header=M.header(st, cam.frame_id), height=img.shape[0],
+                                             width=img.shape[1], encoding="rgb8", is_bigendian=0,
+                                             step=img.shape[1] * 3, data=img.ravel())
+            yield (int(st), 20, RAW_COLOR_TOPIC, M.ser(msg, "sensor_msgs/msg/Image"))
+
     def color():
         for st, img in zip(ep.frame_stamps_ns, ep.color):
             ok, enc = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR),
@@ -264,7 +285,7 @@ def _streams(ep: Episode, M: _Msgs):
                                                        format="rgb8; jpeg compressed bgr8",
                                                        data=np.frombuffer(enc.tobytes(), dtype=np.uint8))
             yield (int(st), 20, COLOR_TOPIC, M.ser(msg, TOPICS[COLOR_TOPIC]))
-    yield color()
+    yield color_raw() if profile is not None and profile.color_raw else color()
 
     def depth():
         for st, dep in zip(ep.frame_stamps_ns, ep.depth):
@@ -292,15 +313,38 @@ def _streams(ep: Episode, M: _Msgs):
         for st, d in zip(stream.stamps_ns, _tactile_cdr(stream, stream.frame_id)):
             yield (int(st), 40 + k, topic, d)
 
-    for k, (stream, topic) in enumerate(zip(ep.tactile, ("/tactile/left/state", "/tactile/right/state"))):
-        yield tactile(k, stream, topic)
+    if profile is not None and profile.driver is not None:
+        register_vendor_types(M.ts)
+        rng = np.random.default_rng(profile.seed)
+        for k, (stream, topic) in enumerate(zip(ep.tactile, profile.tactile_topics)):
+            msgs = vendor_messages(stream, M.ts, profile.driver, topic.strip("/").replace("/", "_"), rng)
+            yield _tagged(msgs, 40 + k, topic)
+    else:
+        for k, (stream, topic) in enumerate(zip(ep.tactile, ("/tactile/left/state", "/tactile/right/state"))):
+            yield tactile(k, stream, topic)
 
     yield ((int(st), 50, "/mocap/object_pose", M.pose_stamped(st, "world", p))
            for st, p in zip(ep.mocap_stamps_ns, ep.object_pose))
 
 
-def write_episode_bag(episode: Episode, path, *, overwrite: bool = False) -> Path:
-    """Write `episode` as a rosbag2 directory at `path` (MCAP, zstd storage compression, version 9)."""
+def _topic_types(profile: BagProfile | None) -> dict[str, str]:
+    """Topic -> type of a bag written with `profile` (the suite's names: renamed on writing)."""
+    if profile is None:
+        return dict(TOPICS)
+    types = dict(TOPICS)
+    if profile.color_raw:
+        del types[COLOR_TOPIC]
+        types[RAW_COLOR_TOPIC] = "sensor_msgs/msg/Image"
+    if profile.driver is not None:
+        for topic, vendor in zip(("/tactile/left/state", "/tactile/right/state"), profile.tactile_topics):
+            del types[topic]
+            types[vendor] = SENSOR_STATE_TYPE
+    return types
+
+
+def write_episode_bag(episode: Episode, path, *, overwrite: bool = False, profile: BagProfile | None = None) -> Path:
+    """Write `episode` as a rosbag2 directory at `path` (MCAP, zstd storage compression, version 9),
+    recorded as the rig of `profile` does (default: the suite's own topics and messages)."""
     path = Path(path)
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists; pass overwrite=True (CLI: --overwrite) to replace it")
@@ -317,9 +361,13 @@ def write_episode_bag(episode: Episode, path, *, overwrite: bool = False) -> Pat
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         with writer:
             conns = {}
-            for topic, msgtype in TOPICS.items():
-                conns[topic] = writer.add_connection(topic, msgtype, typestore=M.ts, offered_qos_profiles=[_qos(topic)])
-            for st, _, topic, data in heapq.merge(*_streams(episode, M), key=lambda x: (x[0], x[1])):
+            if profile is not None and profile.driver is not None:
+                register_vendor_types(M.ts)
+            rename = profile.rename if profile is not None else {}
+            for topic, msgtype in _topic_types(profile).items():
+                conns[topic] = writer.add_connection(rename.get(topic, topic), msgtype, typestore=M.ts,
+                                                     offered_qos_profiles=[_qos(topic)])
+            for st, _, topic, data in heapq.merge(*_streams(episode, M, profile), key=lambda x: (x[0], x[1])):
                 writer.write(conns[topic], st, data)
         if path.exists():
             shutil.rmtree(path)
