@@ -5,6 +5,8 @@
 # replay: a subscriber that falls behind buffers (at most the bag's size) instead of
 # losing samples, which a keep-last writer or reader would overwrite.
 /tactile/*: {reliability: reliable, history: keep_all}
+/hub_*/sensor_*: {reliability: reliable, history: keep_all}
+/camera/camera/*: {reliability: reliable, history: keep_all}
 /camera/color/image_raw: {reliability: reliable, history: keep_all}
 /camera/color/image_raw/compressed: {reliability: reliable, history: keep_all}
 /camera/depth/*: {reliability: reliable, history: keep_all}

@@ -58,12 +58,15 @@ def register_vendor_types(store: Typestore) -> None:
 @dataclass(frozen=True)
 class DriverModel:
     """How the simulated driver publishes: rate (Hz), samples per header stamp, receive delay
-    (ns, uniform in [lo, hi]), the controller clock at the first sample (µs)."""
+    (ns, uniform in [lo, hi]), the controller clock at the first sample (µs); and its faults:
+    every `duplicate_every`-th message published twice, each message lost with `drop_prob`."""
 
     rate_hz: int = 500
     batch: int = 1
     delay_ns: tuple[int, int] = (200_000, 900_000)
     tus0_us: int = 123_456_789
+    duplicate_every: int = 0
+    drop_prob: float = 0.0
 
 
 def resample(stream: TactileStream, rate_hz: int) -> TactileStream:
@@ -117,5 +120,10 @@ def vendor_messages(stream: TactileStream, store: Typestore, driver: DriverModel
         msg = Sensor(header=hdr, tus=int(tus[i]), pillars=pil, gfx=float(g[0]), gfy=float(g[1]), gfz=float(g[2]),
                      gtx=float(q[0]), gty=float(q[1]), gtz=float(q[2]), friction_est=-1.0, target_grip_force=-1.0,
                      is_sd_active=False, is_ref_loaded=True, is_contact=bool(s.is_contact[i]))
-        out.append((t, bytes(store.serialize_cdr(msg, SENSOR_STATE_TYPE))))
+        raw = bytes(store.serialize_cdr(msg, SENSOR_STATE_TYPE))
+        if driver.drop_prob and rng.random() < driver.drop_prob:
+            continue
+        out.append((t, raw))
+        if driver.duplicate_every and i % driver.duplicate_every == driver.duplicate_every - 1:
+            out.append((t, raw))
     return out

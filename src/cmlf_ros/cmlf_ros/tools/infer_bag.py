@@ -38,11 +38,13 @@ PROG = "infer_bag"
 
 
 def infer_bag(bag: str | Path, model_dir: str | Path | None = None, cross_modal: bool = True,
-              mode: str = "sensing", allow_partial: bool = False) -> tuple[EpisodeBelief, dict[str, float], object]:
+              mode: str = "sensing", allow_partial: bool = False,
+              tactile_topics: tuple[str, str] | None = None) -> tuple[EpisodeBelief, dict[str, float], object]:
     """(belief per step, ground-truth properties, loaded model) for one episode bag; `mode` is
-    the filter node's ``belief`` parameter ("sensing" or "paper")."""
+    the filter node's ``belief`` parameter ("sensing" or "paper"); `tactile_topics` the (left,
+    right) PapillArray SensorState topics of a rig bag (default /hub_0/sensor_0, /hub_0/sensor_1)."""
     loaded = load_model(model_dir)
-    belief, read = infer_read(loaded, read_episode_checked(bag, allow_partial), cross_modal, mode)
+    belief, read = infer_read(loaded, read_episode_checked(bag, allow_partial, tactile_topics), cross_modal, mode)
     return belief, read.truth, loaded
 
 
@@ -75,13 +77,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--allow-partial", action="store_true",
                     help="infer an episode whose readable part ends early (damaged or cut short) instead of "
                          "refusing it; the steps past the end are unobserved")
+    ap.add_argument("--tactile-topics", nargs=2, metavar=("LEFT", "RIGHT"),
+                    help="the PapillArray driver's SensorState topics of the left and right sensor in a rig bag "
+                         "(default: /hub_0/sensor_0 /hub_0/sensor_1)")
     ap.add_argument("--every", type=int, default=1, help="print every N-th step")
     ap.add_argument("--png", help="write the belief plot here")
     ap.add_argument("--json", help="write the per-step belief here (JSON)")
     args = ap.parse_args(argv)
     t = time.perf_counter()
     try:
-        read = read_episode_checked(args.bag, args.allow_partial)
+        read = read_episode_checked(args.bag, args.allow_partial,
+                                    tuple(args.tactile_topics) if args.tactile_topics else None)
     except BAG_PROBLEMS as e:
         return bag_problem(PROG, e)
     try:
