@@ -134,3 +134,32 @@ def test_step_waits_for_the_action_stream_to_reach_t_k():
     out = s.ready(0.8)                                    # actions quiet for 0.55 s > timeout
     assert [o.k for o in out] == [2] and s.counters.action_waits == 2
     np.testing.assert_allclose(out[0].action, [0.2, 0.01, 0.0])
+
+
+def test_event_driven_actions_hold_a_step_at_most_action_wait_s():
+    """A controller that publishes only on phase change: the newest action is seconds older
+    than t_k. Each ready step waits action_wait_s from its first observation, then uses the
+    latest action at or before t_k (counted as action_timeouts); a later action is not used."""
+    s = StepSynchronizer(timeout_s=1.0, action_wait_s=0.05)
+    s.start_episode(T0)
+    s.add_action(T0, [0.08, 0.0, 0.0], now_s=0.0)                 # PALPATION, then silence
+    s.add_visual(T0, "v0", 0.01)
+    s.add_tactile(T0, "t0", 0.02)
+    assert [o.k for o in s.ready(0.02)] == [0]                    # step 0 has its action
+    released = []
+    for k in range(1, 6):
+        now = 0.4 * k
+        s.add_visual(step_time_ns(T0, k), f"v{k}", now)
+        s.add_tactile(step_time_ns(T0, k), f"t{k}", now + 0.01)
+        assert s.ready(now + 0.04) == []                          # within the bound: held
+        out = s.ready(now + 0.051)
+        assert [o.k for o in out] == [k]
+        released.append(out[0])
+    assert s.counters.action_timeouts == 5
+    s.add_action(step_time_ns(T0, 7) + 1, [0.05, 0.0, 0.0], now_s=2.5)   # after t_6: not its action
+    s.add_visual(step_time_ns(T0, 6), "v6", 2.5)
+    s.add_tactile(step_time_ns(T0, 6), "t6", 2.5)
+    out = s.ready(2.5)
+    assert [o.k for o in out] == [6]                              # the stream passed t_6: no wait
+    np.testing.assert_allclose(out[0].action, [0.08, 0.0, 0.0])
+    assert all(np.allclose(o.action, [0.08, 0.0, 0.0]) for o in released)

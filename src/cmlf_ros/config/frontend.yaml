@@ -39,6 +39,7 @@ mask_projector_node:
     release_open_margin_m: 0.003
     max_frame_age_s: 0.3333333333333333
     step_timeout_s: 0.5
+    action_wait_s: 0.05     # longest wait for an action at or after t_k (event-driven controllers)
     superquadric_timeout_s: 3.0
     frame_buffer: 1000
     num_steps: 99

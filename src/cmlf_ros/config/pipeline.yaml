@@ -87,9 +87,13 @@ parameters:
     ros__parameters:
       step_timeout_s: 30.0
       superquadric_timeout_s: 30.0
+      # a step whose action stream has not reached t_k waits this long for it; bags whose
+      # actions come only on phase change (a rig's controller) wait this long at every step
+      action_wait_s: 1.0
   tactile_restructurer_node:
     ros__parameters:
       step_timeout_s: 30.0
   filter_node:
     ros__parameters:
       step_timeout: 30.0
+      action_wait_s: 1.0

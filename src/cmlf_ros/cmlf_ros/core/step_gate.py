@@ -38,11 +38,14 @@ class StepGate:
     """
 
     def __init__(self, streams: Iterable[str], timeout_s: float,
-                 lookahead_ns: Mapping[str, int] | None = None):
+                 lookahead_ns: Mapping[str, int] | None = None, stream_timeout_s: Mapping[str, float] | None = None):
         if timeout_s < 0:
             raise ValueError(f"timeout_s must be >= 0 s, got {timeout_s}")
         self.streams = tuple(streams)
         self.timeout_s = float(timeout_s)
+        # per-stream quiet timeouts that differ from timeout_s: a sparse stream (actions sent only
+        # on a phase change) is quiet for seconds by design, and is waited for only briefly
+        self.stream_timeout_s = {k: float(v) for k, v in (stream_timeout_s or {}).items()}
         self.lookahead_ns = {s: int((lookahead_ns or {}).get(s, 0)) for s in self.streams}
         self.reset()
 
@@ -76,7 +79,7 @@ class StepGate:
 
     def quiet(self, stream: str, since_s: float, now_s: float) -> bool:
         last = self.arrival.get(stream, since_s)
-        return now_s - max(since_s, last) >= self.timeout_s
+        return now_s - max(since_s, last) >= self.stream_timeout_s.get(stream, self.timeout_s)
 
     def releasable(self, t_ns: int, since_s: float, now_s: float) -> bool:
         """The rule: every stream passed ``t_ns`` or went quiet (the step is due since ``since_s``)."""

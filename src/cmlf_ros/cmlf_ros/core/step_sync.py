@@ -12,9 +12,11 @@ reorders it.
 
 The action for step k is the latest ``InteractionAction`` stamped at or before t_k. When
 the caller reports action arrival times (``add_action(..., now_s=...)``), a step is also
-held until an action stamped at or after t_k arrived (or the action stream has been quiet
-for ``timeout_s``): observations can overtake the action stream in the caller's own queue,
-and a step released then would use a stale action.
+held until an action stamped at or after t_k arrived, or for at most ``action_wait_s``
+(receive clock) after it was otherwise ready and the action stream was quiet: observations
+can overtake the action stream in the caller's own queue, and a step released then would use
+a stale action. A controller that publishes actions only when the phase changes leaves the
+stream quiet for seconds, so each of its steps waits ``action_wait_s`` and no longer.
 """
 from __future__ import annotations
 
@@ -60,16 +62,22 @@ class SyncCounters:
     visual_missing: int = 0     # steps released without a visual observation
     tactile_missing: int = 0    # steps released without a tactile observation
     action_waits: int = 0       # steps held until the action stream reached their t_k
+    action_timeouts: int = 0    # steps released after action_wait_s with the stream short of t_k
     extra: dict[str, int] = field(default_factory=dict)
 
 
 class StepSynchronizer:
     """Collects observations per step and releases complete (or timed-out) steps in order."""
 
-    def __init__(self, timeout_s: float = 1.0, num_steps: int = NUM_STEPS, max_actions: int = 4096):
+    def __init__(self, timeout_s: float = 1.0, num_steps: int = NUM_STEPS, max_actions: int = 4096,
+                 action_wait_s: float | None = None):
         if timeout_s <= 0:
             raise ValueError(f"timeout_s must be > 0 s, got {timeout_s}")
         self.timeout_s = float(timeout_s)
+        # the longest a ready step waits for the action stream to reach its t_k (default timeout_s)
+        self.action_wait_s = self.timeout_s if action_wait_s is None else float(action_wait_s)
+        if self.action_wait_s < 0:
+            raise ValueError(f"action_wait_s must be >= 0 s, got {action_wait_s}")
         self.num_steps = int(num_steps)
         self.max_actions = int(max_actions)
         self.counters = SyncCounters()
@@ -80,7 +88,7 @@ class StepSynchronizer:
         self._gate = StepGate(("visual", "tactile"), self.timeout_s)
         # the action stream has passed t_k once an action stamped at or after t_k (within the
         # stamp tolerance) arrived; only gated when the caller reports arrival times
-        self._action_gate = StepGate(("action",), self.timeout_s, {"action": -STAMP_TOLERANCE_NS})
+        self._action_gate = StepGate(("action",), self.action_wait_s, {"action": -STAMP_TOLERANCE_NS})
         self._action_stamps: list[int] = []
         self._action_hold_k = -1
         self._actions: list[np.ndarray] = []
@@ -187,11 +195,15 @@ class StepSynchronizer:
                     break
             t_k = step_time_ns(self.t0_ns, k)
             ag = self._action_gate
-            if "action" in ag.arrival and not ag.releasable(t_k, busy_until_s, now_s):
+            if "action" in ag.arrival and ag.behind(t_k):
                 if self._action_hold_k != k:
                     self.counters.action_waits += 1
                     self._action_hold_k = k
-                break
+                # counted from the step's first observation, or the end of the caller's own stall
+                since = entry.first_arrival_s if entry is not None else float(now_s)
+                if not ag.releasable(t_k, max(since, busy_until_s), now_s):
+                    break
+                self.counters.action_timeouts += 1   # an event-driven stream: its latest action holds
             entry = self._pending.pop(k, None) or _Pending(first_arrival_s=float(now_s))
             if entry.visual is None:
                 self.counters.visual_missing += 1

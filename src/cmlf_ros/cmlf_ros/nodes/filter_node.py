@@ -79,6 +79,10 @@ class FilterNode(EpochAdmission, Node):
             "threads": Param(1, "torch CPU threads for the filter step", min=1, max=64),
             "step_timeout": Param(1.0, "seconds (wall) to wait for the second modality of a step "
                                        "before stepping predict-only for it", min=0.01, max=60.0),
+            "action_wait_s": Param(0.05, "seconds (wall) a step whose observations are in waits for a "
+                                         "/gripper/action stamped at or after t_k before it uses the latest "
+                                         "action before t_k (a controller that publishes only on phase change)",
+                                   min=0.0, max=60.0),
             "num_steps": Param(99, "filter steps per episode (3 Hz)", min=1, max=10000),
             "frame_id": Param("world", "frame of the published belief and pose", read_only=True),
             "reliable_inputs": RELIABLE_INPUTS_PARAM,
@@ -100,13 +104,16 @@ class FilterNode(EpochAdmission, Node):
             if mode == "sensing" and loaded.belief is not None else None
         warm_s = self.filter.warm_up()
         self.model_id = loaded.model_id
-        self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
+        self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps),
+                                     action_wait_s=float(self.p.action_wait_s))
         self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
                                                 "visual_missing", "tactile_missing", "episodes", "episode_resets",
                                                 "stale", "clock_jumps", "missed_starts", "superquadric_missing"))
         self.warn = ThrottledWarner(self)
         self._clock_jumps = watch_clock_jumps(self, self.diag)
+        # steps that used the latest action before t_k after waiting action_wait_s (event-driven actions)
+        self.diag.set_value("action_timeouts", lambda: self.sync.counters.action_timeouts)
         self.latency_ms: list[float] = []
         self._busy_until = float("-inf")
         self._early: list = []   # observations that arrived before their episode's first action
@@ -169,7 +176,8 @@ class FilterNode(EpochAdmission, Node):
             episode = self.tracker.episode
             self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
             self.tracker.episode = episode
-            self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps))
+            self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps),
+                                     action_wait_s=float(self.p.action_wait_s))
             self._early = []
             self._early_gate.reset()
             self._seen_idle = False

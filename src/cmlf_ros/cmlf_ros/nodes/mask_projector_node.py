@@ -95,6 +95,9 @@ class MaskProjectorNode(EpochAdmission, Node):
             "max_frame_age_s": P(1.0 / 3.0, "a frame older than this before t_k is not used (s)", min=0.0, max=10.0),
             "step_timeout_s": P(0.5, "process a step after this much wall time without newer frames (s)",
                                 min=0.0, max=30.0),
+            "action_wait_s": P(0.05, "wait at most this long (wall, s) for a /gripper/action stamped at or "
+                                     "after t_k before using the latest one before it (a controller that "
+                                     "publishes only on phase change)", min=0.0, max=30.0, read_only=True),
             "frame_buffer": P(1000, "at most this many frames kept per stream; frames too old for the next "
                                     "step are dropped as steps are processed", min=2, max=100000),
             "reliable_inputs": RELIABLE_INPUTS_PARAM,
@@ -137,7 +140,8 @@ class MaskProjectorNode(EpochAdmission, Node):
         self.pending: deque = deque()
         # a step waits until every stream has passed t_k, and gives a stream up only when it
         # went quiet (a backlog of queued messages at max-rate replay is not a dead stream)
-        self.gate = StepGate(self.STEP_STREAMS, float(self.p.step_timeout_s))
+        self.gate = StepGate(self.STEP_STREAMS, float(self.p.step_timeout_s),
+                             stream_timeout_s={"action": float(self.p.action_wait_s)})
         self.epochs = EpisodeEpochs(max_held=4 * nb + 20000)
         self._replaying = False
         self.fit_wall = None              # when self.fit arrived (wall)

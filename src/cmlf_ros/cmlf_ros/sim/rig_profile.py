@@ -8,8 +8,11 @@ a lab's drivers change: the PapillArray driver's SensorState on /hub_0/sensor_<n
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
+import numpy as np
+
+from ..core.episode import Episode
 from ..core.papillarray import DEFAULT_TOPICS
 from .papillarray_writer import DriverModel
 
@@ -39,3 +42,17 @@ class BagProfile:
 def papillarray_only(rate_hz: int = 500, batch: int = 1, seed: int = 0) -> BagProfile:
     """The PapillArray driver's tactile messages, everything else as the suite records it."""
     return BagProfile(name="papillarray", driver=DriverModel(rate_hz=rate_hz, batch=batch), seed=seed)
+
+
+def event_driven_actions(ep: Episode, width_noise_m: float = 0.0, seed: int = 0) -> Episode:
+    """`ep` with /gripper/action as a controller that publishes only on a phase change sends
+    it: the first action and each one whose phase differs from the one before, the others
+    dropped. `width_noise_m`: the width is the gripper's measured one, the command plus
+    Gaussian noise of this std (m), as a controller reporting its encoder does."""
+    ph = np.asarray(ep.phase)
+    keep = np.concatenate([[True], ph[1:] != ph[:-1]])
+    action = np.array(ep.action, np.float32)[keep]
+    if width_noise_m > 0:
+        rng = np.random.default_rng(seed)
+        action[:, 0] = np.maximum(action[:, 0] + rng.normal(0.0, width_noise_m, action.shape[0]), 0.0)
+    return replace(ep, action_stamps_ns=np.asarray(ep.action_stamps_ns)[keep], action=action, phase=ph[keep])
