@@ -111,3 +111,23 @@ def test_infer_bag_on_a_vendor_bag_equals_the_suite_bag(episode, suite_bag, tmp_
     v, s = (json.loads((tmp_path / f).read_text()) for f in ("v.json", "s.json"))
     mv, ms, sd = np.array(v["mean"][-1]), np.array(s["mean"][-1]), np.array(s["std"][-1])
     assert np.all(np.abs(mv - ms) <= 0.25 * sd), (mv, ms, sd)
+
+
+def test_simulated_driver_layout_is_the_test_package_layout():
+    """The simulator writes the layout of test/vendor_ws's stand-in package, field for field."""
+    from pathlib import Path
+
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from cmlf_ros.sim.papillarray_writer import register_vendor_types
+
+    msg = Path(__file__).parent / "vendor_ws" / "src" / "papillarray_ros2_v2" / "msg"
+    pkg = get_typestore(Stores.ROS2_JAZZY)
+    types = {}
+    for name in ("PillarState", "SensorState"):
+        types.update(get_types_from_msg((msg / f"{name}.msg").read_text(), f"papillarray_ros2_v2/msg/{name}"))
+    pkg.register(types)
+    sim = get_typestore(Stores.ROS2_JAZZY)
+    register_vendor_types(sim)
+    for name in ("PillarState", "SensorState"):
+        t = f"papillarray_ros2_v2/msg/{name}"
+        assert pkg.fielddefs[t] == sim.fielddefs[t]

@@ -28,6 +28,7 @@ import numpy as np
 from ..cdr import TactileCdrError, decode_tactile
 from ..core.geometry import pose_to_matrix
 from ..core.papillarray import SENSOR_STATE_TYPE
+from ..core.rig_topics import camera_aliases
 from ..core.catalog import ObjectSpec, aligned_objects, surprise_objects
 from ..core.episode import CameraModel, Episode, TactileStream
 from .episode_check import EpisodeCoverage, episode_coverage
@@ -189,10 +190,10 @@ class _Streams:
     message is decoded completely before anything is stored, so one that fails leaves no
     trace."""
 
-    def __init__(self, bag: BagReader, color_topic: str):
+    def __init__(self, bag: BagReader, color_topic: str, depth_topic: str = DEPTH_TOPIC):
         self.color_topic = color_topic
         self.colors = FrameStore(color_topic, bag.topics[color_topic].count)
-        self.depths = FrameStore(DEPTH_TOPIC, bag.topics[DEPTH_TOPIC].count)
+        self.depths = FrameStore(depth_topic, bag.topics[depth_topic].count)
         self.clouds: list[tuple[int, np.ndarray]] = []
         self.grip_t: list[int] = []
         self.grip: list[np.ndarray] = []
@@ -260,13 +261,18 @@ def read_episode_checked(path: str | Path, allow_partial: bool = False,
     malformed: dict[str, int] = {}
     last_read: int | None = None
     with BagReader(path) as bag:
-        types = {name: info.msgtype for name, info in bag.topics.items()}
+        # a bag recorded with realsense-ros names is read under the suite's names
+        alias = camera_aliases(bag.topics)
+        back = {v: k for k, v in alias.items()}
+        types = {alias.get(name, name): info.msgtype for name, info in bag.topics.items()}
         vendor = None if all(t in types for t in TACTILE_TOPICS) else vendor_topics(path, bag.topics, tactile_topics)
         read, color_topic, notes = _topics_to_read(path, types, vendor)
         side_of = dict(zip(vendor or TACTILE_TOPICS, ("left", "right")))
         vstore = bag_typestore(bag.topics) if vendor else None
-        st = _Streams(bag, color_topic)
-        for topic, t_log, raw in bag.messages(topics=read):
+        st = _Streams(bag, back.get(color_topic, color_topic), back.get(DEPTH_TOPIC, DEPTH_TOPIC))
+        st.color_topic = color_topic
+        for topic, t_log, raw in bag.messages(topics=[back.get(t, t) for t in read]):
+            topic = alias.get(topic, topic)
             last_read = t_log if last_read is None else max(last_read, t_log)
             if topic in side_of:                   # decoded per sensor after the loop
                 st.tac_raw[side_of[topic]].append(raw)

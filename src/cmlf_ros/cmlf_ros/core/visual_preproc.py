@@ -6,8 +6,10 @@ cv2.INTER_AREA.
 
 Crop choice (`crop_for_episode`): the crop is fixed for the whole episode and never
 rescales with the object, so the object's apparent size (height!) and its motion stay
-visible to the model. Its side is a configured number of pixels (default 240 = the full
-image height of the 640 × 240 rig camera); it is centred horizontally on the projection
+visible to the model. Its side is a configured number of pixels at the simulator camera's
+focal length (default 240 = the full image height of the 640 × 240 rig camera, fx 320 px),
+scaled by fx / 320 for another camera or resolution so that it spans the same angle; it is
+centred horizontally on the projection
 of the superquadric's initial (table) centre and vertically on the projection of a point
 `lift_margin_m / 2` above it (so the lifted object stays inside), then shifted to lie
 inside the image. It is computed once per episode from the initial superquadric pose.
@@ -60,6 +62,9 @@ def clamp_crop(cx: float, cy: float, size: int, width: int, height: int) -> Crop
     return CropSpec(x, y, size)
 
 
+REFERENCE_FOCAL_PX = 320.0   # the simulator camera's fx (sim/scene.py), at which size_px is given
+
+
 def crop_for_episode(T_world_obj0: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, width: int, height: int,
                      size_px: int = 240, lift_margin_m: float = 0.12) -> CropSpec:
     """The fixed crop of an episode (see module doc)."""
@@ -67,7 +72,11 @@ def crop_for_episode(T_world_obj0: np.ndarray, K: np.ndarray, T_world_cam: np.nd
 
     c = np.asarray(T_world_obj0, float)[:3, 3]
     pts = np.array([c, c + [0.0, 0.0, lift_margin_m / 2.0]])
-    uv, z = project_points(pts, np.asarray(K, float).reshape(3, 3), T_world_cam)
+    K = np.asarray(K, float).reshape(3, 3)
+    # size_px is at the simulator's focal length: the crop spans the same angle on any camera and
+    # resolution, so the object fills the 128 x 128 input as it did in training
+    size_px = int(round(size_px * K[0, 0] / REFERENCE_FOCAL_PX))
+    uv, z = project_points(pts, K, T_world_cam)
     if not np.all(np.isfinite(uv)) or np.any(z <= 0):
         return clamp_crop(width / 2.0, height / 2.0, size_px, width, height)
     return clamp_crop(float(uv[0, 0]), float(uv[1, 1]), size_px, width, height)

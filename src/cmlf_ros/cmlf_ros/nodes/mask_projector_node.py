@@ -63,6 +63,7 @@ from .arrays import ImageFormatError, compressed_to_numpy, depth_image_to_metres
 from .conversions import (msg_to_fit, ns_to_stamp, pose_msg_problem, pose_stamped_to_matrix, read_tool_pose,
                           stamp_to_ns, tool_pose_at)
 from .diagnostics import Diagnostics, ThrottledWarner
+from .color_source import ColorSource
 from .epoch_admission import EpochAdmission
 from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
 from .qos import action_qos, input_qos, reliable_qos, subscribe_latched
@@ -76,6 +77,9 @@ class MaskProjectorNode(EpochAdmission, Node):
         self.p = declare_parameters(self, {
             "color_topic": P("/camera/color/image_raw", "raw color images", read_only=True),
             "compressed_topic": P("/camera/color/image_raw/compressed", "compressed color images", read_only=True),
+            "color_source": P("auto", "which color topic is used: raw, compressed, or auto (the first that "
+                                      "delivers a frame; frames of the other are ignored and counted)",
+                              read_only=True, additional_constraints="auto, raw or compressed"),
             "depth_topic": P("/camera/depth/image_raw", "depth images (32FC1 m or 16UC1 mm)", read_only=True),
             "camera_info_topic": P("/camera/color/camera_info", "camera intrinsics", read_only=True),
             "camera_pose_topic": P("/camera/pose", "world <- camera optical frame", read_only=True),
@@ -119,7 +123,7 @@ class MaskProjectorNode(EpochAdmission, Node):
         })
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
                                                 "invalid_steps", "episode_resets", "stale", "clock_jumps",
-                                                "missed_starts"))
+                                                "missed_starts", "color_ignored"))
         self.warn = ThrottledWarner(self)
         self._clock_jumps = watch_clock_jumps(self, self.diag)
         nb = int(self.p.frame_buffer)
@@ -163,8 +167,13 @@ class MaskProjectorNode(EpochAdmission, Node):
         self.pub_mask = self.create_publisher(Image, "/object/mask", reliable_qos(10))
         self.pub_obs = self.create_publisher(VisualObservation, "/cmlf/visual_obs", reliable_qos(100))
         sq = input_qos(bool(self.p.reliable_inputs), int(self.p.qos_depth))
-        self.create_subscription(Image, self.p.color_topic, self.on_color, sq, raw=True)
-        self.create_subscription(CompressedImage, self.p.compressed_topic, self.on_compressed, sq, raw=True)
+        self.color_source = ColorSource(self, str(self.p.color_source),
+                                        {"raw": self.p.color_topic, "compressed": self.p.compressed_topic},
+                                        self.diag, self.warn)
+        if self.color_source.subscribes("raw"):
+            self.create_subscription(Image, self.p.color_topic, self.on_color, sq, raw=True)
+        if self.color_source.subscribes("compressed"):
+            self.create_subscription(CompressedImage, self.p.compressed_topic, self.on_compressed, sq, raw=True)
         self.create_subscription(Image, self.p.depth_topic, self.on_depth, sq, raw=True)
         subscribe_latched(self, CameraInfo, self.p.camera_info_topic, self.on_info)
         subscribe_latched(self, PoseStamped, self.p.camera_pose_topic, self.on_cam_pose)
@@ -266,7 +275,8 @@ class MaskProjectorNode(EpochAdmission, Node):
             self.diag.inc("rejected")
             self.warn.warn("color_enc", f"color image encoding '{h.encoding}' not supported (rgb8/bgr8/mono8)")
             return
-        self._add_frame("color", "color", h.stamp_ns, h.frame_id, ("raw", raw))
+        if self.color_source.accept("raw"):
+            self._add_frame("color", "color", h.stamp_ns, h.frame_id, ("raw", raw))
 
     def on_compressed(self, raw: bytes) -> None:
         self.diag.inc("received")
@@ -274,7 +284,8 @@ class MaskProjectorNode(EpochAdmission, Node):
             stamp, frame, _fmt = cdr.compressed_image_header(raw)
         except cdr.CdrError as e:
             return self._unreadable("compressed color", e)
-        self._add_frame("compressed color", "color", stamp, frame, ("compressed", raw))
+        if self.color_source.accept("compressed"):
+            self._add_frame("compressed color", "color", stamp, frame, ("compressed", raw))
 
     def on_depth(self, raw: bytes) -> None:
         self.diag.inc("received")
@@ -457,7 +468,8 @@ class MaskProjectorNode(EpochAdmission, Node):
         frame_id = self.cam_frame or "camera_color_optical_frame"
         crop = self.observer.crop if self.observer is not None else None
         if self.K is None:
-            self.warn.warn("noinfo", f"step {k}: no camera_info received yet: invalid observation")
+            self.warn.warn("noinfo", f"step {k}: no camera_info received yet on {self.p.camera_info_topic} "
+                                     f"(camera_info_topic; realsense-ros: config/realsense.yaml): invalid observation")
             return invalid_observation(crop), None, frame_id
         if self.T_world_cam is None:
             self.warn.warn("nopose", f"step {k}: no /camera/pose received yet: invalid observation")

@@ -232,11 +232,13 @@ def _streams(ep: Episode, M: _Msgs, profile: BagProfile | None = None):
     t_start = int(min(ep.tactile[0].stamps_ns[0], ep.frame_stamps_ns[0], ep.gripper_stamps_ns[0],
                       min(s for s, _ in ep.clouds) if ep.clouds else 2 ** 62))
     cam = ep.camera
-    K = cam.K
+    resize = profile.camera if profile is not None else None
+    K = cam.K if resize is None else resize.K(cam.K)
+    width, height = (cam.width, cam.height) if resize is None else resize.size(cam.width, cam.height)
     P = np.zeros((3, 4))
     P[:, :3] = K
     info = T["sensor_msgs/msg/CameraInfo"](
-        header=M.header(t_start, cam.frame_id), height=cam.height, width=cam.width, distortion_model="plumb_bob",
+        header=M.header(t_start, cam.frame_id), height=height, width=width, distortion_model="plumb_bob",
         d=np.zeros(5), k=K.astype(np.float64).ravel(), r=np.eye(3).ravel(), p=P.ravel(),
         binning_x=0, binning_y=0,
         roi=T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))
@@ -271,7 +273,7 @@ def _streams(ep: Episode, M: _Msgs, profile: BagProfile | None = None):
 
     def color_raw():
         for st, img in zip(ep.frame_stamps_ns, ep.color):
-            img = np.ascontiguousarray(img, dtype=np.uint8)
+            img = np.ascontiguousarray(img if resize is None else resize.color(img), dtype=np.uint8)
             msg = T["sensor_msgs/msg/Image"](header=M.header(st, cam.frame_id), height=img.shape[0],
                                              width=img.shape[1], encoding="rgb8", is_bigendian=0,
                                              step=img.shape[1] * 3, data=img.ravel())
@@ -279,6 +281,7 @@ def _streams(ep: Episode, M: _Msgs, profile: BagProfile | None = None):
 
     def color():
         for st, img in zip(ep.frame_stamps_ns, ep.color):
+            img = img if resize is None else resize.color(img)
             ok, enc = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR),
                                    [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
             msg = T["sensor_msgs/msg/CompressedImage"](header=M.header(st, cam.frame_id),
@@ -289,10 +292,12 @@ def _streams(ep: Episode, M: _Msgs, profile: BagProfile | None = None):
 
     def depth():
         for st, dep in zip(ep.frame_stamps_ns, ep.depth):
+            dep = dep if resize is None else resize.depth(dep)
             mm = np.where(np.isfinite(dep), np.rint(dep * 1000.0), 0.0)
             mm = np.clip(mm, 0, 65535).astype("<u2")
-            msg = T["sensor_msgs/msg/Image"](header=M.header(st, cam.frame_id), height=cam.height, width=cam.width,
-                                             encoding="16UC1", is_bigendian=0, step=cam.width * 2,
+            msg = T["sensor_msgs/msg/Image"](header=M.header(st, cam.frame_id), height=dep.shape[0],
+                                             width=dep.shape[1], encoding="16UC1", is_bigendian=0,
+                                             step=dep.shape[1] * 2,
                                              data=mm.view(np.uint8).ravel())
             yield (int(st), 21, "/camera/depth/image_raw", M.ser(msg, "sensor_msgs/msg/Image"))
     yield depth()

@@ -26,7 +26,8 @@ from .trajectory import (CAMERA_RATE, GRIPPER_RATE, MOCAP_RATE, SIM_RATE, T0_NS,
                          plan_tool_motion)
 
 def simulate_episode(obj: ObjectSpec, config: InteractionConfig, seed: int, repetition: int = 0, *,
-                     frame_rate_hz: float = 30.0, duration_scale: float = 1.0) -> Episode:
+                     frame_rate_hz: float = 30.0, duration_scale: float = 1.0,
+                     phase_scale: tuple[float, ...] | None = None) -> Episode:
     """Simulate one episode. frame_rate_hz 30 (the camera) or 3 (frames only at the step times t_k);
     duration_scale in [0.05, 1] shortens the protocol (1 = the full 33 s)."""
     if frame_rate_hz not in (30.0, 3.0, 30, 3):
@@ -37,7 +38,7 @@ def simulate_episode(obj: ObjectSpec, config: InteractionConfig, seed: int, repe
     s_place, s_phys, s_tact, s_vis, s_cloud = ss.spawn(5)
     rng_place = np.random.default_rng(s_place)
 
-    tl = make_timeline(duration_scale)
+    tl = make_timeline(duration_scale, phase_scale)   # phase_scale: sim.protocol.random_phase_scale
     place = place_trial(obj, rng_place)
     phys = draw_physics(obj, np.random.default_rng(s_phys))
     plan = plan_tool_motion(tl, config)

@@ -64,3 +64,12 @@ def get_config(i: int) -> InteractionConfig:
         raise ValueError(f"unknown configuration {i!r}; valid configurations: 0..{len(_CONFIGS) - 1} "
                          f"({', '.join(str(c.config_id) for c in _CONFIGS)})") from None
     return _CONFIGS[ii]
+
+
+PHASE_SCALE_RANGE: tuple[float, float] = (0.7, 1.5)   # a rig's phases, relative to the nominal ones
+
+
+def random_phase_scale(rng, lo: float = PHASE_SCALE_RANGE[0], hi: float = PHASE_SCALE_RANGE[1]) -> tuple[float, ...]:
+    """Five factors (PALPATION..PLACE), each uniform in [lo, hi]: a protocol of another rig
+    (``simulate_episode(..., phase_scale=...)``; GRASP keeps at least 3.5 s, see trajectory)."""
+    return tuple(float(x) for x in rng.uniform(lo, hi, 5))

@@ -14,28 +14,63 @@ import numpy as np
 
 from ..core.episode import Episode
 from ..core.papillarray import DEFAULT_TOPICS
+from ..core.rig_topics import REALSENSE_TOPICS
 from .papillarray_writer import DriverModel
 
-# realsense-ros 4.x names (camera_namespace "camera", camera_name "camera", align_depth on)
-REALSENSE_TOPICS: Mapping[str, str] = {
-    "/camera/color/image_raw": "/camera/camera/color/image_raw",
-    "/camera/color/image_raw/compressed": "/camera/camera/color/image_raw/compressed",
-    "/camera/depth/image_raw": "/camera/camera/aligned_depth_to_color/image_raw",
-    "/camera/color/camera_info": "/camera/camera/color/camera_info",
-}
+
+
+@dataclass(frozen=True)
+class CameraResize:
+    """The simulator's frames at another resolution: scaled by `scale` (colour bilinear, depth
+    nearest, so no depth is invented) and padded with `pad_rows` rows above and below (colour
+    edge-replicated, depth 0 = no return); the intrinsics follow. 1.5 and 90 rows: 640x240 ->
+    960x540, a realsense colour mode."""
+
+    scale: float = 1.5
+    pad_rows: int = 90
+
+    def size(self, width: int, height: int) -> tuple[int, int]:
+        return int(round(width * self.scale)), int(round(height * self.scale)) + 2 * self.pad_rows
+
+    def K(self, K: np.ndarray) -> np.ndarray:
+        """Intrinsics of the resized image (pixel centres at integers: u' = s u + (s - 1) / 2)."""
+        s = self.scale
+        out = np.array(K, np.float64).reshape(3, 3).copy()
+        out[0, 0] *= s
+        out[1, 1] *= s
+        out[0, 2] = s * out[0, 2] + (s - 1) / 2
+        out[1, 2] = s * out[1, 2] + (s - 1) / 2 + self.pad_rows
+        return out
+
+    def color(self, img: np.ndarray) -> np.ndarray:
+        import cv2
+
+        w, h = self.size(img.shape[1], img.shape[0])
+        big = cv2.resize(img, (w, h - 2 * self.pad_rows), interpolation=cv2.INTER_LINEAR)
+        return cv2.copyMakeBorder(big, self.pad_rows, self.pad_rows, 0, 0, cv2.BORDER_REPLICATE)
+
+    def depth(self, d: np.ndarray) -> np.ndarray:
+        """(H, W) float32 m (NaN = no return) at the new size, NaN in the padding."""
+        import cv2
+
+        w, h = self.size(d.shape[1], d.shape[0])
+        big = cv2.resize(np.asarray(d, np.float32), (w, h - 2 * self.pad_rows), interpolation=cv2.INTER_NEAREST)
+        return cv2.copyMakeBorder(big, self.pad_rows, self.pad_rows, 0, 0, cv2.BORDER_CONSTANT, value=float("nan"))
 
 
 @dataclass(frozen=True)
 class BagProfile:
     """What differs from the suite's own recording. `driver`: the PapillArray driver model
     (None: cmlf_msgs tactile); `tactile_topics`: its (left, right) topics; `rename`: suite topic ->
-    recorded topic; `color_raw`: raw rgb8 frames instead of JPEG; `seed`: driver delays."""
+    recorded topic; `color_raw`: raw rgb8 frames instead of JPEG; `camera`: another image size;
+    `seed`: driver delays."""
 
     name: str = "custom"
     driver: DriverModel | None = None
     tactile_topics: tuple[str, str] = DEFAULT_TOPICS
     rename: Mapping[str, str] = field(default_factory=dict)
     color_raw: bool = False
+    camera: CameraResize | None = None
     seed: int = 0
 
 
@@ -56,3 +91,44 @@ def event_driven_actions(ep: Episode, width_noise_m: float = 0.0, seed: int = 0)
         rng = np.random.default_rng(seed)
         action[:, 0] = np.maximum(action[:, 0] + rng.normal(0.0, width_noise_m, action.shape[0]), 0.0)
     return replace(ep, action_stamps_ns=np.asarray(ep.action_stamps_ns)[keep], action=action, phase=ph[keep])
+
+
+PROFILE_NAMES = ("papillarray-realsense",)
+
+
+def papillarray_realsense(rng: np.random.Generator, seed: int = 0) -> BagProfile:
+    """A lab rig: the PapillArray driver at 500 or 1000 Hz (drawn; batched header stamps at
+    1000 Hz), realsense-ros 4.x topic names, raw rgb8 colour at 960x540."""
+    rate = int(rng.choice([500, 1000]))
+    return BagProfile(name="papillarray-realsense", driver=DriverModel(rate_hz=rate, batch=4 if rate == 1000 else 1),
+                      rename=REALSENSE_TOPICS, color_raw=True, camera=CameraResize(1.5, 90), seed=seed)
+
+
+def record_profile_episode(profile_name: str, obj, config, seed: int, repetition: int, path, *,
+                           duration_scale: float = 1.0, frame_rate_hz: float = 30.0, overwrite: bool = False) -> dict:
+    """Simulate one episode as the rig `profile_name` runs and records it: each phase 0.7-1.5x
+    its nominal length, actions only on phase change with the measured width (0.5 mm noise),
+    and the profile's drivers. Returns what was drawn (also written to <path>.profile.json)."""
+    import json
+    from pathlib import Path
+
+    from .bag_writer import write_episode_bag
+    from .episode import simulate_episode
+    from .protocol import random_phase_scale
+
+    if profile_name not in PROFILE_NAMES:
+        raise ValueError(f"unknown profile {profile_name!r}; profiles: {', '.join(PROFILE_NAMES)}")
+    ss = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, obj.index, config.config_id, int(repetition), 22])
+    rng = np.random.default_rng(ss)
+    scale = random_phase_scale(rng)
+    prof = papillarray_realsense(rng, seed=int(rng.integers(2**31)))
+    ep = simulate_episode(obj, config, seed, repetition, frame_rate_hz=frame_rate_hz, duration_scale=duration_scale,
+                          phase_scale=scale)
+    ep = event_driven_actions(ep, width_noise_m=0.0005, seed=prof.seed)
+    write_episode_bag(ep, path, overwrite=overwrite, profile=prof)
+    drawn = {"profile": profile_name, "phase_scale": list(scale), "tactile_rate_hz": prof.driver.rate_hz,
+             "tactile_batch": prof.driver.batch, "image_size": list(prof.camera.size(ep.camera.width,
+                                                                                     ep.camera.height)),
+             "actions": "event-driven, measured width (0.5 mm noise)"}
+    Path(f"{path}.profile.json").write_text(json.dumps(drawn, indent=1))
+    return drawn

@@ -41,12 +41,19 @@ def trapezoid(t, ta, tb, v, ramp):
     return v * np.clip(np.minimum(t - ta, tb - t) / ramp, 0.0, 1.0) * ((t >= ta) & (t <= tb))
 
 
-def phase_durations(duration_scale: float) -> list[tuple[int, float]]:
-    """(phase, seconds) of the protocol, PALPATION to PLACE, for a protocol shortened by duration_scale."""
+GRASP_MIN_S = 3.5   # the fingers close at 5 mm/s and must reach the grip force
+
+
+def phase_durations(duration_scale: float, phase_scale: tuple[float, ...] | None = None) -> list[tuple[int, float]]:
+    """(phase, seconds) of the protocol, PALPATION to PLACE, for a protocol shortened by duration_scale;
+    `phase_scale` (5 factors, PALPATION..PLACE) lengthens or shortens each phase (a rig's own protocol)."""
     s = float(duration_scale)
+    f = tuple(phase_scale) if phase_scale is not None else (1.0,) * 5
+    if len(f) != 5 or min(f) <= 0:
+        raise ValueError(f"phase_scale: 5 positive factors (PALPATION..PLACE) expected, got {phase_scale!r}")
     # palpation and grasp keep (almost) their full length: finger speeds are physical
-    return [(PALPATION, 4.0), (GRASP, max(3.5, 4.0 * s)), (LIFT, 6.0 * s),
-            (ROTATE, 9.0 * s), (PLACE, 10.0 * s)]
+    return [(PALPATION, 4.0 * f[0]), (GRASP, max(GRASP_MIN_S, 4.0 * s * f[1])), (LIFT, 6.0 * s * f[2]),
+            (ROTATE, 9.0 * s * f[3]), (PLACE, 10.0 * s * f[4])]
 
 
 @dataclass(frozen=True)
@@ -73,9 +80,9 @@ class Timeline:
         return int(self.idx.size)
 
 
-def make_timeline(duration_scale: float) -> Timeline:
+def make_timeline(duration_scale: float, phase_scale: tuple[float, ...] | None = None) -> Timeline:
     """The grid from 1.5 s before palpation onset (less for short protocols) to 0.5 s after PLACE."""
-    durs = phase_durations(duration_scale)
+    durs = phase_durations(duration_scale, phase_scale)
     bounds = np.cumsum([0.0] + [d for _, d in durs])           # b0..b5 (s after t0)
     lead = 1.5 if duration_scale >= 1.0 else max(0.6, 1.5 * duration_scale)
     lead_out = 0.5

@@ -25,10 +25,16 @@ def episode_name(object_id: str, config_id: int, repetition: int) -> str:
 
 
 def _job(args):
-    object_id, config_id, repetition, seed, path, overwrite, duration_scale = args
+    object_id, config_id, repetition, seed, path, overwrite, duration_scale, profile = args
     from ..sim.bag_writer import bag_size_bytes, write_episode_bag
     from ..sim.episode import simulate_episode
     t = time.perf_counter()
+    if profile:   # a lab rig's recording (sim.rig_profile)
+        from ..sim.rig_profile import record_profile_episode
+
+        record_profile_episode(profile, get_object(object_id), get_config(config_id), seed, repetition, path,
+                               duration_scale=duration_scale, overwrite=overwrite)
+        return str(path), bag_size_bytes(path), time.perf_counter() - t
     ep = simulate_episode(get_object(object_id), get_config(config_id), seed, repetition, duration_scale=duration_scale)
     write_episode_bag(ep, path, overwrite=overwrite)
     return str(path), bag_size_bytes(path), time.perf_counter() - t
@@ -48,6 +54,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     p.add_argument("--overwrite", action="store_true", help="replace existing bags")
     p.add_argument("--duration-scale", type=float, default=1.0, help="shorten the protocol (0.05..1, default 1 = full 33 s)")
+    p.add_argument("--profile", choices=("papillarray-realsense",), default=None,
+                   help="record as a lab rig does: the PapillArray driver's SensorState at 500 or 1000 Hz, "
+                        "realsense-ros topics with raw colour at 960x540, actions only on phase change with the "
+                        "measured width, each phase 0.7-1.5x its nominal length (docs/real-rig.md)")
     p.add_argument("--list-objects", action="store_true", help="print the object catalog and exit")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -117,7 +127,7 @@ def main(argv=None) -> int:
         for c in ([int(oid.rsplit("_", 1)[1]) % 16] if all_cfgs and oid in random_ids else cfgs):
             for r in range(args.repetitions):
                 path = args.out / episode_name(oid, c, r)
-                jobs.append((oid, c, r, args.seed, path, args.overwrite, args.duration_scale))
+                jobs.append((oid, c, r, args.seed, path, args.overwrite, args.duration_scale, args.profile))
     existing = [str(j[4]) for j in jobs if j[4].exists()]
     if existing and not args.overwrite:
         print(f"simulate: error: {len(existing)} output(s) exist (e.g. {existing[0]}); use --overwrite", file=sys.stderr)
