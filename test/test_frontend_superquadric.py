@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from cmlf_ros.core.geometry import pose_to_matrix
-from cmlf_ros.core.superquadric import (SHAPE_CLASSES, fit_superquadric, sq_implicit, superquadric_mesh,
-                                        superquadric_surface_points)
+from cmlf_ros.core.superquadric import SHAPE_CLASSES, fit_superquadric
+from cmlf_ros.core.superquadric_geometry import sq_implicit, superquadric_mesh, superquadric_surface_points
 
 R_CYL, A_ELL, H_CUBE, CUBOID, R_HEX = 0.035, 0.040, 0.032, (0.042, 0.028), 0.036
 
@@ -76,7 +76,6 @@ def test_analytic_partial_views(shape, outliers):
 
 @pytest.fixture(scope="module")
 def sim_clouds():
-    pytest.importorskip("cmlf_ros.sim.episode")
     from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode
     from cmlf_ros.sim.protocol import get_config

@@ -8,7 +8,6 @@ from test_replay_util import assert_same, popen_probe, run_module, wait_ready
 
 @pytest.fixture(scope="module")
 def simbag(tmp_path_factory):
-    pytest.importorskip("cmlf_ros.sim.bag_writer")
     from cmlf_ros.sim.bag_writer import write_episode_bag
     from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode
@@ -38,7 +37,7 @@ def test_sim_bag_replays_byte_identical(simbag, tmp_path):
     probe = popen_probe(out, want, seconds=20, until=sum(map(len, recorded.values())), clock=True)
     try:
         wait_ready(probe)
-        res = run_module("cmlf_ros.nodes.replay_node", str(simbag), "--playback-duration", "1.5",
+        res = run_module("cmlf_ros.tools.replay", str(simbag), "--playback-duration", "1.5",
                          "-q", "--wait-for-subscribers", *want, "--wait-timeout", "15", timeout=60)
         probe.wait(timeout=40)
     finally:

@@ -21,14 +21,15 @@ from typing import Any
 
 import numpy as np
 
+from .belief.look_evidence import superquadric_vector
 from .geometry import pose_to_matrix
+from .phases import IDLE
 from .step_grid import NUM_STEPS, step_times_ns
 from .superquadric import SHAPE_CLASSES
 from .tactile_channels import pack_sensor_sample
 from .tactile_restructure import WINDOW_INPUT_SAMPLES, restructure_window
 from .visual_observer import EpisodeVisualObserver, VisualObserverConfig, fit_exploration_clouds
 
-PHASE_IDLE = 0
 
 
 def _latest(stamps: np.ndarray, t: int) -> int:
@@ -37,7 +38,7 @@ def _latest(stamps: np.ndarray, t: int) -> int:
 
 
 def interaction_start_ns(action_stamps_ns, phase) -> int:
-    nz = np.flatnonzero(np.asarray(phase) != PHASE_IDLE)
+    nz = np.flatnonzero(np.asarray(phase) != IDLE)
     if not len(nz):
         raise ValueError("episode has no non-IDLE action (no palpation onset)")
     return int(np.asarray(action_stamps_ns)[nz[0]])
@@ -96,12 +97,7 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS,
             obs, _, _ = obs_v.observe(int(tk), frame, depth, tool_pose)
             vision[k, 0], vision[k, 1] = obs.gray, obs.depth
             mask_v[k] = obs.valid
-        info.update(shape_class=fit.shape_class, fit_height=fit.height, superquadric=superquadric_vector(fit))
+        info.update(shape_class=fit.shape_class, fit_height=fit.height, superquadric=superquadric_vector(
+            fit.scale, fit.epsilon, fit.rmse, SHAPE_CLASSES.index(fit.shape_class)))
     return {"vision": vision, "tactile": tactile, "action": action, "phase": phase, "mask_v": mask_v,
             "mask_t": mask_t, "t_k": tks, "info": info}
-
-
-def superquadric_vector(fit: Any) -> np.ndarray:
-    """(7,) [a1, a2, a3, eps1, eps2, rmse, class index] of a SuperquadricFit, the belief's shape evidence."""
-    return np.array([*np.asarray(fit.scale, float), *np.asarray(fit.epsilon, float), float(fit.rmse),
-                     float(SHAPE_CLASSES.index(fit.shape_class))])
