@@ -94,7 +94,7 @@ def test_node_reads_papillarray_driver_messages(vendor_bag, tmp_path):
         while col.count_publishers("/cmlf/tactile_obs") < 1 and time.time() < end:
             time.sleep(0.1)
         time.sleep(0.5)
-        r = subprocess.run([sys.executable, "-m", "cmlf_ros.nodes.replay_node", str(bag), "-q", "-r", "2",
+        r = subprocess.run([sys.executable, "-m", "cmlf_ros.tools.replay", str(bag), "-q", "-r", "2",
                             "--topics", "/hub_0/sensor_0", "/hub_0/sensor_1", "/gripper/action",
                             "--qos-profile-overrides-path", str(SRC / "config" / "replay_qos_lossless.yaml"),
                             "--wait-for-subscribers", "/hub_0/sensor_0", "/hub_0/sensor_1", "/gripper/action",

@@ -111,7 +111,7 @@ def _run_mask_projector(bag: Path, tmp_path: Path, extra: list[str], exclude: li
         while col.count_publishers("/cmlf/visual_obs") < 1 and time.time() < end:
             time.sleep(0.1)
         time.sleep(0.5)
-        replay = subprocess.Popen([sys.executable, "-m", "cmlf_ros.nodes.replay_node", str(bag), "-q", "-r", "1",
+        replay = subprocess.Popen([sys.executable, "-m", "cmlf_ros.tools.replay", str(bag), "-q", "-r", "1",
                                    "--exclude-topics", *exclude, "/hub_0/*",
                                    "--qos-profile-overrides-path", str(cfg / "replay_qos_lossless.yaml"),
                                    "--wait-for-subscribers", f"{RS}/color/image_raw", "/camera/points",
