@@ -131,3 +131,33 @@ def test_simulated_driver_layout_is_the_test_package_layout():
     for name in ("PillarState", "SensorState"):
         t = f"papillarray_ros2_v2/msg/{name}"
         assert pkg.fielddefs[t] == sim.fielddefs[t]
+
+
+def test_columnar_decode_equals_message_decode(episode, tmp_path):
+    """The columnar fast path gives what message-by-message decoding gives; a message with 8
+    pillars and one with its pillars out of order go the slow way (dropped and named, sorted)."""
+    from cmlf_ros.bagio.reader import BagReader
+    from cmlf_ros.bagio.vendor_tactile import _columnar, bag_typestore, read_vendor_stream
+    from cmlf_ros.core.papillarray import SENSOR_STATE_TYPE, concat, from_message
+
+    bag = _vendor_bag(episode, tmp_path / "v", rate_hz=500)
+    with BagReader(bag) as b:
+        store = bag_typestore(b.topics)
+        raws = [raw for _, _, raw in b.messages(topics=["/hub_0/sensor_0"])]
+    msg = store.deserialize_cdr(raws[10], SENSOR_STATE_TYPE)
+    msg.pillars = msg.pillars[::-1]                         # pillars 8..0: a valid message
+    raws[10] = bytes(store.serialize_cdr(msg, SENSOR_STATE_TYPE))
+    msg = store.deserialize_cdr(raws[20], SENSOR_STATE_TYPE)
+    msg.pillars = msg.pillars[:8]
+    raws[20] = bytes(store.serialize_cdr(msg, SENSOR_STATE_TYPE))
+    fast, rows = _columnar(store, raws)
+    assert 10 not in rows and 20 not in rows and len(rows) == len(raws) - 2
+    slow = concat([from_message(store.deserialize_cdr(raws[i], SENSOR_STATE_TYPE)) for i in rows[:3000]])
+    for f in slow.__dataclass_fields__:
+        a, s = getattr(fast.take(np.arange(3000)), f), getattr(slow, f)
+        assert a.dtype == s.dtype and np.array_equal(a, s), f
+    r = read_vendor_stream(bag, "/hub_0/sensor_0", raws, store, 0, "tactile_left")
+    assert r.malformed == 1 and r.first_problem == "message 20: 8 pillars, expected 9"
+    assert r.stream.stamps_ns.size == len(raws) - 1
+    ref = from_message(store.deserialize_cdr(raws[11], SENSOR_STATE_TYPE))   # neighbour of the reversed one
+    assert np.allclose(r.stream.pillar_force[11], ref.force_n[0])

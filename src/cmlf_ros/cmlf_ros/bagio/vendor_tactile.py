@@ -16,8 +16,10 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from ..core.episode import TactileStream
-from ..core.papillarray import (DEFAULT_TOPICS, SENSOR_STATE_TYPE, StampRepair, VendorMessageError, concat,
-                                from_message)
+from ..cdr.columns import columns
+from ..core.papillarray import (DEFAULT_TOPICS, SENSOR_STATE_TYPE, StampRepair, VendorMessageError, VendorSamples,
+                                concat, from_message)
+from ..core.tactile_channels import NUM_PILLARS
 from .errors import EpisodeBagError
 from .sources import TopicInfo
 from .typestore import cmlf_msg_definitions
@@ -83,23 +85,53 @@ def read_vendor_stream(path, topic: str, raws: list[bytes], store: Typestore, se
     if SENSOR_STATE_TYPE not in store.fielddefs:
         raise EpisodeBagError(f"{path}: {topic} is {SENSOR_STATE_TYPE}, but the bag stores no definition of it "
                               f"(a bag recorded without message definitions cannot be decoded here)")
-    parts, bad, first = [], 0, ""
-    frame = frame_id
-    for i, raw in enumerate(raws):
+    fast, fast_rows = _columnar(store, raws)
+    parts, rows, bad, first = [fast], [fast_rows], 0, ""
+    for i in np.setdiff1d(np.arange(len(raws)), fast_rows):     # what the columns did not read
         try:
-            msg = store.deserialize_cdr(raw, SENSOR_STATE_TYPE)
+            msg = store.deserialize_cdr(raws[i], SENSOR_STATE_TYPE)
             parts.append(from_message(msg))
-            frame = msg.header.frame_id or frame
+            rows.append(np.array([i]))
         except Exception as e:  # noqa: BLE001 - any damaged message is dropped and counted
             bad += 1
             if not first:
                 why = str(e) if isinstance(e, VendorMessageError) else f"undecodable ({type(e).__name__}: {e})"
                 first = f"message {i}: {why}"
-    v = concat(parts)
+    v = concat(parts).take(np.argsort(np.concatenate(rows), kind="stable"))   # back in bag order
     repair = StampRepair()
     stamps, keep = repair.update(v.stamps_ns, v.tus)
     v, stamps = v.take(keep), stamps[keep]
     order = np.argsort(stamps, kind="stable")   # the restructurer sorts too; keep the stream ordered
-    stream = v.take(order).to_stream(sensor_id, frame, stamps[order])
+    stream = v.take(order).to_stream(sensor_id, frame_id, stamps[order])   # the suite's sensor frame
     c = repair.counts
     return VendorRead(stream, bad, first, c.duplicates, c.batched, c.tus_resets)
+
+
+def _columnar(store: Typestore, raws: list[bytes]) -> tuple[VendorSamples, np.ndarray]:
+    """The messages with 9 pillars numbered 0..8 in order, read as columns (``cdr.columns``:
+    0.1 s instead of 6 s for 42 k messages), and their indices; the rest is left to the
+    message-by-message path, which says what is wrong with them."""
+    cols, which, layouts = columns(store.fielddefs, SENSOR_STATE_TYPE, raws)
+    nine = [k for k, lay in enumerate(layouts) if "pillars.8.fz" in lay.leaves and "pillars.9.fz" not in lay.leaves]
+    ok = np.isin(which, nine) if nine else np.zeros(len(raws), bool)
+    if not ok.any():
+        return concat([]), np.zeros(0, np.int64)
+    P = range(NUM_PILLARS)
+    ids = np.stack([cols[f"pillars.{p}.id"] for p in P], axis=1)
+    ok &= (ids == np.arange(NUM_PILLARS)).all(axis=1)   # other orders: the slow path sorts them
+    r = np.flatnonzero(ok)
+
+    def stack(names: list[str], dtype) -> np.ndarray:
+        return np.stack([cols[n][r] for n in names], axis=-1).astype(dtype)
+
+    pill = np.stack([stack([f"pillars.{p}.{a}" for a in ("dx", "dy", "dz", "fx", "fy", "fz")], np.float32)
+                     for p in P], axis=1)                                     # (n, 9, 6)
+    v = VendorSamples(
+        stamps_ns=cols["header.stamp.sec"][r].astype(np.int64) * 1_000_000_000 + cols["header.stamp.nanosec"][r],
+        tus=cols["tus"][r].astype(np.int64), disp_mm=pill[:, :, :3], force_n=pill[:, :, 3:],
+        in_contact=stack([f"pillars.{p}.in_contact" for p in P], bool),
+        slip_state=stack([f"pillars.{p}.slip_state" for p in P], np.int8),
+        global_force_n=stack(["gfx", "gfy", "gfz"], np.float32),
+        global_torque_nmm=stack(["gtx", "gty", "gtz"], np.float32),
+        friction_est=cols["friction_est"][r].astype(np.float32), is_contact=cols["is_contact"][r].astype(bool))
+    return v, r
