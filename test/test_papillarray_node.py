@@ -157,3 +157,25 @@ def test_node_reads_papillarray_driver_messages(vendor_bag, tmp_path):
     assert int(d["batched"]) > 0
     assert int(d["rejected"]) >= 1 and "malformed SensorState (8 pillars, expected 9)" in text, text[-3000:]
     assert int(d["unmapped_topics"]) == 1 and "/hub_0/sensor_2 is mapped to no sensor" in text
+
+
+def test_default_layout_points_at_the_papillarray_parameter(tmp_path):
+    """A rig started without config/papillarray.yaml: the node says what to set, and keeps running."""
+    env = vendor_env()
+    log = open(tmp_path / "node.log", "w")
+    node = subprocess.Popen([sys.executable, "-m", "cmlf_ros.nodes.tactile_restructurer_node"], env=env,
+                            stdout=log, stderr=subprocess.STDOUT)
+    try:
+        subprocess.run([sys.executable, str(HELPERS / "papillarray_faults.py"), "6"], env=env, timeout=60,
+                       capture_output=True)
+        assert node.poll() is None, "the node died"
+    finally:
+        node.send_signal(signal.SIGINT)
+        try:
+            node.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            node.kill()
+        log.close()
+    text = (tmp_path / "node.log").read_text()
+    assert ("papillarray_ros2_v2/msg/SensorState is published on /hub_0/sensor_0, /hub_0/sensor_2, but "
+            "tactile_layout is 'cmlf': set tactile_layout:=papillarray") in text, text

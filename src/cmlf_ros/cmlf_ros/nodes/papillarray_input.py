@@ -96,3 +96,15 @@ class PapillarrayInput:
                     f"{SENSOR_STATE_TYPE} on {name} is mapped to no sensor (papillarray_left_topic = "
                     f"{self.topics[0]}, papillarray_right_topic = {self.topics[1]}): ignored; map it with "
                     f"one of these parameters if it is a gripper sensor")
+
+
+def warn_about_vendor_topics(node: Node, warn) -> None:
+    """For tactile_layout 'cmlf': warn once a second while the graph has the PapillArray driver's
+    SensorState topics, which this layout does not read (a rig started without the params file)."""
+    def check() -> None:
+        found = sorted(n for n, types in node.get_topic_names_and_types() if SENSOR_STATE_TYPE in types)
+        if found:
+            warn.warn("vendor_layout", f"{SENSOR_STATE_TYPE} is published on {', '.join(found)}, but "
+                                       f"tactile_layout is 'cmlf': set tactile_layout:=papillarray "
+                                       f"(config/papillarray.yaml) to read it")
+    node.create_timer(1.0, check)

@@ -47,7 +47,7 @@ from .conversions import stamp_to_ns
 from .diagnostics import Diagnostics, ThrottledWarner
 from .epoch_admission import EpochAdmission
 from .papillarray_input import COUNTERS as PAPILLARRAY_COUNTERS
-from .papillarray_input import PapillarrayInput
+from .papillarray_input import PapillarrayInput, warn_about_vendor_topics
 from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
 from .qos import action_qos, input_qos, reliable_qos
 from .runtime import create_wall_timer, run_node, set_realtime_priority, watch_clock_jumps
@@ -202,6 +202,7 @@ class TactileRestructurerNode(EpochAdmission, Node):
         elif layout != "cmlf":
             raise ValueError(f"tactile_layout {layout!r}: expected 'cmlf' or 'papillarray'")
         else:
+            warn_about_vendor_topics(self, self.warn)
             for sid, topic in ((0, self.p.left_topic), (1, self.p.right_topic)):
                 cb = (lambda m, s=sid: self.on_raw(s, m)) if raw else (lambda m, s=sid: self.on_typed(s, m))
                 self.create_subscription(TactileSensorState, topic, cb, qos, raw=raw)
