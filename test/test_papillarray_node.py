@@ -82,7 +82,7 @@ def test_node_reads_papillarray_driver_messages(vendor_bag, tmp_path):
     node = subprocess.Popen([sys.executable, "-m", "cmlf_ros.nodes.tactile_restructurer_node", "--ros-args",
                              "-p", "tactile_layout:=papillarray", "-p", "use_sim_time:=true",
                              "-p", "reliable_inputs:=true"], env=env, stdout=log, stderr=subprocess.STDOUT)
-    faults = subprocess.Popen([sys.executable, str(HELPERS / "papillarray_faults.py"), "4"], env=env)
+    faults = subprocess.Popen([sys.executable, str(HELPERS / "papillarray_faults.py"), "12"], env=env)
     rclpy.init()
     got: dict = {"to": [], "diag": []}
     stop = threading.Event()
