@@ -63,6 +63,7 @@ from .arrays import numpy_to_image
 from .camera_frames import FrameError, color_rgb, depth_m, stored_frame, visual_observation_msg
 from .conversions import (msg_to_fit, ns_to_stamp, pose_msg_problem, pose_stamped_to_matrix, read_tool_pose,
                           stamp_to_ns, tool_pose_at)
+from .color_source import ColorSource
 from .diagnostics import Diagnostics, ThrottledWarner
 from .epoch_admission import EpochAdmission
 from .mask_projector_params import MASK_PROJECTOR_PARAMS, observer_config
@@ -77,7 +78,7 @@ class MaskProjectorNode(EpochAdmission, Node):
         self.p = declare_parameters(self, MASK_PROJECTOR_PARAMS)
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
                                                 "invalid_steps", "episode_resets", "stale", "clock_jumps",
-                                                "missed_starts"))
+                                                "missed_starts", "color_ignored"))
         self.warn = ThrottledWarner(self)
         self._clock_jumps = watch_clock_jumps(self, self.diag)
         nb = int(self.p.frame_buffer)
@@ -98,7 +99,8 @@ class MaskProjectorNode(EpochAdmission, Node):
         self.pending: deque = deque()
         # a step waits until every stream has passed t_k, and gives a stream up only when it
         # went quiet (a backlog of queued messages at max-rate replay is not a dead stream)
-        self.gate = StepGate(self.STEP_STREAMS, float(self.p.step_timeout_s))
+        self.gate = StepGate(self.STEP_STREAMS, float(self.p.step_timeout_s),
+                             stream_timeout_s={"action": float(self.p.action_wait_s)})
         self._init_epochs(EpisodeEpochs(max_held=4 * nb + 20000))
         self.fit_wall = None              # when self.fit arrived (wall)
         self.observer_wall = None         # when this episode's observer was built from self.fit
@@ -109,8 +111,13 @@ class MaskProjectorNode(EpochAdmission, Node):
         self.pub_mask = self.create_publisher(Image, "/object/mask", reliable_qos(10))
         self.pub_obs = self.create_publisher(VisualObservation, "/cmlf/visual_obs", reliable_qos(100))
         sq = input_qos(bool(self.p.reliable_inputs), int(self.p.qos_depth))
-        self.create_subscription(Image, self.p.color_topic, self.on_color, sq, raw=True)
-        self.create_subscription(CompressedImage, self.p.compressed_topic, self.on_compressed, sq, raw=True)
+        self.color_source = ColorSource(self, str(self.p.color_source),
+                                        {"raw": self.p.color_topic, "compressed": self.p.compressed_topic},
+                                        self.diag, self.warn)
+        if self.color_source.subscribes("raw"):
+            self.create_subscription(Image, self.p.color_topic, self.on_color, sq, raw=True)
+        if self.color_source.subscribes("compressed"):
+            self.create_subscription(CompressedImage, self.p.compressed_topic, self.on_compressed, sq, raw=True)
         self.create_subscription(Image, self.p.depth_topic, self.on_depth, sq, raw=True)
         subscribe_latched(self, CameraInfo, self.p.camera_info_topic, self.on_info)
         subscribe_latched(self, PoseStamped, self.p.camera_pose_topic, self.on_cam_pose)
@@ -204,6 +211,8 @@ class MaskProjectorNode(EpochAdmission, Node):
         except FrameError as e:
             self.diag.inc("rejected")
             self.warn.warn(e.key, str(e))
+            return
+        if kind != "depth" and not self.color_source.accept("raw" if kind == "color" else "compressed"):
             return
         self._add_frame(kind, "depth" if kind == "depth" else "color", stamp, frame_id, value)
 
@@ -360,7 +369,8 @@ class MaskProjectorNode(EpochAdmission, Node):
         frame_id = self.cam_frame or "camera_color_optical_frame"
         crop = self.observer.crop if self.observer is not None else None
         if self.K is None:
-            self.warn.warn("noinfo", f"step {k}: no camera_info received yet: invalid observation")
+            self.warn.warn("noinfo", f"step {k}: no camera_info received yet on {self.p.camera_info_topic} "
+                                     f"(camera_info_topic; realsense-ros: config/realsense.yaml): invalid observation")
             return invalid_observation(crop), None, frame_id
         if self.T_world_cam is None:
             self.warn.warn("nopose", f"step {k}: no /camera/pose received yet: invalid observation")

@@ -11,6 +11,9 @@ from .params import RELIABLE_INPUTS_PARAM, Param
 MASK_PROJECTOR_PARAMS: dict[str, Param] = {
     "color_topic": Param("/camera/color/image_raw", "raw color images", read_only=True),
     "compressed_topic": Param("/camera/color/image_raw/compressed", "compressed color images", read_only=True),
+    "color_source": Param("auto", "which color topic is used: raw, compressed, or auto (the first that "
+                                  "delivers a frame; frames of the other are ignored and counted)",
+                          read_only=True, additional_constraints="auto, raw or compressed"),
     "depth_topic": Param("/camera/depth/image_raw", "depth images (32FC1 m or 16UC1 mm)", read_only=True),
     "camera_info_topic": Param("/camera/color/camera_info", "camera intrinsics", read_only=True),
     "camera_pose_topic": Param("/camera/pose", "world <- camera optical frame", read_only=True),
@@ -30,6 +33,9 @@ MASK_PROJECTOR_PARAMS: dict[str, Param] = {
     "max_frame_age_s": Param(1.0 / 3.0, "a frame older than this before t_k is not used (s)", min=0.0, max=10.0),
     "step_timeout_s": Param(0.5, "process a step after this much wall time without newer frames (s)",
                             min=0.0, max=30.0),
+    "action_wait_s": Param(0.05, "wait at most this long (wall, s) for a /gripper/action stamped at or "
+                                 "after t_k before using the latest one before it (a controller that "
+                                 "publishes only on phase change)", min=0.0, max=30.0, read_only=True),
     "frame_buffer": Param(1000, "at most this many frames kept per stream; frames too old for the next "
                                 "step are dropped as steps are processed", min=2, max=100000),
     "reliable_inputs": RELIABLE_INPUTS_PARAM,

@@ -32,14 +32,23 @@ def episode_name(object_id: str, config_id: int, repetition: int) -> str:
 
 
 def _job(args):
-    object_id, config_id, repetition, seed, path, overwrite, duration_scale, rig = args
+    object_id, config_id, repetition, seed, path, overwrite, duration_scale, rig, profile = args
     from ..sim.bag_writer import bag_size_bytes, write_episode_bag
     from ..sim.episode import simulate_episode
     from ..sim.rig import save_rig
     from ..sim.rig_apply import apply_rig
     t = time.perf_counter()
+    rig_seed = zlib.crc32(f"{seed}:{object_id}:{config_id}:{repetition}".encode())
+    if profile:   # a lab rig's recording (sim.rig_profile), through the rig's sensors
+        from ..sim.rig_profile import record_profile_episode
+
+        record_profile_episode(profile, get_object(object_id), get_config(config_id), seed, repetition, path,
+                               duration_scale=duration_scale, overwrite=overwrite, rig=rig, rig_seed=rig_seed)
+        if not rig.is_nominal:
+            save_rig(rig, Path(f"{path}.rig.yaml"))
+        return str(path), bag_size_bytes(path), time.perf_counter() - t
     ep = simulate_episode(get_object(object_id), get_config(config_id), seed, repetition, duration_scale=duration_scale)
-    ep = apply_rig(ep, rig, zlib.crc32(f"{seed}:{object_id}:{config_id}:{repetition}".encode()))
+    ep = apply_rig(ep, rig, rig_seed)
     write_episode_bag(ep, path, overwrite=overwrite)
     if not rig.is_nominal:
         save_rig(rig, Path(path) / "rig.yaml")
@@ -64,6 +73,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="the rig that records the episodes: nominal (default), random, random:KIND[,KIND] "
                         "(gain, offset, camera, rate, clock, gripper) or a rig YAML path")
     p.add_argument("--rig-seed", type=int, default=None, help="seed of a random rig (the same rig for every episode)")
+    p.add_argument("--profile", choices=("papillarray-realsense",), default=None,
+                   help="record as a lab rig does: the PapillArray driver's SensorState at 500 or 1000 Hz, "
+                        "realsense-ros topics with raw colour at 960x540, actions only on phase change with the "
+                        "measured width, each phase 0.7-1.5x its nominal length (docs/real-rig.md); combines "
+                        "with --rig (the rig's sampling rate is the profile's driver's)")
     p.add_argument("--list-objects", action="store_true", help="print the object catalog and exit")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -139,7 +153,7 @@ def main(argv=None) -> int:
         for c in ([int(oid.rsplit("_", 1)[1]) % 16] if all_cfgs and oid in random_ids else cfgs):
             for r in range(args.repetitions):
                 path = args.out / episode_name(oid, c, r)
-                jobs.append((oid, c, r, args.seed, path, args.overwrite, args.duration_scale, rig))
+                jobs.append((oid, c, r, args.seed, path, args.overwrite, args.duration_scale, rig, args.profile))
     existing = [str(j[4]) for j in jobs if j[4].exists()]
     if existing and not args.overwrite:
         print(f"simulate: error: {len(existing)} output(s) exist (e.g. {existing[0]}); use --overwrite", file=sys.stderr)
