@@ -34,15 +34,21 @@ def apply_rig(ep: Episode, rig: Rig, seed: int) -> Episode:
     ss = np.random.SeedSequence([0x5EA, int(seed) & 0xFFFFFFFF])
     s_t, s_g, s_c, s_d = ss.spawn(4)
     rng_t = np.random.default_rng(s_t)
-    tactile = tuple(_tactile(s, rig, rng_t) for s in ep.tactile)
+    kinds = set(rig.shift_kinds())
+    # a part of the rig that is nominal records as the simulator does (the nominal sensors'
+    # global force is not the sum of their pillars, as the rig model's is)
+    tactile = tuple(_tactile(s, rig, rng_t) for s in ep.tactile) if kinds & {"gain", "offset", "rate"} \
+        else ep.tactile
     action = ep.action.copy()
     rng_g = np.random.default_rng(s_g)
     width_error = rig.width_offset_m + rng_g.normal(0.0, rig.width_noise_m, len(action))
     action[:, 0] += width_error.astype(np.float32)
-    color = _color(ep.color, rig, np.random.default_rng(s_c))
+    camera_shift = "camera" in kinds
+    color = _color(ep.color, rig, np.random.default_rng(s_c)) if camera_shift else ep.color
     rng_d = np.random.default_rng(s_d)
-    depth = _depth(ep.depth, rig, rng_d)
-    clouds = [(int(st) + int(rig.clock_offset_s * NS), _cloud(c, ep.camera, rig, rng_d)) for st, c in ep.clouds]
+    depth = _depth(ep.depth, rig, rng_d) if camera_shift else ep.depth
+    clouds = [(int(st) + int(rig.clock_offset_s * NS), _cloud(c, ep.camera, rig, rng_d) if camera_shift else c)
+              for st, c in ep.clouds]
     cam = ep.camera
     K = cam.K.astype(np.float64).copy()
     K[0, 0] *= 1.0 + rig.focal_error[0]

@@ -39,6 +39,10 @@ from .readout import SLIP_GROWTH, EvidenceReadout
 
 LOOK = (0, 1, 2)        # shape, size, visual_texture
 CATEGORICAL = (0,)      # the shape class: a measured class replaces the prior, never a blend of classes
+# the texture statistics read the same pixels as the CMLF's look prior: multiplying the two would
+# count the camera's response twice (on another camera both are off the same way, and would
+# agree with each other with twice the confidence), so a measured texture replaces the prior
+SAME_PIXELS = (2,)
 TOUCH = (3, 4, 5)       # stiffness, mass, friction
 GATE_CHI2_99 = 6.63
 GATES = ("mixture", "chi2", "off")
@@ -164,7 +168,7 @@ class PublishedBelief:
         pv, zv = max(a_s, 1e-12) ** 2, max(b_s, 1e-12) ** 2
         prec = 1.0 / pv + 1.0 / zv
         m1, v1, share = (a_m / pv + b_m / zv) / prec, 1.0 / prec, (1.0 / pv) / prec
-        if j in CATEGORICAL:
+        if j in CATEGORICAL or j in SAME_PIXELS:
             w1 = 0.0
         elif self.gate == "mixture":
             l1 = math.exp(-0.5 * (b_m - a_m) ** 2 / (pv + zv)) / math.sqrt(2 * math.pi * (pv + zv))
