@@ -120,7 +120,9 @@ class TouchEvidence:
             if phase == GRASP:       # the onset may begin in this window's tail: keep it for the next
                 self._pre_contact = (w[:, _Z + GLOBAL].sum(axis=1), _widths(d_prev, d, w.shape[0]))
             return
-        if phase == PLACE and self._n_held and self._d_contact is not None and d > self._d_contact + RELEASE_MARGIN_M:
+        # released for the whole window: open wider than at contact onset from its first sample on
+        released = self._d_contact is not None and min(d_prev, d) > self._d_contact + RELEASE_MARGIN_M
+        if phase == PLACE and self._n_held and released:
             self.tare.offer_after_release(w, self._k)
         held = phase in (LIFT, ROTATE) and self._lifted and not lifted_now
         if phase != GRASP and not held:

@@ -28,7 +28,7 @@ import torch
 
 from ..belief.readout import EvidenceReadout
 from ..belief.rig_calibration import RigCalibration
-from .alignment import AlignmentError, PropertyAlignment
+from .alignment import PropertyAlignment
 from .cmlf import CMLF
 from .config import ModelConfig, ModelConfigError
 
@@ -171,30 +171,25 @@ def load_model(path: str | Path | None = None, with_alignment: bool = True, thre
                                      f"got shape {arrs[k].shape}")
     model.set_normalisation(arrs["visual_min"], arrs["visual_max"], arrs["tactile_min"], arrs["tactile_max"])
     model.eval()
-    alignment = None
-    afile = path / ALIGNMENT_FILE
-    if with_alignment and afile.exists():
-        try:
-            alignment = PropertyAlignment.load(afile)
-        except AlignmentError as e:
-            raise ModelArtifactError(str(e)) from None
-        if alignment.feature_dim != cfg.latent_dim:
-            raise ModelArtifactError(f"alignment {afile}: latent dim {alignment.feature_dim} does not match config "
-                                     f"{cfile} (features.dim {cfg.latent_dim})")
-    belief = None
-    bfile = path / BELIEF_FILE
-    if with_alignment and bfile.exists():
-        try:
-            belief = EvidenceReadout.load(bfile)
-        except ValueError as e:
-            raise ModelArtifactError(str(e)) from None
-        cal_file = path / RIG_CALIBRATION_FILE
-        if cal_file.exists():
-            try:
-                belief.calibration = RigCalibration.load(cal_file)
-            except ValueError as e:
-                raise ModelArtifactError(str(e)) from None
+    alignment = _optional(path / ALIGNMENT_FILE, PropertyAlignment.load) if with_alignment else None
+    if alignment is not None and alignment.feature_dim != cfg.latent_dim:
+        raise ModelArtifactError(f"alignment {path / ALIGNMENT_FILE}: latent dim {alignment.feature_dim} does not "
+                                 f"match config {cfile} (features.dim {cfg.latent_dim})")
+    belief = _optional(path / BELIEF_FILE, EvidenceReadout.load) if with_alignment else None
+    if belief is not None:
+        belief.calibration = _optional(path / RIG_CALIBRATION_FILE, RigCalibration.load)
     return LoadedModel(model, alignment, str(doc.get("model_id", path.name)), path, doc.get("meta", {}), belief)
+
+
+def _optional(file: Path, load):
+    """`load(file)` when the optional `file` exists, else None; its ValueError (AlignmentError
+    included) as a ModelArtifactError naming the file and the field."""
+    if not file.exists():
+        return None
+    try:
+        return load(file)
+    except ValueError as e:
+        raise ModelArtifactError(str(e)) from None
 
 
 def default_model_dir(name: str = DEFAULT_MODEL_NAME) -> Path:
