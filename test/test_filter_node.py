@@ -291,7 +291,10 @@ def test_filter_node_publishes_the_sensing_belief_of_its_model(belief_model_dir,
     the same inputs, and a mass read from the held load rather than from the untrained look."""
     node, ex = ros
     sq_pub = node.create_publisher(Superquadric, "/object/superquadric", latched_qos())
-    with running_filter(belief_model_dir, node, ex) as (got, pv, pt, pa, output):
+    # each step's own action is published with its observations: let the step wait for it as a
+    # lossless replay does (pipeline.yaml), rather than the live default's 50 ms, which a loaded
+    # machine's DDS delivery can exceed (the step then runs with the previous action)
+    with running_filter(belief_model_dir, node, ex, "-p", "action_wait_s:=2.0") as (got, pv, pt, pa, output):
         assert wait_for_subscribers(ex, [sq_pub])
         sq = superquadric_msg()
         sq_pub.publish(sq)
