@@ -300,8 +300,12 @@ def test_filter_node_publishes_the_sensing_belief_of_its_model(belief_model_dir,
         sq_pub.publish(sq)
         spin_until(ex, lambda: False, 0.5)
         vis, tac, act = touch_script(5)
+        # every action first: the comparison below needs each step to have run with its own
+        # action, whatever the order in which DDS delivers the three topics on a loaded machine
         for k, ph in enumerate(PHASES):
             pa.publish(action_msg(step_time_ns(T0, k), act[k], ph))
+        spin_until(ex, lambda: False, 0.5)
+        for k in range(len(PHASES)):
             pt.publish(tactile_msg(k, tac[k]))
             pv.publish(visual_msg(k, vis[k]))
         assert spin_until(ex, lambda: len(got) >= len(PHASES), 60), f"got {len(got)} of {len(PHASES)}"
