@@ -15,21 +15,14 @@ from cmlf_ros.core.phases import GRASP, LIFT, PALPATION, ROTATE
 
 sys.path.insert(0, str(Path(__file__).parent / "helpers"))
 from belief_rows import mass_rows
+from touch_windows import window as touch_window
 
-Z, Y = 44, 22           # first channel of the normal (z) and vertical (y) axis blocks
 rng = np.random.default_rng(0)
 
 
 def window(normal_n: float = 0.0, vertical_load_n: float = 0.0, bias: float = 0.01) -> np.ndarray:
-    """(80, 80) window: both pads at half the normal force, the vertical load shared, pillars at
-    a ninth each, plus a constant sensor bias and a little noise."""
-    w = np.full((80, 80), bias) + rng.normal(0, 1e-4, (80, 80))
-    for s in (0, 1):
-        w[:, Z + s] += normal_n / 2
-        w[:, Y + s] -= vertical_load_n / 2
-        w[:, Z + 2 + 9 * s: Z + 11 + 9 * s] += normal_n / 18
-        w[:, Y + 2 + 9 * s: Y + 11 + 9 * s] -= vertical_load_n / 18
-    return w
+    """A window with a constant sensor bias (touch_windows.window)."""
+    return touch_window(normal_n, vertical_load_n, offset=bias, rng=rng)
 
 
 def run_protocol(mass_kg: float, missing: set[int] = frozenset()) -> tuple[TouchEvidence, list[np.ndarray]]:

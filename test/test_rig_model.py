@@ -4,6 +4,8 @@ on data whose rig is known."""
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,7 +22,9 @@ from cmlf_ros.sim.protocol import get_config
 from cmlf_ros.sim.rig import RANGES, Rig, draw_rig, load_rig, nominal_rig, rig_named, save_rig
 from cmlf_ros.sim.rig_apply import apply_rig
 
-Z, Y = 44, 22
+sys.path.insert(0, str(Path(__file__).parent / "helpers"))
+from touch_windows import window
+
 
 
 @pytest.fixture(scope="module")
@@ -83,19 +87,8 @@ def test_a_rig_records_gains_rate_camera_and_clock_as_drawn(episode):
     assert shifted.camera.K[0, 0] == pytest.approx(episode.camera.K[0, 0] * (1 + rig.focal_error[0]))
 
 
-def window(normal_n: float = 0.0, load_n: float = 0.0, offset: np.ndarray | float = 0.0,
-           noise: float = 1e-4, rng=np.random.default_rng(0)) -> np.ndarray:
-    """(80, 80) window: pads at half the normal force, pillars a ninth each, plus `offset` (80,)."""
-    w = np.zeros((80, 80)) + offset + rng.normal(0, noise, (80, 80))
-    for s in (0, 1):
-        w[:, Z + s] += normal_n / 2
-        w[:, Y + s] -= load_n / 2
-        w[:, Z + 2 + 9 * s: Z + 11 + 9 * s] += normal_n / 18
-        w[:, Y + 2 + 9 * s: Y + 11 + 9 * s] -= load_n / 18
-    return w
-
-
 def protocol(offset, drift_after: float = 0.0, noise: float = 1e-4) -> np.ndarray:
+    """The evidence vector (NUM_EVIDENCE,) of a scripted touch protocol, no frames."""
     te = TouchEvidence()
     for _ in range(6):
         te.add(window(offset=offset, noise=noise), np.array([0.09, 0, 0]), PALPATION)
@@ -106,7 +99,8 @@ def protocol(offset, drift_after: float = 0.0, noise: float = 1e-4) -> np.ndarra
                np.array([0.055, 0.01 if j >= 1 else 0.0, 0]), LIFT)
     for _ in range(4):
         te.add(window(offset=offset + drift_after, noise=noise), np.array([0.09, 0, 0]), PLACE)
-    return te.features()
+    touch = te.features()
+    return np.concatenate([touch, np.zeros(len(EVIDENCE_NAMES) - len(touch))])
 
 
 def test_the_tare_removes_a_residual_offset_that_used_to_hide_the_first_contact():

@@ -51,6 +51,10 @@ mask_projector_node:
     finger_z_min_m: -0.042
     finger_z_max_m: 0.018
     table_z: 0.0
+    # scene references for texture (docs/rigs.md): [x, y, w, h] image fractions of the table in
+    # front of the object and of a brighter static background; w or h 0 switches one off
+    reference_low_roi: [0.0, 0.92, 1.0, 0.08]
+    reference_high_roi: [0.0, 0.0, 1.0, 0.10]
 
 tactile_restructurer_node:
   ros__parameters:

@@ -17,3 +17,8 @@ mask_projector_node:
     camera_info_topic: /camera/camera/color/camera_info
     # raw frames only: a driver that also publishes compressed ones is warned about once
     color_source: raw
+    # the scene references that texture is read against (docs/rigs.md): the table in front of
+    # the object and a brighter background that no arm passes, [x, y, w, h] image fractions.
+    # Point them at this camera's view of the table and the wall.
+    reference_low_roi: [0.0, 0.92, 1.0, 0.08]
+    reference_high_roi: [0.0, 0.0, 1.0, 0.10]

@@ -2,6 +2,7 @@
 (the same ones the nodes call, so training data == what a node feeds the filter).
 
     vision (T, 2, 128, 128) float32 [gray, depth m], mask_v (T,) bool (VisualObs.valid)
+    vis_ref (T, 2) float32 the frame's scene reference grays (VisualObs.reference, NaN: none)
     tactile (T, 80, 80) float32 SI,                   mask_t (T,) bool (some samples in the window)
     action (T, 3) float32 (the InteractionAction at or before t_k), t_k (T,) int64 ns
     phase (T,) uint8 (that action's phase), info["superquadric"] (7,) float64
@@ -73,6 +74,7 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS,
     cam = ep.camera
     vision = np.zeros((T, 2, 128, 128), np.float32)
     mask_v = np.zeros(T, bool)
+    vis_ref = np.full((T, 2), np.nan, np.float32)
     info: dict[str, Any] = {"t0_ns": t0, "superquadric": np.full(7, np.nan)}
     try:
         fit = fit_exploration_clouds([np.asarray(p) for _, p in ep.clouds])
@@ -96,8 +98,8 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS,
             depth = (int(f_st[fi]), np.asarray(ep.depth[fi], np.float32)) if fi >= 0 else None
             obs, _, _ = obs_v.observe(int(tk), frame, depth, tool_pose)
             vision[k, 0], vision[k, 1] = obs.gray, obs.depth
-            mask_v[k] = obs.valid
+            mask_v[k], vis_ref[k] = obs.valid, obs.reference
         info.update(shape_class=fit.shape_class, fit_height=fit.height, superquadric=superquadric_vector(
             fit.scale, fit.epsilon, fit.rmse, SHAPE_CLASSES.index(fit.shape_class)))
     return {"vision": vision, "tactile": tactile, "action": action, "phase": phase, "mask_v": mask_v,
-            "mask_t": mask_t, "t_k": tks, "info": info}
+            "vis_ref": vis_ref, "mask_t": mask_t, "t_k": tks, "info": info}

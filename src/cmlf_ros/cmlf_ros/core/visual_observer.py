@@ -27,6 +27,7 @@ from .geometry import matrix_to_pose, pose_to_matrix
 from .inhand_pose import FingerGeometry, SlipCorrection, SlipRefineConfig, drop_finger_pixels, refine_slip, slip_points
 from .mask_projection import ObjectPoseTracker, object_mask
 from .phases import GRASP, PLACE
+from .scene_reference import SceneReferenceConfig
 from .stamped_buffer import StampedBuffer
 from .step_grid import NS_PER_S
 from .superquadric import SuperquadricFit, fit_superquadric
@@ -54,6 +55,9 @@ class VisualObserverConfig:
     finger_z_min_m: float = FingerGeometry.z_min
     finger_z_max_m: float = FingerGeometry.z_max
     table_z_m: float = 0.0             # support plane height (world z, m)
+    # scene references for texture (core.scene_reference): (x, y, w, h) image fractions, () = off
+    reference_low_roi: tuple[float, ...] = SceneReferenceConfig.low_roi
+    reference_high_roi: tuple[float, ...] = SceneReferenceConfig.high_roi
 
 
 def as_published(fit: SuperquadricFit) -> SuperquadricFit:
@@ -228,5 +232,7 @@ class EpisodeVisualObserver:
             mask = drop_finger_pixels(mask, d, self.K, self.T_world_cam, now[1], width, self.fingers,
                                       float(c.finger_margin_m))
         depth_for_obs = d if d is not None else np.full((self.height, self.width), np.nan, np.float32)
-        obs = make_visual_observation(rgb, depth_for_obs, mask, self.crop, min_coverage=float(c.min_coverage))
+        obs = make_visual_observation(rgb, depth_for_obs, mask, self.crop, min_coverage=float(c.min_coverage),
+                                      reference=SceneReferenceConfig(tuple(c.reference_low_roi),
+                                                                     tuple(c.reference_high_roi)))
         return obs, mask, "ok" if d is not None else "no_depth"

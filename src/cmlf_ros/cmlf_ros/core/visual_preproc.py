@@ -16,10 +16,12 @@ inside the image. It is computed once per episode from the initial superquadric 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+
+from .scene_reference import SceneReferenceConfig, reference_grays
 
 OBS_SIZE = 128
 
@@ -42,6 +44,8 @@ class VisualObs:
     roi: tuple[int, int, int, int]  # (x, y, w, h) of the crop in the full image
     mask_coverage: float     # fraction of the crop covered by the mask
     valid: bool
+    # (2,) float32 [table, background] median gray of the scene references (core.scene_reference), NaN: none
+    reference: np.ndarray = field(default_factory=lambda: np.full(2, np.nan, np.float32))
 
 
 def depth_mm_to_m(depth_mm: np.ndarray) -> np.ndarray:
@@ -88,9 +92,11 @@ def rgb_to_gray(rgb: np.ndarray) -> np.ndarray:
 
 
 def make_visual_observation(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, crop: CropSpec,
-                            *, min_coverage: float = 1e-3) -> VisualObs:
+                            *, min_coverage: float = 1e-3,
+                            reference: SceneReferenceConfig = SceneReferenceConfig()) -> VisualObs:
     """Pre-process one frame (see module doc). rgb (H, W, 3) uint8, depth (H, W) float32 m
-    (NaN = no return), mask (H, W) bool; crop in full-image pixels."""
+    (NaN = no return), mask (H, W) bool; crop in full-image pixels; `reference` the scene's
+    reference regions, read from the full frame outside the mask."""
     H, W = mask.shape
     if rgb.shape[:2] != (H, W) or depth.shape[:2] != (H, W):
         raise ValueError(f"rgb {rgb.shape[:2]}, depth {depth.shape[:2]} and mask {(H, W)} sizes differ")
@@ -116,8 +122,8 @@ def make_visual_observation(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray
     d128 = cv2.resize(d, (OBS_SIZE, OBS_SIZE), interpolation=cv2.INTER_AREA)
     np.clip(g128, 0.0, 1.0, out=g128)
     np.clip(d128, 0.0, 1.0, out=d128)
-    return VisualObs(gray=g128, depth=d128,
-                     roi=(x, y, s, s), mask_coverage=cov, valid=bool(cov >= min_coverage))
+    return VisualObs(gray=g128, depth=d128, roi=(x, y, s, s), mask_coverage=cov, valid=bool(cov >= min_coverage),
+                     reference=reference_grays(rgb, m, reference))
 
 
 def invalid_observation(crop: CropSpec | None) -> VisualObs:

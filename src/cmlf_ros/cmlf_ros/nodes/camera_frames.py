@@ -75,7 +75,7 @@ def depth_m(raw: bytes, width: int, height: int) -> np.ndarray:
 
 def visual_observation_msg(obs: VisualObs, t_k_ns: int, frame_id: str) -> VisualObservation:
     """/cmlf/visual_obs of step t_k: the crop's gray and depth images (32FC1), its ROI, the mask
-    coverage and whether the observation is valid."""
+    coverage, the scene reference grays and whether the observation is valid."""
     stamp = ns_to_stamp(t_k_ns)
     m = VisualObservation()
     m.header.stamp = stamp
@@ -85,5 +85,6 @@ def visual_observation_msg(obs: VisualObs, t_k_ns: int, frame_id: str) -> Visual
     x, y, w, h = (int(v) for v in obs.roi)
     m.roi = RegionOfInterest(x_offset=max(x, 0), y_offset=max(y, 0), width=w, height=h, do_rectify=False)
     m.mask_coverage = float(obs.mask_coverage)
+    m.reference_low_gray, m.reference_high_gray = (float(v) for v in obs.reference)
     m.valid = bool(obs.valid)
     return m

@@ -107,6 +107,7 @@ class FilterNode(EpochAdmission, Node):
         self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps),
                                      action_wait_s=float(self.p.action_wait_s))
         self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
+        self._visual_refs: dict[int, np.ndarray] = {}   # t_k (ns) -> the step's scene reference grays
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
                                                 "visual_missing", "tactile_missing", "episodes", "episode_resets",
                                                 "stale", "clock_jumps", "missed_starts", "superquadric_missing"))
@@ -231,6 +232,11 @@ class FilterNode(EpochAdmission, Node):
                 gray = image_to_numpy(msg.gray, expected=("32FC1",))
                 depth = image_to_numpy(msg.depth, expected=("32FC1",))
                 obs = np.stack([gray, depth]).astype(np.float32)
+                # the scene references travel beside the step's observation, keyed by its t_k
+                self._visual_refs[stamp_to_ns(msg.header.stamp)] = np.array(
+                    [msg.reference_low_gray, msg.reference_high_gray], np.float32)
+                while len(self._visual_refs) > EARLY_OBSERVATIONS_KEPT:
+                    self._visual_refs.pop(next(iter(self._visual_refs)))
             except ImageFormatError as e:
                 self.diag.inc("rejected")
                 self.warn.warn("visual_format", f"/cmlf/visual_obs rejected: {e}; stepping predict-only for vision")
@@ -390,7 +396,7 @@ class FilterNode(EpochAdmission, Node):
         if self.belief is not None:
             belief = self.belief.step(vis if out.visual_observed else None, tac if out.tactile_observed else None,
                                       inputs.action, self.phase_at(inputs.t_k_ns), out.property_mean,
-                                      out.property_std, out.visual_observed)
+                                      out.property_std, out.visual_observed, self._visual_refs.pop(inputs.t_k_ns, None))
         self.latency_ms.append((time.perf_counter() - t_start) * 1e3)
         self.latency_ms = self.latency_ms[-300:]
         self.diag.inc("steps")

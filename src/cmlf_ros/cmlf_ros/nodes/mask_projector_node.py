@@ -66,7 +66,7 @@ from .conversions import (msg_to_fit, ns_to_stamp, pose_msg_problem, pose_stampe
 from .color_source import ColorSource
 from .diagnostics import Diagnostics, ThrottledWarner
 from .epoch_admission import EpochAdmission
-from .mask_projector_params import MASK_PROJECTOR_PARAMS, observer_config
+from .mask_projector_params import MASK_PROJECTOR_PARAMS, observer_config, reference_rois
 from .params import declare_parameters
 from .qos import action_qos, input_qos, reliable_qos, subscribe_latched
 from .runtime import create_wall_timer, run_node, watch_clock_jumps
@@ -106,6 +106,8 @@ class MaskProjectorNode(EpochAdmission, Node):
         self.observer_wall = None         # when this episode's observer was built from self.fit
         self.next_fit = None              # a superquadric that arrived while the old epoch drained
         self.cfg = observer_config(self.p)
+        for problem in reference_rois(self.p)[2]:
+            self.get_logger().error(problem)
         self._new_episode_state()
 
         self.pub_mask = self.create_publisher(Image, "/object/mask", reliable_qos(10))

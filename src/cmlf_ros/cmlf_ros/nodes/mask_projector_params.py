@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..core.scene_reference import validate_roi
 from ..core.step_grid import NUM_STEPS
 from ..core.visual_observer import VisualObserverConfig
 from .params import RELIABLE_INPUTS_PARAM, Param
@@ -52,13 +53,33 @@ MASK_PROJECTOR_PARAMS: dict[str, Param] = {
     "finger_half_width_x_m": Param(0.011, "finger half-width along tool x (m)", min=0.0, max=0.5),
     "finger_z_min_m": Param(-0.042, "finger base along tool z (palm side, m)", min=-1.0, max=1.0),
     "finger_z_max_m": Param(0.018, "fingertip along tool z (m)", min=-1.0, max=1.0),
+    "reference_low_roi": Param([0.0, 0.92, 1.0, 0.08], "scene reference for texture: the table in front of "
+                               "the object, [x, y, w, h] fractions of the image (w or h 0: off; docs/rigs.md)",
+                               read_only=True),
+    "reference_high_roi": Param([0.0, 0.0, 1.0, 0.10], "scene reference for texture: a brighter static background, "
+                                "[x, y, w, h] fractions of the image (w or h 0: off)", read_only=True),
     "table_z": Param(0.0, "height of the support plane in the world frame (m; as superquadric_node)",
                  min=-5.0, max=5.0),
 }
 
 
+def reference_rois(p: Any) -> tuple[tuple[float, ...], tuple[float, ...], list[str]]:
+    """The scene reference regions of parameters `p` (core.scene_reference) and the problems
+    found: an invalid region is switched off and named."""
+    rois, problems = [], []
+    for name in ("reference_low_roi", "reference_high_roi"):
+        try:
+            rois.append(validate_roi(p[name], name))
+        except ValueError as e:
+            rois.append(())
+            problems.append(f"{e}; that reference is off")
+    return rois[0], rois[1], problems
+
+
 def observer_config(p: Any) -> VisualObserverConfig:
-    """The per-episode observer's configuration from the declared parameters `p`."""
+    """The per-episode observer's configuration from the declared parameters `p` (invalid
+    reference regions switched off: :func:`reference_rois` names them)."""
+    low, high, _ = reference_rois(p)
     return VisualObserverConfig(
         crop_size_px=int(p.crop_size_px), lift_margin_m=float(p.lift_margin_m),
         dilate_px=int(p.dilate_px), refine_with_depth=bool(p.refine_with_depth),
@@ -68,4 +89,4 @@ def observer_config(p: Any) -> VisualObserverConfig:
         refine_slip=bool(p.refine_slip), drop_finger_pixels=bool(p.drop_finger_pixels),
         finger_margin_m=float(p.finger_margin_m), finger_half_width_x_m=float(p.finger_half_width_x_m),
         finger_z_min_m=float(p.finger_z_min_m), finger_z_max_m=float(p.finger_z_max_m),
-        table_z_m=float(p.table_z))
+        table_z_m=float(p.table_z), reference_low_roi=low, reference_high_roi=high)

@@ -89,7 +89,7 @@ def episode_measurement(loaded, bag: Path) -> tuple[np.ndarray, np.ndarray, np.n
     from ..core.episode_features import episode_features
     f = episode_features(read_episode_checked(bag, False).episode)
     E = episode_evidence(f["vision"], f["tactile"], f["action"], f["phase"], f["mask_v"], f["mask_t"],
-                         f["info"]["superquadric"])
+                         f["info"]["superquadric"], f["vis_ref"])
     mean, std, _ = loaded.belief.predict(E[-1])
     return (*to_target_space(mean, std), E[-1])
 
@@ -194,14 +194,19 @@ def fit_from_rows(rows: list, shrinkage: np.ndarray | None = None, **meta) -> Ri
     """A calibration from (z, sig, truth, evidence) rows (target space, truth NaN = unlabelled)
     with `shrinkage` (6,) pseudo-episodes (the read-out's ``rig_shrinkage``), and the rig limits
     the rig check compares later episodes against: twice the worst noise, drift and offset of the
-    calibration episodes."""
-    from ..core.belief.rig_check import _I_DRIFT, _I_NOISE, _I_OFFSET, LIMITS, REFERENCE
+    calibration episodes; texture read without scene references is this rig's normal state when
+    the calibration's texture labels were read so."""
+    from ..core.belief.rig_check import LIMITS, REFERENCE, rig_signals, texture_unreferenced
     z, sig, truth, ev = (np.stack([r[k] for r in rows]) for k in range(4))
     size = z[:, PROPERTY_NAMES.index("size")]
     limits = {}
-    for key, i in (("noise_n", _I_NOISE), ("drift_n", _I_DRIFT), ("offset_n", _I_OFFSET)):
-        v = ev[:, i][np.isfinite(ev[:, i])]
+    signals = [rig_signals(e) for e in ev]
+    for key in ("noise_n", "drift_n", "offset_n"):
+        v = np.array([s[key] for s in signals])
+        v = v[np.isfinite(v)]
         limits[key] = float(min(max(2.0 * v.max(), REFERENCE[key]), LIMITS[key])) if v.size else LIMITS[key]
+    textured = np.isfinite(truth[:, PROPERTY_NAMES.index("visual_texture")])
+    limits["unreferenced_texture"] = float(bool(textured.any()) and all(texture_unreferenced(e) for e in ev[textured]))
     return RigCalibration.fit(z, sig, truth, size, shrinkage, rig_limits=limits, episodes_used=len(rows), **meta)
 
 

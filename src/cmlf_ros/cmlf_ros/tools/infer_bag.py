@@ -53,7 +53,7 @@ def infer_read(loaded, read: EpisodeRead, cross_modal: bool = True,
     """The batched belief of an episode :func:`read_episode_checked` decoded."""
     f = episode_features(read.episode)
     belief = infer_episode(loaded, f["vision"], f["tactile"], f["action"], f["mask_v"], f["mask_t"], cross_modal,
-                           f["phase"], f["info"]["superquadric"], mode)
+                           f["phase"], f["info"]["superquadric"], mode, vis_ref=f["vis_ref"])
     return belief, read
 
 

@@ -83,7 +83,7 @@ def episode_record(f: dict[str, Any], props: dict[str, float], obj_index: int, t
     lo = np.array([PROPERTY_RANGES[n][0] for n in PROPERTY_NAMES])
     hi = np.array([PROPERTY_RANGES[n][1] for n in PROPERTY_NAMES])
     return {"vision_u8": vision_to_uint8(f["vision"]), "tactile": f["tactile"].astype(np.float16),
-            "action": f["action"], "phase": f["phase"], "sq": f["info"]["superquadric"], "mask_v": f["mask_v"], "mask_t": f["mask_t"], "props": p,
+            "action": f["action"], "phase": f["phase"], "sq": f["info"]["superquadric"], "mask_v": f["mask_v"], "vis_ref": f["vis_ref"], "mask_t": f["mask_t"], "props": p,
             "props_norm": (p - lo) / (hi - lo), "obj_index": int(obj_index), "config_id": trial["config_id"],
             "repetition": trial["repetition"], "seed": trial["seed"], "sim_s": t_sim,
             "total_s": time.time() - t_start, "shape_class": f["info"].get("shape_class", "")}

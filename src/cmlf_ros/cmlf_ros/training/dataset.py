@@ -8,6 +8,7 @@ Directory layout (all arrays have the episode as first axis, T = 99 steps):
     mask_v.npy    (N, T)              bool     visual observation valid
     mask_t.npy    (N, T)              bool     tactile window present
     phase.npy     (N, T)              uint8    InteractionAction phase at or before t_k
+    vis_ref.npy   (N, T, 2)           float32  scene reference grays [table, background] (NaN: none)
     sq.npy        (N, 7)              float64  superquadric [a1, a2, a3, eps1, eps2, rmse, class] (NaN: no fit)
     props.npy     (N, 6)              float64  ground-truth properties, SI
     props_norm.npy(N, 6)              float64  normalised to [0,1] with the catalog ranges
@@ -99,8 +100,10 @@ class DatasetWriter:
         self.small = {k: np.zeros(s, d) for k, s, d in (
             ("props", (n, 6), np.float64), ("props_norm", (n, 6), np.float64), ("obj_index", (n,), np.int64),
             ("config_id", (n,), np.int64), ("repetition", (n,), np.int64), ("seed", (n,), np.int64),
-            ("split", (n,), np.uint8), ("phase", (n, t), np.uint8), ("sq", (n, 7), np.float64))}
+            ("split", (n,), np.uint8), ("phase", (n, t), np.uint8), ("sq", (n, 7), np.float64),
+            ("vis_ref", (n, t, 2), np.float32))}
         self.small["sq"][:] = np.nan
+        self.small["vis_ref"][:] = np.nan
         self.n, self.t = n, t
 
     def put(self, i: int, rec: dict[str, Any]) -> None:
@@ -119,6 +122,8 @@ class DatasetWriter:
         # the belief's evidence; records without it (no phase / no superquadric) keep IDLE / NaN
         if "sq" in rec:
             self.small["sq"][i] = rec["sq"]
+        if "vis_ref" in rec:
+            self.small["vis_ref"][i, :k] = rec["vis_ref"][:k]
         if "phase" in rec:
             self.small["phase"][i, :k] = rec["phase"][:k]
             if k < T:
@@ -166,7 +171,7 @@ class EpisodeStore:
             arr[k] = np.load(f, mmap_mode="r", allow_pickle=False)
         for k in ("props", "props_norm", "obj_index", "config_id", "repetition", "seed", "split"):
             arr[k] = np.load(root / f"{k}.npy", allow_pickle=False)
-        for k in ("phase", "sq"):   # the belief's evidence; datasets built before it lack them
+        for k in ("phase", "sq", "vis_ref"):   # the belief's evidence; datasets built before it lack them
             if (root / f"{k}.npy").is_file():
                 arr[k] = np.load(root / f"{k}.npy", allow_pickle=False)
         return cls(root, meta, arr)
@@ -179,6 +184,8 @@ class EpisodeStore:
         return {"vision": vision_from_uint8(a["vision"][i]), "tactile": np.asarray(a["tactile"][i], np.float32),
                 "action": np.asarray(a["action"][i]), "mask_v": np.asarray(a["mask_v"][i]),
                 "mask_t": np.asarray(a["mask_t"][i]), "obj_index": int(a["obj_index"][i]),
+                "vis_ref": (np.asarray(a["vis_ref"][i]) if "vis_ref" in a
+                            else np.full((a["mask_v"].shape[1], 2), np.nan, np.float32)),
                 "props_norm": a["props_norm"][i]}
 
     @property

@@ -151,7 +151,8 @@ def main(argv=None) -> int:
                     steps = belief_over_episode(readouts[ev_src], e["vision"], e["tactile"], e["action"],
                                                 store.arr["phase"][i], e["mask_v"], e["mask_t"], store.arr["sq"][i],
                                                 pm[n], ps[n], prior_std_floor(paper.alignment if src == "paper"
-                                                                              else decor.alignment), **opts)
+                                                                              else decor.alignment),
+                                                vis_ref=e["vis_ref"], **opts)
                     mean[n] = [s.mean for s in steps]
                     std[n] = [s.std for s in steps]
             results["rows"].setdefault(row, {})[set_name] = metrics(mean, std, truth, phase, ranges)

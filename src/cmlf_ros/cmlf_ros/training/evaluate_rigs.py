@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.belief import belief_over_episode, episode_evidence, prior_std_floor
+from ..core.belief import belief_over_episode, prior_std_floor
 from ..core.belief.acceptance import TOLERANCE
 from ..core.belief.bounds import PHYSICAL_RANGES
 from ..core.belief.readout import PROPERTY_NAMES
@@ -44,13 +44,12 @@ def episode_beliefs(loaded, readout, store: EpisodeStore, idx: np.ndarray, prior
     alarm, ev = np.zeros(len(idx), bool), []
     for n, i in enumerate(idx):
         e = store.episode(int(i))
-        E = episode_evidence(e["vision"], e["tactile"], e["action"], store.arr["phase"][i], e["mask_v"],
-                             e["mask_t"], store.arr["sq"][i])
         steps = belief_over_episode(readout, e["vision"], e["tactile"], e["action"], store.arr["phase"][i],
-                                    e["mask_v"], e["mask_t"], store.arr["sq"][i], pm[n], ps[n], floor)
+                                    e["mask_v"], e["mask_t"], store.arr["sq"][i], pm[n], ps[n], floor,
+                                    vis_ref=e["vis_ref"])
         mean[n], std[n] = [s.mean for s in steps], [s.std for s in steps]
         alarm[n] = not steps[-1].rig.consistent
-        ev.append(E[-1])
+        ev.append(steps[-1].evidence_row)
     return {"mean": mean, "std": std, "alarm": alarm, "evidence": np.array(ev), "prior": (pm, ps)}
 
 

@@ -35,7 +35,7 @@ def store_evidence(store: EpisodeStore, idx, progress: bool = True) -> np.ndarra
     for i in tqdm(list(idx), desc="evidence", file=sys.stderr, disable=not progress):
         e = store.episode(int(i))
         out.append(episode_evidence(e["vision"], e["tactile"], e["action"], store.arr["phase"][i],
-                                    e["mask_v"], e["mask_t"], store.arr["sq"][i]))
+                                    e["mask_v"], e["mask_t"], store.arr["sq"][i], e["vis_ref"]))
     return np.stack(out) if out else np.zeros((0, 0, len(EVIDENCE_NAMES)))
 
 

@@ -44,22 +44,24 @@ class EpisodeEvidence:
         self.sq = np.full(len(SQ_FIELDS), np.nan) if sq is None else np.asarray(sq, np.float64).copy()
 
     def step(self, visual_obs: np.ndarray | None, tactile_obs: np.ndarray | None, action: np.ndarray,
-             phase: int) -> np.ndarray:
-        """Add one step's observations; returns the (NUM_EVIDENCE,) evidence vector so far."""
+             phase: int, visual_reference: np.ndarray | None = None) -> np.ndarray:
+        """Add one step's observations (`visual_reference` (2,) the frame's scene reference grays,
+        ``VisualObservation.reference_*``); returns the (NUM_EVIDENCE,) evidence vector so far."""
         self.touch.add(tactile_obs, action, int(phase))
-        self.look.add(visual_obs, int(phase))
+        self.look.add(visual_obs, int(phase), visual_reference)
         return np.concatenate([self.touch.features(), self.look.features(), self.sq])
 
 
 def episode_evidence(vision: np.ndarray, tactile: np.ndarray, action: np.ndarray, phase: np.ndarray,
-                     mask_v: np.ndarray, mask_t: np.ndarray, sq: np.ndarray | None) -> np.ndarray:
-    """(T, NUM_EVIDENCE) evidence of a whole episode's arrays (the dataset's or a bag's), by the
-    same per-step calls the filter node makes."""
+                     mask_v: np.ndarray, mask_t: np.ndarray, sq: np.ndarray | None,
+                     vis_ref: np.ndarray | None = None) -> np.ndarray:
+    """(T, NUM_EVIDENCE) evidence of a whole episode's arrays (the dataset's or a bag's; `vis_ref`
+    (T, 2) the scene references, None: none), by the same per-step calls the filter node makes."""
     ev = EpisodeEvidence()
     sq = None if sq is None or not np.isfinite(np.asarray(sq, float)).all() else sq
     ev.set_superquadric(sq)
     out = np.empty((len(action), NUM_EVIDENCE))
     for k in range(len(action)):
         out[k] = ev.step(vision[k] if mask_v[k] else None, tactile[k] if mask_t[k] else None,
-                         action[k], int(phase[k]))
+                         action[k], int(phase[k]), None if vis_ref is None else vis_ref[k])
     return out

@@ -64,6 +64,7 @@ class BeliefStep:
     surprised: np.ndarray | None = None   # bool (6,): the std grew because the mean left its 2-std interval
     bounded: np.ndarray | None = None     # bool (6,): the mean was moved into its published range (.bounds)
     rig: object = None                    # the step's .rig_check.RigCheck (set by the tracker)
+    evidence_row: np.ndarray | None = None  # (NUM_EVIDENCE,) the evidence vector read (set by the tracker)
 
 
 class PublishedBelief:

@@ -9,16 +9,23 @@
   and its quartiles, per observed frame, are averaged over the frames before the grasp (once
   the fingers close they cover part of the object and it leaves its lit place on the table;
   every second pixel of every second row is enough for a quantile and four times cheaper).
+  Each frame's quantiles are read in the nominal camera's gray levels through that frame's
+  scene references (:func:`..scene_reference.nominal_gray`), so that another camera's exposure,
+  gain and gamma do not pass for another texture. ``ref_low`` / ``ref_high`` are the mean
+  references of the frames used, and ``ref_frames`` how many of them had both usable
+  references: without them the texture is read in the camera's own gray levels.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from ..phases import GRASP
+from ..scene_reference import nominal_gray, usable_references
 
 SQ_FIELDS: tuple[str, ...] = ("a1", "a2", "a3", "eps1", "eps2", "rmse", "shape_class")
 MIN_OBJECT_PIXELS = 10        # of the 64 x 64 subsampled pixels: fewer and the frame says little
-VISUAL_FEATURE_NAMES: tuple[str, ...] = ("n_frames", "gray_median", "gray_q25", "gray_q75")
+VISUAL_FEATURE_NAMES: tuple[str, ...] = ("n_frames", "gray_median", "gray_q25", "gray_q75", "ref_frames", "ref_low",
+                                         "ref_high")
 
 
 def superquadric_vector(scale, epsilon, rmse: float, shape_class_index: int) -> np.ndarray:
@@ -36,10 +43,13 @@ class VisualEvidence:
     def reset(self) -> None:
         self._n = 0
         self._sums = np.zeros(3)
+        self._n_ref = 0
+        self._ref_sums = np.zeros(2)
 
-    def add(self, visual_obs: np.ndarray | None, phase: int) -> None:
+    def add(self, visual_obs: np.ndarray | None, phase: int, reference: np.ndarray | None = None) -> None:
         """`visual_obs` (2, 128, 128) [gray in [0, 1], depth m] or None (missing), `phase` the
-        InteractionAction phase at t_k (frames from GRASP on are not used)."""
+        InteractionAction phase at t_k (frames from GRASP on are not used), `reference` (2,) the
+        frame's scene reference grays [table, background] (NaN or None: none)."""
         if visual_obs is None or phase >= GRASP:
             return
         gray, depth = visual_obs[0, ::2, ::2], visual_obs[1, ::2, ::2]
@@ -50,12 +60,17 @@ class VisualEvidence:
         kth = (int(0.25 * (n - 1)), int(0.5 * (n - 1)), int(0.75 * (n - 1)))
         part = np.partition(on, kth)
         self._n += 1
-        self._sums += (part[kth[1]], part[kth[0]], part[kth[2]])
+        self._sums += nominal_gray(np.array([part[kth[1]], part[kth[0]], part[kth[2]]]), reference)
+        if usable_references(reference)[1]:
+            self._n_ref += 1
+            self._ref_sums += np.asarray(reference, np.float64)
 
     @property
     def count(self) -> int:
         return self._n
 
     def features(self) -> np.ndarray:
-        """(4,) [frames used, mean over frames of the per-frame median / q25 / q75 gray]."""
-        return np.array([self._n, *(self._sums / max(self._n, 1))])
+        """(7,) [frames used, mean over frames of the per-frame median / q25 / q75 gray (nominal
+        camera), frames with both references, their mean table and background gray (NaN: none)]."""
+        ref = self._ref_sums / self._n_ref if self._n_ref else np.full(2, np.nan)
+        return np.array([self._n, *(self._sums / max(self._n, 1)), self._n_ref, *ref])

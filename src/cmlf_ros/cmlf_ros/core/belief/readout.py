@@ -32,9 +32,10 @@ import numpy as np
 
 from .evidence import index
 from .bounds import DEPTH_SCALE_STD
-from .friction_bound import NO_BOUND, fit_friction_bound, lower_bound, truncate_below
+from .friction_bound import NO_BOUND, lower_bound, truncate_below
 from .readout_file import FORMAT  # noqa: F401  (the file format is part of the read-out's interface)
 from .rig_calibration import RigCalibration
+from .rig_check import is_quiet, quiet_rows
 
 PROPERTY_NAMES: tuple[str, ...] = ("shape", "size", "visual_texture", "stiffness", "mass", "friction")
 NUM_SHAPES = 5
@@ -164,6 +165,9 @@ class EvidenceReadout:
     # (6,) within-rig over between-rig error variance of the final read-out: the pseudo-episodes a
     # rig calibration shrinks by (.rig_calibration; fit_belief --rig-groups measures them)
     rig_shrinkage: np.ndarray = field(default_factory=lambda: np.ones(len(PROPERTY_NAMES)))
+    # name -> the std table (as `sigma`) of episodes on a rig as quiet as the reference rig
+    # (.rig_check.quiet_rows); properties without one use `sigma` on every rig
+    sigma_quiet: dict[str, np.ndarray] = field(default_factory=dict)
 
     # ---------------------------------------------------------------- prediction
     def predict(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -190,6 +194,7 @@ class EvidenceReadout:
         shape = min(max(int(cls), 0), NUM_SHAPES - 1) if math.isfinite(cls) else 0
         groups = {"shape": shape, "shape_levels": shape * NUM_LEVELS + min(max(int(e[_I_LEVELS]), 0), NUM_LEVELS - 1),
                   "slip": int(float(e[_I_GROWTH]) > SLIP_GROWTH), None: 0}
+        quiet = bool(self.sigma_quiet) and is_quiet(e)
         if fitted:
             mean[0], std[0], count[0] = cls, shape_std(self.shape_error_rate), 1
         for j, name in enumerate(PROPERTY_NAMES[1:], start=1):
@@ -200,7 +205,8 @@ class EvidenceReadout:
             W = self.weights[name][groups[GROUPING.get(name)]]
             z = float(W[0] + W[1:] @ rows[_ROW[name]])
             kind = SIGMA_GROUPING.get(name)
-            table = self.sigma[name][groups[kind] if kind else bisect.bisect_left(self._edge_lists[name], z)]
+            tables = self.sigma_quiet[name] if quiet and name in self.sigma_quiet else self.sigma[name]
+            table = tables[groups[kind] if kind else bisect.bisect_left(self._edge_lists[name], z)]
             sig = float(table[min(n, len(table) - 1)])
             if self.calibration is not None:
                 z, sig = self.calibration.correct(j, z, sig)
@@ -243,6 +249,10 @@ class EvidenceReadout:
             kind = SIGMA_GROUPING.get(name)
             row = _groups(E[ok], kind) if kind else np.searchsorted(self.edges[name], z)
             sig = table[row, np.minimum(cnt[ok], table.shape[1] - 1)]
+            if name in self.sigma_quiet:
+                calm = quiet_rows(E[ok])
+                tq = self.sigma_quiet[name]
+                sig[calm] = tq[row[calm], np.minimum(cnt[ok][calm], tq.shape[1] - 1)]
             if self.calibration is not None:
                 z, sig = self.calibration.correct_rows(j, z, sig)
             if log:   # delta method: the std of E = exp(z) is E * std(z)
@@ -271,68 +281,11 @@ class EvidenceReadout:
 
     # ---------------------------------------------------------------- fitting
     @classmethod
-    def fit(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: int = 5,
-            seed: int = 0, std_rows: np.ndarray | None = None,
-            mean_rows: dict[str, np.ndarray] | None = None) -> "EvidenceReadout":
-        """E (N, NUM_EVIDENCE) evidence rows (every step of every episode), Y (N, 6) SI truth,
-        episode (N,) episode id per row (folds never split an episode). `std_rows` (N,) bool
-        picks the rows whose cross-validated errors calibrate the std (default: all): the
-        episodes of randomised rigs, so that the std covers any rig of the documented range.
-        `mean_rows` maps a property name to the (N,) bool rows its regression is fitted on
-        (default: all); the other rows' errors are those of that regression."""
-        E, Y, episode = np.asarray(E, np.float64), np.asarray(Y, np.float64), np.asarray(episode)
-        cols = E[:, _ALL]
-        with np.errstate(all="ignore"):
-            f_lo, f_hi = np.nanmin(np.where(np.isfinite(cols), cols, np.nan), axis=0), \
-                np.nanmax(np.where(np.isfinite(cols), cols, np.nan), axis=0)
-        f_lo, f_hi = np.nan_to_num(f_lo, nan=-np.inf), np.nan_to_num(f_hi, nan=np.inf)
-        ids = np.unique(episode)
-        fold_of = dict(zip(ids, np.random.default_rng(seed).permutation(len(ids)) % folds))
-        fold = np.array([fold_of[e] for e in episode])
-        std_rows = np.ones(len(E), bool) if std_rows is None else np.asarray(std_rows, bool)
-        weights, sigma, edges, cv_rms = {}, {}, {}, {}
-        for name in PROPERTY_NAMES[1:]:
-            j = PROPERTY_NAMES.index(name)
-            log = BASES[name][2]
-            cnt = evidence_count(E, name)
-            ok = cnt > 0
-            X = np.nan_to_num(basis(E, name))
-            t = np.log(Y[:, j]) if log else Y[:, j]
-            g, ng = group_index(E, name), num_groups(name)
-            resid = np.full(len(E), np.nan)
-            pred = np.full(len(E), np.nan)
-            fit_rows = ok if mean_rows is None or name not in mean_rows else ok & np.asarray(mean_rows[name], bool)
-            for f in range(folds):
-                tr, te = fit_rows & (fold != f), ok & (fold == f)
-                W = _ridge_groups(X[tr], t[tr], g[tr], ng)
-                pred[te] = (X[te] * W[g[te]]).sum(axis=1)
-            resid[ok] = t[ok] - pred[ok]
-            weights[name] = _ridge_groups(X[fit_rows], t[fit_rows], g[fit_rows], ng)
-            n_max = int(cnt.max()) if ok.any() else 0
-            edges[name] = np.quantile(pred[ok], np.arange(1, VALUE_BINS) / VALUE_BINS) if ok.any() \
-                else np.zeros(VALUE_BINS - 1)
-            if SIGMA_GROUPING.get(name):
-                vbin, nbins = _groups(E, SIGMA_GROUPING[name]), _num(SIGMA_GROUPING[name])
-            else:
-                vbin, nbins = np.searchsorted(edges[name], np.nan_to_num(pred)), VALUE_BINS
-            pooled = _envelope(np.abs(resid), cnt, ok & std_rows, n_max)
-            tables = [_envelope(np.abs(resid), cnt, (vbin == b) & ok & std_rows, n_max) for b in range(nbins)]
-            sigma[name] = np.stack([t if np.isfinite(t[1:]).any() else pooled for t in tables])
-            cv_rms[name] = float(np.sqrt(np.nanmean(resid[ok] ** 2))) if ok.any() else float("nan")
-        # shape: one verdict per episode (the fit happens once)
-        first = np.unique(episode, return_index=True)[1]
-        cls_ = _col(E[first], "sq_shape_class")
-        truth = Y[first, 0]
-        valid = np.isfinite(cls_)
-        wrong = int((cls_[valid] != np.rint(truth[valid])).sum())
-        rate = (wrong + 1.0) / (valid.sum() + 2.0)
-        spans = np.maximum(Y.max(axis=0) - Y.min(axis=0), 1e-9)
-        bound = fit_friction_bound(E, Y[:, PROPERTY_NAMES.index("friction")], _groups(E, "slip") == 1,
-                                   evidence_count(E, "friction") > 0)
-        meta = {"cv_rms_target_space": cv_rms, "episodes": int(len(ids)), "shape_errors": wrong,
-                "shape_episodes": int(valid.sum()), "friction_bound": bound.tolist()}
-        ranges = np.stack([Y.min(axis=0), Y.max(axis=0)], axis=1)
-        return cls(weights, sigma, edges, float(rate), spans, meta, bound, ranges, f_lo, f_hi)
+    def fit(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: int = 5, seed: int = 0,
+            std_rows: np.ndarray | None = None, mean_rows: dict[str, np.ndarray] | None = None) -> "EvidenceReadout":
+        """See :func:`.readout_fit.fit_readout`."""
+        from .readout_fit import fit_readout
+        return fit_readout(cls, E, Y, episode, folds, seed, std_rows, mean_rows)
 
     # ---------------------------------------------------------------- files
     def save(self, path: str | Path) -> None:
@@ -346,60 +299,6 @@ class EvidenceReadout:
         return load_readout(cls, path)
 
 
-def _envelope(abs_err: np.ndarray, count: np.ndarray, rows: np.ndarray, n_max: int) -> np.ndarray:
-    """(n_max + 1,) non-increasing calibrated std over the evidence count, from `rows`."""
-    scale = np.full(n_max + 1, np.nan)
-    for n in range(1, n_max + 1):
-        r = abs_err[rows & (count == n)]
-        if r.size >= 8:
-            scale[n] = calibrated_scale(r)
-    sig = np.full(n_max + 1, np.inf)
-    run = 0.0
-    for n in range(n_max, 0, -1):   # upper envelope from the right: non-increasing in n
-        if np.isfinite(scale[n]):
-            run = max(run, scale[n])
-        sig[n] = run if run > 0 else np.inf
-    return sig
-
-
-def calibrated_scale(abs_err: np.ndarray) -> float:
-    """Std that covers 68 % of `abs_err` within 1 std and >= 92 % within 2 std."""
-    q68, q92 = np.quantile(abs_err, (0.6827, 0.92))
-    return float(max(q68, q92 / 2.0))
-
-
 def shape_std(error_rate: float) -> float:
     """Std of the class index when the class is wrong with probability `error_rate` by one class."""
     return float(np.sqrt(max(error_rate, 0.0)))
-
-
-def _ridge_groups(X: np.ndarray, t: np.ndarray, g: np.ndarray, groups: int) -> np.ndarray:
-    """(groups, basis) ridge coefficients; a group with too few rows falls back to the rows of
-    its shape (groups of NUM_LEVELS consecutive indices), then to all rows."""
-    pooled = _ridge(X, t)
-    W = np.tile(pooled, (groups, 1))
-    enough = 4 * X.shape[1]
-    for k in range(groups):
-        sel = g == k
-        if sel.sum() >= enough:
-            W[k] = _ridge(X[sel], t[sel])
-        elif groups == NUM_GROUPS:   # shape x levels: fall back to the shape
-            same_shape = (g // NUM_LEVELS) == (k // NUM_LEVELS)
-            if same_shape.sum() >= enough:
-                W[k] = _ridge(X[same_shape], t[same_shape])
-    return W
-
-
-def _ridge(X: np.ndarray, t: np.ndarray) -> np.ndarray:
-    if len(X) == 0:
-        return np.zeros(X.shape[1])
-    mu, sd = X.mean(0), X.std(0)
-    sd[sd < 1e-12] = 1.0
-    sd[0], mu[0] = 1.0, 0.0                # the constant column stays
-    Z = (X - mu) / sd
-    A = Z.T @ Z + RIDGE * len(X) * np.diag([0.0] + [1.0] * (X.shape[1] - 1))
-    w = np.linalg.solve(A + 1e-12 * np.eye(X.shape[1]), Z.T @ t)
-    # back to raw-feature coefficients
-    w_raw = w / sd
-    w_raw[0] = w[0] - (w[1:] * mu[1:] / sd[1:]).sum()
-    return w_raw

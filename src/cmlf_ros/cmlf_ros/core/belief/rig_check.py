@@ -10,7 +10,11 @@ one rig (``rig_calibration.json``). Each episode's own evidence shows where its 
 * **drift**: the unloaded reading after the release minus the tare before the grasp: the held
   load, so mass and friction, carried that offset;
 * **tare offset**: the sensors read far from zero before the episode's tare: stiffness, mass
-  and friction (the suite re-tares, but a rig that leaves such offsets is not the reference).
+  and friction (the suite re-tares, but a rig that leaves such offsets is not the reference);
+* **no scene reference**: frames were read for texture but none had both scene references
+  usable (``core.scene_reference``: missing, too dark or clipped), so texture is read in this
+  camera's own gray levels: texture, whose std gains the spread of the documented cameras
+  (unless a calibration was fitted on such frames).
 
 Each signal has two limits. Above the **reference** (the rig the model's means were fitted on:
 the simulator's nominal rig for the shipped model, the calibration episodes' rig for a
@@ -39,7 +43,29 @@ NOISE_INFLATION = 1.5
 OFFSET_INFLATION = 1.5
 OUT_OF_RANGE_INFLATION = 2.0
 PILLAR_AXES = 2 * 9       # per axis, both sensors: the summed load adds 18 independent drifts
+# RMS texture error of the read-out on the documented cameras without the scene references
+# (bench/bench_rig_shift.py, texture read in each camera's own gray levels)
+UNREFERENCED_TEXTURE_STD = 0.20
 _I_NOISE, _I_DRIFT, _I_OFFSET = index("tare_noise_n"), index("drift_n"), index("tare_offset_n")
+_I_FRAMES, _I_REF_FRAMES = index("n_frames"), index("ref_frames")
+_SIGNALS = (("noise_n", _I_NOISE), ("drift_n", _I_DRIFT), ("offset_n", _I_OFFSET))
+# the properties read from touch, whose std has a table of its own on a rig as quiet as the reference
+QUIET_PROPERTIES: tuple[str, ...] = ("stiffness", "mass", "friction")
+
+
+def quiet_rows(E: np.ndarray) -> np.ndarray:
+    """(N,) bool: the rows of evidence `E` (N, NUM_EVIDENCE) whose tactile signals are all at most
+    the reference rig's (:data:`REFERENCE`; a signal not measured yet, NaN, does not count)."""
+    E = np.atleast_2d(np.asarray(E, np.float64))
+    loud = np.zeros(len(E), bool)
+    for key, i in _SIGNALS:
+        loud |= E[:, i] > REFERENCE[key]        # NaN compares False
+    return ~loud
+
+
+def is_quiet(e: np.ndarray) -> bool:
+    """:func:`quiet_rows` of one evidence vector (NUM_EVIDENCE,), in scalar arithmetic."""
+    return not any(float(e[i]) > REFERENCE[key] for key, i in _SIGNALS)
 # which properties each tactile signal touches
 _AFFECTS = {"noise_n": ("stiffness", "friction"), "offset_n": ("stiffness", "mass", "friction"),
             "drift_n": ("mass", "friction")}
@@ -67,6 +93,17 @@ class RigCheck:
         return "; ".join(f"{p}: {', '.join(c)}" for p, c in self.causes.items()) or "rig consistent"
 
 
+def rig_signals(evidence: np.ndarray) -> dict[str, float]:
+    """The tactile signals of an evidence vector (NUM_EVIDENCE,) the check compares, N:
+    ``noise_n``, ``drift_n``, ``offset_n`` (NaN where the episode did not show them yet)."""
+    return {key: float(evidence[i]) for key, i in _SIGNALS}
+
+
+def texture_unreferenced(evidence: np.ndarray) -> bool:
+    """Frames were read for texture, none of them with both scene references usable."""
+    return bool(evidence[_I_FRAMES] > 0 and evidence[_I_REF_FRAMES] == 0)
+
+
 def check_rig(evidence: np.ndarray, outside: dict[str, float], mass: float,
               reference: dict[str, float] | None = None, covered: dict[str, float] | None = None) -> RigCheck:
     """`evidence` (NUM_EVIDENCE,), `outside` the read-out's :meth:`.readout.EvidenceReadout.outside_training`
@@ -76,8 +113,7 @@ def check_rig(evidence: np.ndarray, outside: dict[str, float], mass: float,
     ref = dict(REFERENCE, **(reference or {}))
     cov = dict(LIMITS, **(covered or {}))
     out = RigCheck()
-    vals = {key: float(evidence[i]) for key, i in (("noise_n", _I_NOISE), ("drift_n", _I_DRIFT),
-                                                    ("offset_n", _I_OFFSET))}
+    vals = rig_signals(evidence)
     out.values = dict(vals)
 
     def flag(prop: str, cause: str, factor: float = 1.0, extra: float = 0.0) -> None:
@@ -86,6 +122,9 @@ def check_rig(evidence: np.ndarray, outside: dict[str, float], mass: float,
         out.inflation[j] = max(out.inflation[j], factor)
         out.extra[j] = max(out.extra[j], extra)
 
+    if texture_unreferenced(evidence) and not ref.get("unreferenced_texture", 0.0):
+        flag("visual_texture", "no usable scene reference in view (missing, too dark or clipped): texture read in "
+                               "this camera's own gray levels, std widened", extra=UNREFERENCED_TEXTURE_STD)
     for prop, excess in outside.items():
         if excess > cov["out_of_range"]:
             flag(prop, f"evidence {excess:.0%} of its training span outside the training range (extrapolated)",

@@ -65,11 +65,11 @@ class BeliefTracker:
 
     def step(self, visual_obs: np.ndarray | None, tactile_obs: np.ndarray | None, action: np.ndarray,
              phase: int, prior_mean: np.ndarray | None, prior_std: np.ndarray | None,
-             visual_observed: bool) -> BeliefStep:
+             visual_observed: bool, visual_reference: np.ndarray | None = None) -> BeliefStep:
         """One filter step: the observations the CMLF used (None = missing), the action (3,) and
         phase at t_k, and the CMLF read-out of this step (the prior; None when
-        :attr:`needs_prior` was False)."""
-        e = self.evidence.step(visual_obs, tactile_obs, action, phase)
+        :attr:`needs_prior` was False); `visual_reference` (2,) the frame's scene reference grays."""
+        e = self.evidence.step(visual_obs, tactile_obs, action, phase, visual_reference)
         if self.prior_floor is not None and prior_std is not None:
             prior_std = np.maximum(prior_std, self.prior_floor[min(self.k, len(self.prior_floor) - 1)])
         self.k += 1
@@ -79,18 +79,20 @@ class BeliefTracker:
         self.rig = check_rig(e, self.readout.outside_training(e), float(b.mean[4]), self.rig_limits, self.rig_limits)
         if not self.rig.consistent:
             b.std = apply_check(b.std, self.rig)
-        b.rig = self.rig
+        b.rig, b.evidence_row = self.rig, e
         return b
 
 
 def belief_over_episode(readout: EvidenceReadout, vision: np.ndarray, tactile: np.ndarray, action: np.ndarray,
                         phase: np.ndarray, mask_v: np.ndarray, mask_t: np.ndarray, sq: np.ndarray | None,
                         prior_mean: np.ndarray, prior_std: np.ndarray, prior_floor: np.ndarray | None = None,
-                        **fusion_options) -> list[BeliefStep]:
+                        vis_ref: np.ndarray | None = None, **fusion_options) -> list[BeliefStep]:
     """The belief at every step of an episode: arrays as the dataset holds them ((T, ...), masks
-    (T,) bool), `sq` (7,) or None, `prior_*` (T, 6) the CMLF read-out per step."""
+    (T,) bool), `sq` (7,) or None, `prior_*` (T, 6) the CMLF read-out per step, `vis_ref` (T, 2)
+    the scene references (None: none)."""
     tr = BeliefTracker(readout, prior_floor, **fusion_options)
     ok = sq is not None and np.isfinite(np.asarray(sq, float)).all()
     tr.set_superquadric(np.asarray(sq, float) if ok else None)
     return [tr.step(vision[k] if mask_v[k] else None, tactile[k] if mask_t[k] else None, action[k],
-                    int(phase[k]), prior_mean[k], prior_std[k], bool(mask_v[k])) for k in range(len(action))]
+                    int(phase[k]), prior_mean[k], prior_std[k], bool(mask_v[k]),
+                    None if vis_ref is None else vis_ref[k]) for k in range(len(action))]

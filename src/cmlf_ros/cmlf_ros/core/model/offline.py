@@ -37,12 +37,14 @@ class EpisodeBelief:
 @torch.no_grad()
 def infer_episode(loaded: LoadedModel, vision: np.ndarray, tactile: np.ndarray, action: np.ndarray,
                   mask_v: np.ndarray, mask_t: np.ndarray, cross_modal: bool = True, phase: np.ndarray | None = None,
-                  superquadric: np.ndarray | None = None, belief: str = "sensing") -> EpisodeBelief:
+                  superquadric: np.ndarray | None = None, belief: str = "sensing",
+                  vis_ref: np.ndarray | None = None) -> EpisodeBelief:
     """vision (T,2,128,128) SI, tactile (T,80,80) SI, action (T,3), masks (T,) bool -> belief per step.
 
     With ``belief="sensing"``, a model with an evidence read-out (``belief.npz``) and the per-step
     `phase` (T,), the properties are the published belief of ``core.belief`` (the filter node's
-    default) given the `superquadric` (7,) vector or None; ``belief="paper"`` keeps the CMLF
+    default) given the `superquadric` (7,) vector or None and the scene references `vis_ref`
+    (T, 2) or None; ``belief="paper"`` keeps the CMLF
     read-out alone, as does a model without ``belief.npz``."""
     model = loaded.model.eval()
     vis = torch.from_numpy(np.asarray(vision, np.float32))
@@ -67,7 +69,7 @@ def infer_episode(loaded: LoadedModel, vision: np.ndarray, tactile: np.ndarray, 
     if belief == "sensing" and loaded.belief is not None and phase is not None and loaded.alignment is not None:
         steps = belief_over_episode(loaded.belief, np.asarray(vision, np.float32), np.asarray(tactile, np.float32),
                                     np.asarray(action, np.float32), phase, mask_v, mask_t, superquadric, mean, std,
-                                    prior_std_floor(loaded.alignment))
+                                    prior_std_floor(loaded.alignment), vis_ref=vis_ref)
         out.readout_mean, out.readout_std = mean, std
         out.property_mean = np.stack([s.mean for s in steps])
         out.property_std = np.stack([s.std for s in steps])
