@@ -168,6 +168,9 @@ def test_calibration_learns_a_rig_offset_and_slope_and_rescales_the_std():
     pred = cal.offset[4] + cal.slope[4] * z[:, 4]
     assert np.sqrt(np.mean((pred - t[:, 4]) ** 2)) < 0.01 < np.sqrt(np.mean((z[:, 4] - t[:, 4]) ** 2))
     assert 0.25 <= cal.std_scale[4] < 0.6            # 30 g trained std; the calibrated error is ~5-10 g
+    # a property whose error is mostly the episode's (30 pseudo-episodes) keeps most of its std
+    slow = RigCalibration.fit(z[:10], sig[:10], labels[:10], shrinkage=np.full(6, 30.0))
+    assert slow.std_scale[4] > 0.85
     assert cal.episodes.tolist() == [0, 0, 0, 0, n, 0] and cal.slope[2] == 1.0   # unlabelled: untouched
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cmlf_ros.core.belief.evidence import EVIDENCE_NAMES, episode_evidence, index
-from cmlf_ros.core.belief.rig_check import UNREFERENCED_TEXTURE_STD, check_rig
+from cmlf_ros.core.belief.rig_check import GAIN_ONLY_TEXTURE_STD, UNREFERENCED_TEXTURE_STD, check_rig
 from cmlf_ros.core.catalog import get_object
 from cmlf_ros.core.episode_features import episode_features
 from cmlf_ros.core.scene_reference import (NOMINAL_HIGH_GRAY, NOMINAL_LOW_GRAY, SceneReferenceConfig, nominal_gray,
@@ -79,10 +79,13 @@ def test_texture_gray_holds_across_cameras_through_the_references():
 
 def test_frames_without_a_usable_reference_widen_texture_and_say_so():
     e = np.zeros(len(EVIDENCE_NAMES))
-    e[index("n_frames")] = 12
+    e[index("n_frames")], e[index("ref_low")], e[index("ref_high")] = 12, np.nan, np.nan
     c = check_rig(e, {}, mass=0.3)
     assert set(c.causes) == {"visual_texture"} and "no usable scene reference" in c.summary()
     assert c.extra[2] == pytest.approx(UNREFERENCED_TEXTURE_STD)
+    e[index("ref_low")] = 0.7     # the table alone: the gain is corrected, the gamma is not
+    c = check_rig(e, {}, mass=0.3)
+    assert "gain only" in c.summary() and c.extra[2] == pytest.approx(GAIN_ONLY_TEXTURE_STD)
     e[index("ref_frames")] = 12
     assert check_rig(e, {}, mass=0.3).consistent
     # a rig calibrated on such frames reads texture in its own levels on purpose

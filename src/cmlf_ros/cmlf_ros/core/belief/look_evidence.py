@@ -11,9 +11,11 @@
   every second pixel of every second row is enough for a quantile and four times cheaper).
   Each frame's quantiles are read in the nominal camera's gray levels through that frame's
   scene references (:func:`..scene_reference.nominal_gray`), so that another camera's exposure,
-  gain and gamma do not pass for another texture. ``ref_low`` / ``ref_high`` are the mean
-  references of the frames used, and ``ref_frames`` how many of them had both usable
-  references: without them the texture is read in the camera's own gray levels.
+  gain and gamma do not pass for another texture. ``ref_frames`` counts the frames used that
+  had both references usable, ``ref_high`` is their mean background gray and ``ref_low`` the
+  mean table gray of the frames whose table reference was usable: with the table alone the
+  camera's gain is corrected but not its gamma, with neither texture is read in the camera's
+  own gray levels.
 """
 from __future__ import annotations
 
@@ -43,8 +45,8 @@ class VisualEvidence:
     def reset(self) -> None:
         self._n = 0
         self._sums = np.zeros(3)
-        self._n_ref = 0
-        self._ref_sums = np.zeros(2)
+        self._n_ref = self._n_low = 0
+        self._low_sum = self._high_sum = 0.0
 
     def add(self, visual_obs: np.ndarray | None, phase: int, reference: np.ndarray | None = None) -> None:
         """`visual_obs` (2, 128, 128) [gray in [0, 1], depth m] or None (missing), `phase` the
@@ -61,9 +63,13 @@ class VisualEvidence:
         part = np.partition(on, kth)
         self._n += 1
         self._sums += nominal_gray(np.array([part[kth[1]], part[kth[0]], part[kth[2]]]), reference)
-        if usable_references(reference)[1]:
+        low_ok, both_ok = usable_references(reference)
+        if low_ok:
+            self._n_low += 1
+            self._low_sum += float(reference[0])
+        if both_ok:
             self._n_ref += 1
-            self._ref_sums += np.asarray(reference, np.float64)
+            self._high_sum += float(reference[1])
 
     @property
     def count(self) -> int:
@@ -71,6 +77,7 @@ class VisualEvidence:
 
     def features(self) -> np.ndarray:
         """(7,) [frames used, mean over frames of the per-frame median / q25 / q75 gray (nominal
-        camera), frames with both references, their mean table and background gray (NaN: none)]."""
-        ref = self._ref_sums / self._n_ref if self._n_ref else np.full(2, np.nan)
-        return np.array([self._n, *(self._sums / max(self._n, 1)), self._n_ref, *ref])
+        camera), frames with both references, mean table gray, mean background gray (NaN: none)]."""
+        low = self._low_sum / self._n_low if self._n_low else np.nan
+        high = self._high_sum / self._n_ref if self._n_ref else np.nan
+        return np.array([self._n, *(self._sums / max(self._n, 1)), self._n_ref, low, high])

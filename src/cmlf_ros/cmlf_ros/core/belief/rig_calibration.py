@@ -9,9 +9,11 @@ property's target space: log Pa for stiffness, SI otherwise) against the user's 
   pseudo-episodes (``a = sum(t - z) / (N + k)``), and the std stays what the read-out trained
   across rigs says;
 * N >= ``AFFINE_MIN``: an affine map ``t = a + b z`` with a ridge pull of ``b`` towards 1, shrunk
-  towards the identity by ``N / (N + k)``, and the std rescaled so that the leave-one-out errors
-  of the calibration episodes are covered (68 % within 1 std, >= 92 % within 2 std), never by
-  less than ``MIN_STD_SCALE``. For the size the floor of its std (a fraction of the size)
+  towards the identity by ``N / (N + k)``, and the std rescaled towards the scale that covers
+  the leave-one-out errors of the calibration episodes (68 % within 1 std, >= 92 % within
+  2 std): its square is shrunk towards 1 by the same ``k`` pseudo-episodes (a few episodes
+  whose errors are mostly their own say little about the next episode's), never below
+  ``MIN_STD_SCALE``. For the size the floor of its std (a fraction of the size)
   becomes the leave-one-out fraction.
 
 ``k`` per property is the ratio of the read-out's error variance within one rig to its variance
@@ -82,7 +84,9 @@ class RigCalibration:
                             for i in range(n)])
             cal.offset[j], cal.slope[j] = a, b
             q68, q92 = np.quantile(np.abs(loo) / np.maximum(sj, 1e-12), (0.6827, 0.92))
-            cal.std_scale[j] = float(np.clip(max(q68, q92 / 2.0), MIN_STD_SCALE, 4.0))
+            loo_scale = max(q68, q92 / 2.0)
+            shrunk = math.sqrt((n * loo_scale ** 2 + k) / (n + k))
+            cal.std_scale[j] = float(np.clip(shrunk, MIN_STD_SCALE, 4.0))
             if j == 1 and size is not None:
                 frac = np.abs(loo) / np.maximum(np.asarray(size, float)[ok], 1e-6)
                 q68, q92 = np.quantile(frac, (0.6827, 0.92))

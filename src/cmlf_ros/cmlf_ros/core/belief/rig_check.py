@@ -12,9 +12,10 @@ one rig (``rig_calibration.json``). Each episode's own evidence shows where its 
 * **tare offset**: the sensors read far from zero before the episode's tare: stiffness, mass
   and friction (the suite re-tares, but a rig that leaves such offsets is not the reference);
 * **no scene reference**: frames were read for texture but none had both scene references
-  usable (``core.scene_reference``: missing, too dark or clipped), so texture is read in this
-  camera's own gray levels: texture, whose std gains the spread of the documented cameras
-  (unless a calibration was fitted on such frames).
+  usable (``core.scene_reference``: missing, too dark or clipped). With the table reference
+  alone the camera's gain is corrected but not its gamma; with neither, texture is read in this
+  camera's own gray levels. Texture's std gains the error measured in that case on the
+  documented cameras (unless a calibration was fitted on such frames).
 
 Each signal has two limits. Above the **reference** (the rig the model's means were fitted on:
 the simulator's nominal rig for the shipped model, the calibration episodes' rig for a
@@ -43,11 +44,12 @@ NOISE_INFLATION = 1.5
 OFFSET_INFLATION = 1.5
 OUT_OF_RANGE_INFLATION = 2.0
 PILLAR_AXES = 2 * 9       # per axis, both sensors: the summed load adds 18 independent drifts
-# RMS texture error of the read-out on the documented cameras without the scene references
-# (bench/bench_rig_shift.py, texture read in each camera's own gray levels)
+# RMS texture error of the read-out on the documented cameras read with the table reference
+# alone (gain corrected, not gamma) and with no reference (docs/rigs.md)
+GAIN_ONLY_TEXTURE_STD = 0.08
 UNREFERENCED_TEXTURE_STD = 0.20
 _I_NOISE, _I_DRIFT, _I_OFFSET = index("tare_noise_n"), index("drift_n"), index("tare_offset_n")
-_I_FRAMES, _I_REF_FRAMES = index("n_frames"), index("ref_frames")
+_I_FRAMES, _I_REF_FRAMES, _I_REF_LOW = index("n_frames"), index("ref_frames"), index("ref_low")
 _SIGNALS = (("noise_n", _I_NOISE), ("drift_n", _I_DRIFT), ("offset_n", _I_OFFSET))
 # the properties read from touch, whose std has a table of its own on a rig as quiet as the reference
 QUIET_PROPERTIES: tuple[str, ...] = ("stiffness", "mass", "friction")
@@ -123,8 +125,12 @@ def check_rig(evidence: np.ndarray, outside: dict[str, float], mass: float,
         out.extra[j] = max(out.extra[j], extra)
 
     if texture_unreferenced(evidence) and not ref.get("unreferenced_texture", 0.0):
-        flag("visual_texture", "no usable scene reference in view (missing, too dark or clipped): texture read in "
-                               "this camera's own gray levels, std widened", extra=UNREFERENCED_TEXTURE_STD)
+        if math.isfinite(float(evidence[_I_REF_LOW])):
+            flag("visual_texture", "background reference unusable (clipped, dark or off): texture corrected for "
+                                   "the camera's gain only, std widened", extra=GAIN_ONLY_TEXTURE_STD)
+        else:
+            flag("visual_texture", "no usable scene reference in view (missing, too dark or clipped): texture "
+                                   "read in this camera's own gray levels, std widened", extra=UNREFERENCED_TEXTURE_STD)
     for prop, excess in outside.items():
         if excess > cov["out_of_range"]:
             flag(prop, f"evidence {excess:.0%} of its training span outside the training range (extrapolated)",
