@@ -37,7 +37,7 @@ wait
 # and across rigs (docs/rigs.md): every trial on its own random rig, for the read-out, and six
 # unseen rigs of 30 unseen episodes each for models/evaluate_all.sh:
 #   python -m cmlf_ros.training.build_dataset --out data/rig_train --configs-per-object 1 --reps 1 \
-#     --max-surprise 0 --random-objects 160 --random-seed 11 --seed 11 --rig random --rig-seed 1000
+#     --max-surprise 0 --random-objects 160 --random-seed 11 --seed 11 --rig random --rig-seed 1000 --workers 2
 #   python -m cmlf_ros.training.build_dataset --out data/rig_eval --configs-per-object 1 --reps 1 \
 #     --surprise-configs 4 --random-objects 81 --random-seed 404 --seed 505 --rig random --rig-seed 5000 \
 #     --episodes-per-rig 30
@@ -49,10 +49,10 @@ wait
 #     --surprise-configs 2 --random-objects 16 --random-seed 606 --seed 607 --rig random:$k \
 #     --rig-seed 7000 --episodes-per-rig 6; done
 BELIEF_DATA=${BELIEF_DATA:-data/belief_train data/belief_train2 data/rig_train}
-# means on every dataset (texture's on the nominal rig's: its errors on other cameras are not
-# correctable without a reference), the std on the randomised rigs, the calibration's shrinkage
-# from data/rig_groups (docs/rigs.md)
-BELIEF_FIT=(--std-data data/rig_train --nominal-mean visual_texture --rig-groups data/rig_groups)
+# means on every dataset (texture read through the scene references, so in the nominal camera's
+# levels on every rig), the std on the randomised rigs (and, for touch, on rigs as quiet as the
+# nominal one), the calibration's shrinkage from data/rig_groups (docs/rigs.md)
+BELIEF_FIT=(--std-data data/rig_train --rig-groups data/rig_groups)
 for m in cmlf_w-cm cmlf_wo-cm cmlf_joint; do
   python -m cmlf_ros.training.fit_belief --data $BELIEF_DATA "${BELIEF_FIT[@]}" --model "models/$m" --no-progress
 done
