@@ -12,6 +12,7 @@
 /camera/depth/*: {reliability: reliable, history: keep_all}
 /camera/points: {reliability: reliable, history: keep_all}
 /gripper/pose: {reliability: reliable, history: keep_all}
+/gripper/joint_states: {reliability: reliable, history: keep_all}
 # The actions define the step grid: transient local (and deep enough for a whole
 # episode) so that a node that matches late still gets the episode's first action.
 /gripper/action: {reliability: reliable, durability: transient_local, depth: 5000}

@@ -8,7 +8,8 @@ compared with offline batch inference on the same data.
 Topics read (DESIGN.md section 3): /camera/color/image_raw (rgb8/bgr8/mono8) or
 .../compressed, /camera/depth/image_raw (32FC1 m or 16UC1 mm),
 /camera/color/camera_info, /camera/pose, /camera/points, /gripper/pose,
-/gripper/action, /tactile/{left,right}/state, /mocap/object_pose and
+/gripper/action, /gripper/joint_states (optional: the measured finger opening, joint
+``core.measured_action.WIDTH_JOINT``), /tactile/{left,right}/state, /mocap/object_pose and
 /ground_truth/object_properties (matched to the catalog to name the object). Instead of the
 two /tactile topics a bag may carry the PapillArray driver's ``SensorState`` messages
 (:mod:`.vendor_tactile`: decoded from the definition stored in the bag, converted to SI).
@@ -31,6 +32,7 @@ from ..core.papillarray import SENSOR_STATE_TYPE
 from ..core.rig_topics import camera_aliases
 from ..core.catalog import ObjectSpec, aligned_objects, surprise_objects
 from ..core.episode import CameraModel, Episode, TactileStream
+from ..core.measured_action import joint_width
 from ..core.phases import IDLE
 from .episode_check import EpisodeCoverage, episode_coverage
 from .errors import EpisodeBagError
@@ -48,6 +50,7 @@ COLOR_TOPICS = ("/camera/color/image_raw", "/camera/color/image_raw/compressed")
 DEPTH_TOPIC = "/camera/depth/image_raw"
 TACTILE_TOPICS = ("/tactile/left/state", "/tactile/right/state")
 GROUND_TRUTH_TOPIC = "/ground_truth/object_properties"
+JOINT_STATES_TOPIC = "/gripper/joint_states"
 
 
 def _stamp(header) -> int:
@@ -123,6 +126,7 @@ COLOR_TYPES = {COLOR_TOPICS[0]: ("sensor_msgs/msg/Image",), COLOR_TOPICS[1]: ("s
 OPTIONAL_TOPICS = {
     "/camera/points": ("sensor_msgs/msg/PointCloud2",),
     "/gripper/pose": ("geometry_msgs/msg/PoseStamped",),
+    JOINT_STATES_TOPIC: ("sensor_msgs/msg/JointState",),
     "/mocap/object_pose": ("geometry_msgs/msg/PoseStamped",),
     GROUND_TRUTH_TOPIC: ("cmlf_msgs/msg/ObjectProperties",),
 }
@@ -198,6 +202,8 @@ class _Streams:
         self.clouds: list[tuple[int, np.ndarray]] = []
         self.grip_t: list[int] = []
         self.grip: list[np.ndarray] = []
+        self.width_t: list[int] = []
+        self.width_m: list[float] = []
         self.act_t: list[int] = []
         self.act: list[list[float]] = []
         self.phase: list[int] = []
@@ -227,6 +233,11 @@ class _Streams:
             t, pose = _stamp(msg.header), _pose7(msg.pose)
             self.grip_t.append(t)
             self.grip.append(pose)
+        elif topic == JOINT_STATES_TOPIC:
+            w = joint_width(msg.name, msg.position)
+            if w is not None:          # a message without the width joint carries no width
+                self.width_t.append(_stamp(msg.header))
+                self.width_m.append(w)
         elif topic == "/gripper/action":
             t, a = _stamp(msg.header), [msg.gripper_width, msg.lift_velocity, msg.rotation_velocity]
             self.act_t.append(t)
@@ -325,6 +336,8 @@ def read_episode_checked(path: str | Path, allow_partial: bool = False,
         tactile=(streams[0], streams[1]),
         mocap_stamps_ns=np.asarray(st.mocap_t, np.int64),
         object_pose=np.asarray(st.mocap, np.float64).reshape(-1, 7),
+        width_stamps_ns=np.asarray(st.width_t, np.int64) if st.width_t else None,
+        measured_width=np.asarray(st.width_m, np.float64) if st.width_t else None,
     )
     return EpisodeRead(episode, st.props, coverage, notes)
 

@@ -57,7 +57,8 @@ class Episode:
     clouds: (stamp, (N, 3) float32 world points) per exploration view; action (A, 3) float32
     [gripper width m, lift velocity m/s, rotation velocity rad/s] and phase (A,) uint8 at
     action_stamps_ns; tactile: (left, right) TactileStream; object_pose: motion capture at
-    mocap_stamps_ns.
+    mocap_stamps_ns; measured_width (J,) float64 m: the finger opening the gripper's driver
+    measures (/gripper/joint_states) at width_stamps_ns (J,) int64, None for a bag without it.
     """
 
     obj: ObjectSpec | None
@@ -79,6 +80,8 @@ class Episode:
     tactile: tuple
     mocap_stamps_ns: np.ndarray
     object_pose: np.ndarray
+    width_stamps_ns: np.ndarray | None = None
+    measured_width: np.ndarray | None = None
     info: dict = field(default_factory=dict)   # simulator internals (true normal force, slip, ...) for tests
 
     @property

@@ -3,9 +3,11 @@
 
     vision (T, 2, 128, 128) float32 [gray, depth m], mask_v (T,) bool (VisualObs.valid)
     tactile (T, 80, 80) float32 SI,                   mask_t (T,) bool (some samples in the window)
-    action (T, 3) float32 (the InteractionAction at or before t_k), t_k (T,) int64 ns
+    action (T, 3) float32 (the InteractionAction at or before t_k; core.measured_action),
+    t_k (T,) int64 ns
     phase (T,) uint8 (that action's phase), info["superquadric"] (7,) float64
-    [a1, a2, a3 (m), eps1, eps2, fit rmse (m), shape class index] (NaN without a fit)
+    [a1, a2, a3 (m), eps1, eps2, fit rmse (m), shape class index] (NaN without a fit),
+    info["measured_action"] the step counts of core.measured_action.MeasuredActionCounts
 
 The choices are the nodes' own, because the same core code makes them:
 * t0 = stamp of the first non-IDLE action; t_k = step_grid.step_time_ns(t0, k), k < 99.
@@ -23,6 +25,7 @@ import numpy as np
 
 from .belief.look_evidence import superquadric_vector
 from .geometry import pose_to_matrix
+from .measured_action import episode_step_actions
 from .phases import IDLE
 from .step_grid import NUM_STEPS, step_times_ns
 from .superquadric import SHAPE_CLASSES
@@ -51,14 +54,9 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS,
     t0 = interaction_start_ns(a_st, ep.phase)
     tks = step_times_ns(t0, num_steps)
     T = len(tks)
-    # --- actions
-    action = np.zeros((T, 3), np.float32)
-    phase = np.zeros(T, np.uint8)
-    for k, tk in enumerate(tks):
-        j = _latest(a_st, int(tk))
-        if j >= 0:
-            action[k] = ep.action[j]
-            phase[k] = ep.phase[j]
+    # --- actions: the latest at or before t_k, with the measured width and tool motion where
+    #     it is stale (core.measured_action, as filter_node does)
+    action, phase, action_counts = episode_step_actions(ep, tks)
     # --- touch
     left, right = ep.tactile
     sl = pack_sensor_sample(left.pillar_force, left.global_force, left.global_torque)
@@ -99,5 +97,6 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS,
             mask_v[k] = obs.valid
         info.update(shape_class=fit.shape_class, fit_height=fit.height, superquadric=superquadric_vector(
             fit.scale, fit.epsilon, fit.rmse, SHAPE_CLASSES.index(fit.shape_class)))
+    info["measured_action"] = action_counts.as_dict()
     return {"vision": vision, "tactile": tactile, "action": action, "phase": phase, "mask_v": mask_v,
             "mask_t": mask_t, "t_k": tks, "info": info}

@@ -43,6 +43,7 @@ class StepInputs:
     visual: Any | None          # the visual observation object, None when missing
     tactile: Any | None         # the tactile observation object, None when missing
     action: np.ndarray          # (3,) float32 [d (m), v_z (m/s), v_beta (rad/s)] at or before t_k
+    action_stamp_ns: int | None = None   # that action's stamp (None: no action yet, zeros)
 
 
 @dataclass
@@ -148,6 +149,11 @@ class StepSynchronizer:
         i = bisect.bisect_right(self._action_stamps, int(t_ns))
         return self._actions[i - 1].copy() if i else np.zeros(3, dtype=np.float32)
 
+    def action_stamp_at(self, t_ns: int) -> int | None:
+        """Stamp of the latest action stamped at or before t_ns (None before the first one)."""
+        i = bisect.bisect_right(self._action_stamps, int(t_ns))
+        return self._action_stamps[i - 1] if i else None
+
     def add_visual(self, stamp_ns: int, obs: Any, now_s: float) -> bool:
         return self._add("visual", stamp_ns, obs, now_s)
 
@@ -209,7 +215,7 @@ class StepSynchronizer:
                 self.counters.visual_missing += 1
             if entry.tactile is None:
                 self.counters.tactile_missing += 1
-            out.append(StepInputs(k, t_k, entry.visual, entry.tactile, self.action_at(t_k)))
+            out.append(StepInputs(k, t_k, entry.visual, entry.tactile, self.action_at(t_k), self.action_stamp_at(t_k)))
             self._next_k += 1
         return out
 

@@ -2,7 +2,8 @@
 
 Subscribes  /cmlf/visual_obs (cmlf_msgs/VisualObservation), /cmlf/tactile_obs
             (cmlf_msgs/TactileObservation), /gripper/action (cmlf_msgs/InteractionAction),
-            /object/superquadric (cmlf_msgs/Superquadric, transient local), /gripper/pose
+            /object/superquadric (cmlf_msgs/Superquadric, transient local), /gripper/pose,
+            /gripper/joint_states (sensor_msgs/JointState: the measured finger opening)
 Publishes   /object_properties (cmlf_msgs/ObjectProperties, reliable, keep-last 100),
             /diagnostics
 Services    ~/reset (std_srvs/Trigger)
@@ -14,7 +15,9 @@ All estimation lives in core: observations are paired per step by
 gated prior), with ``belief:=paper`` the CMLF read-out itself; the
 object pose follows the superquadric, rigidly attached to the gripper from grasp
 onset and left where the gripper released it (``core.visual_observer.EpisodeObjectPose``,
-the rule of the mask projector and the dataset builder).
+the rule of the mask projector and the dataset builder). A step whose action is stale (a
+controller that publishes on phase change) takes the measured width and tool motion from
+/gripper/joint_states and /gripper/pose (``core.measured_action``, as the dataset builder).
 
 Episodes: a stream whose stamps go back in time (a new bag, a replay --loop) delivers a new
 episode epoch (``core.step_gate.EpisodeEpochs``); its messages are held until the current
@@ -41,10 +44,12 @@ from cmlf_msgs.msg import (
 )
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ..core.belief import BeliefTracker, prior_std_floor, superquadric_vector
 from ..core.model import CMLFFilter, load_model
+from ..core.measured_action import MeasuredActionCounts, joint_width, measured_action
 from ..core.model.filter import ObservationError
 from ..core.stamped_buffer import StampedBuffer
 from ..core.step_gate import EpisodeEpochs, StepGate
@@ -114,6 +119,10 @@ class FilterNode(EpochAdmission, Node):
         self._clock_jumps = watch_clock_jumps(self, self.diag)
         # steps that used the latest action before t_k after waiting action_wait_s (event-driven actions)
         self.diag.set_value("action_timeouts", lambda: self.sync.counters.action_timeouts)
+        # steps with a stale action: measured from joint states and poses, or not covered by them
+        self.action_counts = MeasuredActionCounts()
+        self.diag.set_value("actions_measured", lambda: self.action_counts.measured)
+        self.diag.set_value("actions_unmeasured", lambda: self.action_counts.unmeasured)
         self.latency_ms: list[float] = []
         self._busy_until = float("-inf")
         self._early: list = []   # observations that arrived before their episode's first action
@@ -134,6 +143,7 @@ class FilterNode(EpochAdmission, Node):
         self.sq: Superquadric | None = None
         self.T_world_obj0: np.ndarray | None = None
         self.tool_poses = StampedBuffer(maxlen=6000)   # (stamp, [x y z qx qy qz qw]), 60 s at 100 Hz
+        self.widths = StampedBuffer(maxlen=6000)       # (stamp, measured finger opening m), 60 s at 100 Hz
         self.episode_actions: list[tuple[int, int, float]] = []   # (stamp, phase, width) of this episode
         self.pose_track: EpisodeObjectPose | None = None          # built from self.sq when a step needs it
 
@@ -147,6 +157,8 @@ class FilterNode(EpochAdmission, Node):
         # raw: ~100 Hz of poses, of which one per step is used (cmlf_ros/cdr)
         self.create_subscription(PoseStamped, "/gripper/pose", self.on_gripper_pose,
                                  input_qos(bool(self.p.reliable_inputs), 2000), raw=True)
+        self.create_subscription(JointState, "/gripper/joint_states", self.on_joint_states,
+                                 input_qos(bool(self.p.reliable_inputs), 2000))
         self.create_service(Trigger, "~/reset", self.on_reset)
         create_wall_timer(self, 0.02, self.tick)  # wall clock: sim time stops with the replay
         self.get_logger().info(
@@ -179,6 +191,7 @@ class FilterNode(EpochAdmission, Node):
         self.episode_actions = []
         self.pose_track = None
         self.tool_poses.clear()
+        self.widths.clear()
         if self.next_sq is not None:
             self._set_superquadric(self.next_sq)
         elif self._episode_has_visual:
@@ -324,6 +337,11 @@ class FilterNode(EpochAdmission, Node):
         if got is not None and self._admit("gripper", got[0], self.on_gripper_pose, raw):
             self.tool_poses.add(*got)   # (7,); a matrix only when a step looks it up
 
+    def on_joint_states(self, msg: JointState) -> None:
+        stamp, width = stamp_to_ns(msg.header.stamp), joint_width(msg.name, msg.position)
+        if width is not None and self._admit("joint_states", stamp, self.on_joint_states, msg):
+            self.widths.add(stamp, width)
+
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.reset_belief()  # the step grid goes on: the next step keeps its index k
         response.success = True
@@ -375,6 +393,9 @@ class FilterNode(EpochAdmission, Node):
         vis = None if inputs.visual is _MISSING else inputs.visual
         tac = None if inputs.tactile is _MISSING else inputs.tactile
         t_start = time.perf_counter()
+        got = measured_action(inputs.t_k_ns, inputs.action, inputs.action_stamp_ns, self.widths, self.tool_poses)
+        self.action_counts.add(got)
+        inputs.action = got.action
         # the CMLF read-out is only the belief's prior: once every property has evidence it is unused
         self.filter.compute_properties = self.filter.alignment is not None and (
             self.belief is None or self.belief.needs_prior)

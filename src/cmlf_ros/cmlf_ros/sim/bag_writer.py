@@ -10,6 +10,8 @@ Topics (docs/design.md section 3), bag time = header stamp, messages written in 
                                                                    frame world
   /gripper/pose                       geometry_msgs/PoseStamped    100 Hz, frame world (world <- tool0)
   /gripper/action                     cmlf_msgs/InteractionAction  30 Hz, frame tool0
+  /gripper/joint_states               sensor_msgs/JointState       100 Hz, one joint gripper_width: the
+                                                                   measured finger opening (m)
   /tactile/left/state, /tactile/right/state  cmlf_msgs/TactileSensorState  600 Hz, frames tactile_left/right
   /mocap/object_pose                  geometry_msgs/PoseStamped    120 Hz, frame world (world <- object)
   /ground_truth/object_properties     cmlf_msgs/ObjectProperties   latched, std 0
@@ -43,6 +45,7 @@ from rosbags.rosbag2.storage_mcap import McapWriter, write_record, write_uint16,
 from ..bagio.typestore import typestore
 from ..core.catalog import PROPERTY_NAMES, PROPERTY_UNITS
 from ..core.episode import Episode
+from ..core.measured_action import WIDTH_JOINT
 from ..core.papillarray import SENSOR_STATE_TYPE
 from .papillarray_writer import register_vendor_types, vendor_messages
 from .rig_profile import BagProfile
@@ -50,6 +53,7 @@ from .rig_profile import BagProfile
 JPEG_QUALITY = 80
 COLOR_TOPIC = "/camera/color/image_raw/compressed"
 RAW_COLOR_TOPIC = "/camera/color/image_raw"
+JOINT_STATES_TOPIC = "/gripper/joint_states"
 TOPICS = {
     COLOR_TOPIC: "sensor_msgs/msg/CompressedImage",
     "/camera/depth/image_raw": "sensor_msgs/msg/Image",
@@ -58,6 +62,7 @@ TOPICS = {
     "/camera/points": "sensor_msgs/msg/PointCloud2",
     "/gripper/pose": "geometry_msgs/msg/PoseStamped",
     "/gripper/action": "cmlf_msgs/msg/InteractionAction",
+    JOINT_STATES_TOPIC: "sensor_msgs/msg/JointState",
     "/tactile/left/state": "cmlf_msgs/msg/TactileSensorState",
     "/tactile/right/state": "cmlf_msgs/msg/TactileSensorState",
     "/mocap/object_pose": "geometry_msgs/msg/PoseStamped",
@@ -314,6 +319,15 @@ def _streams(ep: Episode, M: _Msgs, profile: BagProfile | None = None):
             yield (int(st), 31, "/gripper/action", M.ser(msg, TOPICS["/gripper/action"]))
     yield actions()
 
+    def joint_states():
+        JS = T["sensor_msgs/msg/JointState"]
+        for st, w in zip(ep.width_stamps_ns, ep.measured_width):
+            msg = JS(header=M.header(st, ""), name=[WIDTH_JOINT], position=np.array([float(w)]),
+                     velocity=np.zeros(0), effort=np.zeros(0))
+            yield (int(st), 32, JOINT_STATES_TOPIC, M.ser(msg, TOPICS[JOINT_STATES_TOPIC]))
+    if ep.measured_width is not None:
+        yield joint_states()
+
     def tactile(k, stream, topic):
         for st, d in zip(stream.stamps_ns, _tactile_cdr(stream, stream.frame_id)):
             yield (int(st), 40 + k, topic, d)
@@ -332,11 +346,14 @@ def _streams(ep: Episode, M: _Msgs, profile: BagProfile | None = None):
            for st, p in zip(ep.mocap_stamps_ns, ep.object_pose))
 
 
-def _topic_types(profile: BagProfile | None) -> dict[str, str]:
-    """Topic -> type of a bag written with `profile` (the suite's names: renamed on writing)."""
-    if profile is None:
-        return dict(TOPICS)
+def _topic_types(profile: BagProfile | None, episode: Episode | None = None) -> dict[str, str]:
+    """Topic -> type of a bag of `episode` written with `profile` (the suite's names: renamed on
+    writing); an episode without measured widths (read from an older bag) has no joint states."""
     types = dict(TOPICS)
+    if episode is not None and episode.measured_width is None:
+        del types[JOINT_STATES_TOPIC]
+    if profile is None:
+        return types
     if profile.color_raw:
         del types[COLOR_TOPIC]
         types[RAW_COLOR_TOPIC] = "sensor_msgs/msg/Image"
@@ -369,7 +386,7 @@ def write_episode_bag(episode: Episode, path, *, overwrite: bool = False, profil
             if profile is not None and profile.driver is not None:
                 register_vendor_types(M.ts)
             rename = profile.rename if profile is not None else {}
-            for topic, msgtype in _topic_types(profile).items():
+            for topic, msgtype in _topic_types(profile, episode).items():
                 conns[topic] = writer.add_connection(rename.get(topic, topic), msgtype, typestore=M.ts,
                                                      offered_qos_profiles=[_qos(topic)])
             for st, _, topic, data in heapq.merge(*_streams(episode, M, profile), key=lambda x: (x[0], x[1])):

@@ -81,4 +81,7 @@ def simulate_episode(obj: ObjectSpec, config: InteractionConfig, seed: int, repe
                    gripper_stamps_ns=stamps[sel_g].astype(np.int64), gripper_pose=gripper_pose,
                    action_stamps_ns=stamps[sel_a].astype(np.int64), action=action,
                    phase=tl.phase[sel_a].astype(np.uint8), tactile=tactile,
-                   mocap_stamps_ns=stamps[sel_m].astype(np.int64), object_pose=object_pose, info=info)
+                   mocap_stamps_ns=stamps[sel_m].astype(np.int64), object_pose=object_pose,
+                   # the gripper driver's joint state: the finger opening, at the pose's rate
+                   width_stamps_ns=stamps[sel_g].astype(np.int64),
+                   measured_width=np.asarray(rec.finger_width[sel_g], np.float64), info=info)

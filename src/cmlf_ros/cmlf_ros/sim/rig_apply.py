@@ -5,7 +5,7 @@ have written of the same physical trial.
   per pillar ``f' = gain * (C f) + bias + drift(t) + noise``, quantised; the global force is the
   sum of the measured pillars and the global torque follows the pillars' errors, as the
   sensor's own firmware computes them;
-* gripper: the reported width carries an offset and noise;
+* gripper: the reported width (the actions' and the joint states') carries an offset and noise;
 * camera: colour through exposure, gamma, gain, white balance and pixel noise; depth and the
   exploration clouds through a scale error and noise; the published intrinsics are off by the
   rig's error; camera stamps are offset from the tactile clock.
@@ -43,6 +43,11 @@ def apply_rig(ep: Episode, rig: Rig, seed: int) -> Episode:
     rng_g = np.random.default_rng(s_g)
     width_error = rig.width_offset_m + rng_g.normal(0.0, rig.width_noise_m, len(action))
     action[:, 0] += width_error.astype(np.float32)
+    # the joint states come from the same encoder: the same offset, noise drawn per sample
+    # (after the actions' draws, so the actions' errors are those of a bag without joint states)
+    measured = ep.measured_width
+    if measured is not None:
+        measured = measured + rig.width_offset_m + rng_g.normal(0.0, rig.width_noise_m, len(measured))
     camera_shift = "camera" in kinds
     color = _color(ep.color, rig, np.random.default_rng(s_c)) if camera_shift else ep.color
     rng_d = np.random.default_rng(s_d)
@@ -59,7 +64,7 @@ def apply_rig(ep: Episode, rig: Rig, seed: int) -> Episode:
     frames = ep.frame_stamps_ns + np.int64(round(rig.clock_offset_s * NS))
     info = dict(ep.info, rig=rig.name)
     return dataclasses.replace(ep, tactile=tactile, action=action, color=color, depth=depth, clouds=clouds,
-                               camera=camera, frame_stamps_ns=frames, info=info)
+                               camera=camera, frame_stamps_ns=frames, measured_width=measured, info=info)
 
 
 def _resample(stream: TactileStream, rig: Rig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -79,18 +79,35 @@ def papillarray_only(rate_hz: int = 500, batch: int = 1, seed: int = 0) -> BagPr
     return BagProfile(name="papillarray", driver=DriverModel(rate_hz=rate_hz, batch=batch), seed=seed)
 
 
+def with_width_noise(ep: Episode, width_noise_m: float, rng: np.random.Generator) -> Episode:
+    """`ep` with the gripper encoder's noise on its measured widths (/gripper/joint_states):
+    Gaussian of std `width_noise_m` (m) per sample, clipped at 0 (unchanged without them)."""
+    if ep.measured_width is None or width_noise_m <= 0:
+        return ep
+    w = np.asarray(ep.measured_width, np.float64)
+    return replace(ep, measured_width=np.maximum(w + rng.normal(0.0, width_noise_m, w.shape), 0.0))
+
+
 def event_driven_actions(ep: Episode, width_noise_m: float = 0.0, seed: int = 0) -> Episode:
     """`ep` with /gripper/action as a controller that publishes only on a phase change sends
     it: the first action and each one whose phase differs from the one before, the others
-    dropped. `width_noise_m`: the width is the gripper's measured one, the command plus
-    Gaussian noise of this std (m), as a controller reporting its encoder does."""
+    dropped. `width_noise_m` > 0: the width is the gripper's measured one, as a controller
+    reporting its encoder sends it: the measured widths (/gripper/joint_states) get this noise
+    (std, m; :func:`with_width_noise`) and each action carries the latest of them at or before
+    its stamp (an episode without measured widths: the command plus noise of this std)."""
     ph = np.asarray(ep.phase)
     keep = np.concatenate([[True], ph[1:] != ph[:-1]])
     action = np.array(ep.action, np.float32)[keep]
+    stamps = np.asarray(ep.action_stamps_ns)[keep]
     if width_noise_m > 0:
         rng = np.random.default_rng(seed)
-        action[:, 0] = np.maximum(action[:, 0] + rng.normal(0.0, width_noise_m, action.shape[0]), 0.0)
-    return replace(ep, action_stamps_ns=np.asarray(ep.action_stamps_ns)[keep], action=action, phase=ph[keep])
+        if ep.measured_width is not None:
+            ep = with_width_noise(ep, width_noise_m, rng)
+            j = np.searchsorted(np.asarray(ep.width_stamps_ns), stamps, side="right") - 1
+            action[:, 0] = np.asarray(ep.measured_width)[np.maximum(j, 0)]
+        else:
+            action[:, 0] = np.maximum(action[:, 0] + rng.normal(0.0, width_noise_m, action.shape[0]), 0.0)
+    return replace(ep, action_stamps_ns=stamps, action=action, phase=ph[keep])
 
 
 PROFILE_NAMES = ("papillarray-realsense",)
@@ -106,11 +123,13 @@ def papillarray_realsense(rng: np.random.Generator, seed: int = 0) -> BagProfile
 
 def record_profile_episode(profile_name: str, obj, config, seed: int, repetition: int, path, *,
                            duration_scale: float = 1.0, frame_rate_hz: float = 30.0, overwrite: bool = False,
-                           rig=None, rig_seed: int = 0) -> dict:
+                           rig=None, rig_seed: int = 0, actions: str = "on-change") -> dict:
     """Simulate one episode as the rig `profile_name` runs and records it: each phase 0.7-1.5x
-    its nominal length, actions only on phase change with the measured width (0.5 mm noise),
-    and the profile's drivers; `rig` (a :class:`.rig.Rig`) the sensors' errors, at the sampling rate
-    of the profile's driver. Returns what was drawn (also written to <path>.profile.json)."""
+    its nominal length, the gripper's measured width on /gripper/joint_states (0.5 mm encoder
+    noise), actions only on phase change with that measured width (`actions` "30hz": every
+    action, with the command, as a 30 Hz controller sends them), and the profile's drivers;
+    `rig` (a :class:`.rig.Rig`) the sensors' errors, at the sampling rate of the profile's driver.
+    Returns what was drawn (also written to <path>.profile.json)."""
     import json
     from pathlib import Path
 
@@ -131,11 +150,18 @@ def record_profile_episode(profile_name: str, obj, config, seed: int, repetition
 
         from .rig_apply import apply_rig
         ep = apply_rig(ep, dataclasses.replace(rig, rate_hz=600, stamp_jitter_s=0.0), rig_seed)
-    ep = event_driven_actions(ep, width_noise_m=0.0005, seed=prof.seed)
+    if actions == "on-change":
+        ep = event_driven_actions(ep, width_noise_m=0.0005, seed=prof.seed)
+        what = "event-driven, measured width (0.5 mm noise)"
+    elif actions == "30hz":
+        ep = with_width_noise(ep, 0.0005, np.random.default_rng(prof.seed))
+        what = "30 Hz, commanded width"
+    else:
+        raise ValueError(f"actions: 'on-change' or '30hz', got {actions!r}")
     write_episode_bag(ep, path, overwrite=overwrite, profile=prof)
     drawn = {"profile": profile_name, "phase_scale": list(scale), "tactile_rate_hz": prof.driver.rate_hz,
              "tactile_batch": prof.driver.batch, "image_size": list(prof.camera.size(ep.camera.width,
                                                                                      ep.camera.height)),
-             "actions": "event-driven, measured width (0.5 mm noise)"}
+             "actions": what, "joint_states": "measured width (0.5 mm noise), 100 Hz"}
     Path(f"{path}.profile.json").write_text(json.dumps(drawn, indent=1))
     return drawn

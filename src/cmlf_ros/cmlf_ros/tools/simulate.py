@@ -32,7 +32,7 @@ def episode_name(object_id: str, config_id: int, repetition: int) -> str:
 
 
 def _job(args):
-    object_id, config_id, repetition, seed, path, overwrite, duration_scale, rig, profile = args
+    object_id, config_id, repetition, seed, path, overwrite, duration_scale, rig, profile, profile_actions = args
     from ..sim.bag_writer import bag_size_bytes, write_episode_bag
     from ..sim.episode import simulate_episode
     from ..sim.rig import save_rig
@@ -43,7 +43,8 @@ def _job(args):
         from ..sim.rig_profile import record_profile_episode
 
         record_profile_episode(profile, get_object(object_id), get_config(config_id), seed, repetition, path,
-                               duration_scale=duration_scale, overwrite=overwrite, rig=rig, rig_seed=rig_seed)
+                               duration_scale=duration_scale, overwrite=overwrite, rig=rig, rig_seed=rig_seed,
+                               actions=profile_actions)
         if not rig.is_nominal:
             save_rig(rig, Path(f"{path}.rig.yaml"))
         return str(path), bag_size_bytes(path), time.perf_counter() - t
@@ -78,6 +79,9 @@ def _parser() -> argparse.ArgumentParser:
                         "realsense-ros topics with raw colour at 960x540, actions only on phase change with the "
                         "measured width, each phase 0.7-1.5x its nominal length (docs/real-rig.md); combines "
                         "with --rig (the rig's sampling rate is the profile's driver's)")
+    p.add_argument("--profile-actions", choices=("on-change", "30hz"), default="on-change",
+                   help="with --profile: /gripper/action only on phase change with the measured width (default), "
+                        "or at 30 Hz with the command (the reference a 30 Hz controller gives)")
     p.add_argument("--list-objects", action="store_true", help="print the object catalog and exit")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -153,7 +157,8 @@ def main(argv=None) -> int:
         for c in ([int(oid.rsplit("_", 1)[1]) % 16] if all_cfgs and oid in random_ids else cfgs):
             for r in range(args.repetitions):
                 path = args.out / episode_name(oid, c, r)
-                jobs.append((oid, c, r, args.seed, path, args.overwrite, args.duration_scale, rig, args.profile))
+                jobs.append((oid, c, r, args.seed, path, args.overwrite, args.duration_scale, rig, args.profile,
+                             args.profile_actions))
     existing = [str(j[4]) for j in jobs if j[4].exists()]
     if existing and not args.overwrite:
         print(f"simulate: error: {len(existing)} output(s) exist (e.g. {existing[0]}); use --overwrite", file=sys.stderr)
