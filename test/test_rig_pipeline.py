@@ -1,7 +1,8 @@
 """A `simulate --profile papillarray-realsense` bag through all four nodes (max-rate lossless
 replay, the pipeline) with config/papillarray.yaml and config/realsense.yaml: every step of the
 episode is published with both modalities, and the belief equals infer_bag on the same bag
-within 1e-3 of each property's range."""
+within 1e-3 of each property's range. Its actions come only on phase change: the measured
+width and lift (/gripper/joint_states, /gripper/pose) keep stiffness and mass at the truth."""
 from __future__ import annotations
 
 import subprocess
@@ -25,7 +26,7 @@ def rig_pipeline_config(path: Path) -> Path:
     doc["parameters"]["tactile_restructurer_node"]["ros__parameters"]["reliable_inputs"] = True   # lossless replay
     rp = doc["pipeline"]["replay"]
     rp["wait_for_subscribers"] = ["/camera/points", "/hub_0/sensor_0", "/hub_0/sensor_1",
-                                  "/camera/camera/color/image_raw", "/gripper/action:4"]
+                                  "/camera/camera/color/image_raw", "/gripper/joint_states", "/gripper/action:4"]
     rp["qos_overrides"] = str(CFG / "replay_qos_lossless.yaml")
     doc["pipeline"]["dds_profile"] = str(CFG / doc["pipeline"]["dds_profile"])
     path.write_text(yaml.safe_dump(doc))
@@ -44,11 +45,20 @@ def test_profile_bag_through_the_nodes_equals_infer_bag(tmp_path):
     bag = tmp_path / "episode"
     record_profile_episode("papillarray-realsense", get_object("cylinder_h120_t0"), get_config(9), 3, 0, bag,
                            duration_scale=0.1, frame_rate_hz=3.0)
-    belief, _, loaded = infer_bag(bag)
+    belief, truth, loaded = infer_bag(bag)
     st, ph = read_action_phases(bag)
     t0 = int(st[np.flatnonzero(ph != 0)[0]])
     t_end = int(st[np.flatnonzero((ph == 0) & (st > t0))[0]])      # PLACE -> IDLE ends the episode
     n = sum(step_time_ns(t0, k) <= t_end for k in range(99))       # the steps the nodes publish
+    # actions on phase change only (7 in all): the belief's width and lift are the measured ones.
+    # Fixed physical tolerances: stiffness within 25 % of the truth, mass within 0.1 kg (3 kPa and
+    # 0.3 kg true; 3.58 kPa and 0.30 kg read, 3.55 and 0.30 with 30 Hz actions, 14.1 kPa and
+    # 0.68 kg with the on-change actions' own width and lift)
+    names = list(loaded.alignment.names)
+    final = belief.property_mean[n - 1]
+    assert len(st) == 7
+    assert abs(final[names.index("stiffness")] - truth["stiffness"]) <= 0.25 * truth["stiffness"], final
+    assert abs(final[names.index("mass")] - truth["mass"]) <= 0.1, final
     out = tmp_path / "run"
     cmd = ["ros2", "run", "cmlf_ros", "pipeline", "-c", str(rig_pipeline_config(tmp_path / "pipeline.yaml")),
            "--bag", str(bag), "--rate", "0", "--record", str(out), "--record-topics", "/object_properties"]

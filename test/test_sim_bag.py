@@ -80,8 +80,8 @@ def test_topics_rates_frames_qos(bags):
             if conn.topic == "/camera/points":
                 assert [f.name for f in msg.fields] == ["x", "y", "z"] and msg.point_step == 12
     for topic, hz in (("/tactile/left/state", 600), ("/tactile/right/state", 600), ("/gripper/pose", 100),
-                      ("/mocap/object_pose", 120), ("/gripper/action", 30), (bw.COLOR_TOPIC, 30),
-                      ("/camera/depth/image_raw", 30)):
+                      (bw.JOINT_STATES_TOPIC, 100), ("/mocap/object_pose", 120), ("/gripper/action", 30),
+                      (bw.COLOR_TOPIC, 30), ("/camera/depth/image_raw", 30)):
         st = np.array(stamps[topic])
         assert np.all(np.diff(st) > 0), topic
         rate = (st.size - 1) / ((st[-1] - st[0]) * 1e-9)
@@ -93,6 +93,11 @@ def test_topics_rates_frames_qos(bags):
     assert frames["/camera/points"] == {"world"} and frames["/mocap/object_pose"] == {"world"}
     assert frames[bw.COLOR_TOPIC] == {"camera_color_optical_frame"}
     assert frames["/camera/color/camera_info"] == {"camera_color_optical_frame"}
+    # the measured finger opening, read back into the Episode at the gripper pose's stamps
+    from cmlf_ros.bagio.episode_reader import read_episode
+    back, _ = read_episode(a)
+    assert np.array_equal(back.width_stamps_ns, e.gripper_stamps_ns)
+    assert np.array_equal(back.measured_width, e.measured_width)
 
 
 def test_30hz_and_3hz_give_the_same_step_frames(bags):
@@ -170,7 +175,8 @@ def test_fresh_bag_reads_with_mcap_ros2(bags):
 def test_committed_bag_reads_with_both_readers(path):
     counts_rb: Counter = Counter()
     with AnyReader([path], default_typestore=typestore()) as r:
-        assert {c.topic for c in r.connections} == set(bw.TOPICS)
+        # recorded before the simulator wrote /gripper/joint_states (30 Hz actions: not needed)
+        assert {c.topic for c in r.connections} == set(bw.TOPICS) - {bw.JOINT_STATES_TOPIC}
         for conn, t, raw in r.messages():
             counts_rb[conn.topic] += 1
             if conn.topic.startswith(("/tactile", "/mocap", "/gripper/pose")) and counts_rb[conn.topic] % 50:
