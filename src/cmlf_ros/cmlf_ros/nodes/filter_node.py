@@ -48,8 +48,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ..core.belief import BeliefTracker, prior_std_floor, superquadric_vector
-from ..core.model import CMLFFilter, load_model
 from ..core.measured_action import MeasuredActionCounts, joint_width, measured_action
+from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
 from ..core.stamped_buffer import StampedBuffer
 from ..core.step_gate import EpisodeEpochs, StepGate
