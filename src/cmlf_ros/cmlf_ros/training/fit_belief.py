@@ -21,6 +21,7 @@ import numpy as np
 
 from ..core.belief import EVIDENCE_NAMES, EvidenceReadout, episode_evidence
 from ..core.belief.readout import PROPERTY_NAMES
+from ..core.catalog import FIRST_RANDOM_INDEX
 from .dataset import DatasetError, EpisodeStore
 
 
@@ -82,18 +83,20 @@ def main(argv=None) -> int:
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     t0 = time.time()
-    evs, props, obj, for_std = [], [], [], []
+    evs, props, obj, for_std, dataset_of = [], [], [], [], []
     try:
         for root in a.data:
             store = EpisodeStore.open(root)
             idx = np.concatenate([store.indices(s) for s in a.splits])
             if a.aligned_only:
-                idx = idx[store.arr["obj_index"][idx] < 81]
+                idx = idx[store.arr["obj_index"][idx] < FIRST_RANDOM_INDEX]
             if not len(idx):
                 raise DatasetError(f"dataset {root} has no episodes in splits {a.splits}")
             evs.append(store_evidence(store, idx, not a.no_progress))
             props.append(store.arr["props"][idx])
             obj.append(store.arr["obj_index"][idx])
+            # a catalogue object is the same object in every dataset, a decorrelated one only in its own
+            dataset_of.append(np.full(len(idx), len(dataset_of)))
             for_std.append(np.full(len(idx), a.std_data is None or root in a.std_data))
         if len({e.shape[1] for e in evs}) > 1:
             raise DatasetError(f"datasets {a.data} have different numbers of steps per episode "
@@ -110,6 +113,8 @@ def main(argv=None) -> int:
         print(f"fit_belief: error: --std-data {unknown} not among --data {a.data}", file=sys.stderr)
         return 2
     ev, props, obj = np.concatenate(evs), np.concatenate(props), np.concatenate(obj)
+    ds = np.concatenate(dataset_of)
+    object_id = np.where(obj < FIRST_RANDOM_INDEX, obj, (ds + 1) * 100_000 + obj)
     for_std = np.repeat(np.concatenate(for_std), ev.shape[1])
     n, T, D = ev.shape
     Y = np.repeat(props, T, axis=0)
@@ -120,7 +125,8 @@ def main(argv=None) -> int:
         return 2
     nominal_rows = ~for_std if a.std_data else np.ones_like(for_std)
     ro = EvidenceReadout.fit(ev.reshape(n * T, D), Y, episode, std_rows=for_std,
-                             mean_rows={name: nominal_rows for name in a.nominal_mean})
+                             mean_rows={name: nominal_rows for name in a.nominal_mean},
+                             fold_groups=np.repeat(object_id, T))
     if a.rig_groups:
         try:
             ro.rig_shrinkage = rig_shrinkage(ro, EpisodeStore.open(a.rig_groups), not a.no_progress)

@@ -19,6 +19,7 @@
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from ..phases import GRASP
@@ -26,6 +27,8 @@ from ..scene_reference import nominal_gray, usable_references
 
 SQ_FIELDS: tuple[str, ...] = ("a1", "a2", "a3", "eps1", "eps2", "rmse", "shape_class")
 MIN_OBJECT_PIXELS = 10        # of the 64 x 64 subsampled pixels: fewer and the frame says little
+RIM_PX = 2                    # 128 x 128 pixels dropped at the mask's rim (4 px of the 240 px crop)
+_RIM = np.ones((2 * RIM_PX + 1, 2 * RIM_PX + 1), np.uint8)
 VISUAL_FEATURE_NAMES: tuple[str, ...] = ("n_frames", "gray_median", "gray_q25", "gray_q75", "ref_frames", "ref_low",
                                          "ref_high")
 
@@ -54,8 +57,12 @@ class VisualEvidence:
         frame's scene reference grays [table, background] (NaN or None: none)."""
         if visual_obs is None or phase >= GRASP:
             return
-        gray, depth = visual_obs[0, ::2, ::2], visual_obs[1, ::2, ::2]
-        on = gray[depth > 0.0]
+        # the mask's rim is where a camera_info a few pixels off puts the table: read the inner part
+        inner = cv2.erode((visual_obs[1] > 0.0).astype(np.uint8), _RIM)[::2, ::2].astype(bool)
+        gray = visual_obs[0, ::2, ::2]
+        on = gray[inner]
+        if on.size < MIN_OBJECT_PIXELS:
+            on = gray[visual_obs[1, ::2, ::2] > 0.0]
         n = on.size
         if n < MIN_OBJECT_PIXELS:
             return

@@ -35,7 +35,6 @@ from .bounds import DEPTH_SCALE_STD
 from .friction_bound import NO_BOUND, lower_bound, truncate_below
 from .readout_file import FORMAT  # noqa: F401  (the file format is part of the read-out's interface)
 from .rig_calibration import RigCalibration
-from .rig_check import is_quiet, quiet_rows
 
 PROPERTY_NAMES: tuple[str, ...] = ("shape", "size", "visual_texture", "stiffness", "mass", "friction")
 NUM_SHAPES = 5
@@ -165,9 +164,6 @@ class EvidenceReadout:
     # (6,) within-rig over between-rig error variance of the final read-out: the pseudo-episodes a
     # rig calibration shrinks by (.rig_calibration; fit_belief --rig-groups measures them)
     rig_shrinkage: np.ndarray = field(default_factory=lambda: np.ones(len(PROPERTY_NAMES)))
-    # name -> the std table (as `sigma`) of episodes on a rig as quiet as the reference rig
-    # (.rig_check.quiet_rows); properties without one use `sigma` on every rig
-    sigma_quiet: dict[str, np.ndarray] = field(default_factory=dict)
 
     # ---------------------------------------------------------------- prediction
     def predict(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -194,7 +190,6 @@ class EvidenceReadout:
         shape = min(max(int(cls), 0), NUM_SHAPES - 1) if math.isfinite(cls) else 0
         groups = {"shape": shape, "shape_levels": shape * NUM_LEVELS + min(max(int(e[_I_LEVELS]), 0), NUM_LEVELS - 1),
                   "slip": int(float(e[_I_GROWTH]) > SLIP_GROWTH), None: 0}
-        quiet = bool(self.sigma_quiet) and is_quiet(e)
         if fitted:
             mean[0], std[0], count[0] = cls, shape_std(self.shape_error_rate), 1
         for j, name in enumerate(PROPERTY_NAMES[1:], start=1):
@@ -205,8 +200,7 @@ class EvidenceReadout:
             W = self.weights[name][groups[GROUPING.get(name)]]
             z = float(W[0] + W[1:] @ rows[_ROW[name]])
             kind = SIGMA_GROUPING.get(name)
-            tables = self.sigma_quiet[name] if quiet and name in self.sigma_quiet else self.sigma[name]
-            table = tables[groups[kind] if kind else bisect.bisect_left(self._edge_lists[name], z)]
+            table = self.sigma[name][groups[kind] if kind else bisect.bisect_left(self._edge_lists[name], z)]
             sig = float(table[min(n, len(table) - 1)])
             if self.calibration is not None:
                 z, sig = self.calibration.correct(j, z, sig)
@@ -249,10 +243,6 @@ class EvidenceReadout:
             kind = SIGMA_GROUPING.get(name)
             row = _groups(E[ok], kind) if kind else np.searchsorted(self.edges[name], z)
             sig = table[row, np.minimum(cnt[ok], table.shape[1] - 1)]
-            if name in self.sigma_quiet:
-                calm = quiet_rows(E[ok])
-                tq = self.sigma_quiet[name]
-                sig[calm] = tq[row[calm], np.minimum(cnt[ok][calm], tq.shape[1] - 1)]
             if self.calibration is not None:
                 z, sig = self.calibration.correct_rows(j, z, sig)
             if log:   # delta method: the std of E = exp(z) is E * std(z)
@@ -282,10 +272,11 @@ class EvidenceReadout:
     # ---------------------------------------------------------------- fitting
     @classmethod
     def fit(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: int = 5, seed: int = 0,
-            std_rows: np.ndarray | None = None, mean_rows: dict[str, np.ndarray] | None = None) -> "EvidenceReadout":
+            std_rows: np.ndarray | None = None, mean_rows: dict[str, np.ndarray] | None = None,
+            fold_groups: np.ndarray | None = None) -> "EvidenceReadout":
         """See :func:`.readout_fit.fit_readout`."""
         from .readout_fit import fit_readout
-        return fit_readout(cls, E, Y, episode, folds, seed, std_rows, mean_rows)
+        return fit_readout(cls, E, Y, episode, folds, seed, std_rows, mean_rows, fold_groups)
 
     # ---------------------------------------------------------------- files
     def save(self, path: str | Path) -> None:

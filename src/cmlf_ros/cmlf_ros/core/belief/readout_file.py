@@ -5,9 +5,9 @@ Format ``cmlf-belief-readout/3``: per property ``<name>__weights`` (groups, basi
 ``spans`` (6,) and ``ranges`` (6, 2) of the training truth (SI); ``friction__bound`` (3,);
 ``features__lo`` / ``features__hi`` (the basis columns' training range, to which a reading is
 clamped before the regression); ``size_std_fraction`` (the size std's floor as a fraction of
-the size); ``rig_shrinkage`` (6,) (the pseudo-episodes of a rig calibration); per property that
-has one, ``<name>__sigma_quiet`` (as ``__sigma``: the std on a rig as quiet as the reference).
-/3 adds four fields to /2, /4 the quiet tables and the scene-reference features of the evidence.
+the size); ``rig_shrinkage`` (6,) (the pseudo-episodes of a rig calibration). /3 adds the last
+four to /2; /4 reads texture through the scene references (``VISUAL_FEATURE_NAMES``), so a /3
+file's texture regression does not apply.
 """
 from __future__ import annotations
 
@@ -30,8 +30,6 @@ def save_readout(ro, path: str | Path) -> None:
         arrays[f"{name}__weights"] = ro.weights[name]
         arrays[f"{name}__sigma"] = ro.sigma[name]
         arrays[f"{name}__edges"] = ro.edges[name]
-    for name, table in ro.sigma_quiet.items():
-        arrays[f"{name}__sigma_quiet"] = table
     np.savez(path, format=np.array(FORMAT), **arrays)
 
 
@@ -58,7 +56,7 @@ def load_readout(cls, path: str | Path):
             found = str(z["format"]) if "format" in z else "missing"
             raise ValueError(f"belief read-out {path}: field 'format' is {found!r}, expected {FORMAT!r} "
                              f"(refit it with python -m cmlf_ros.training.fit_belief)")
-        weights, sigma, edges, quiet = {}, {}, {}, {}
+        weights, sigma, edges = {}, {}, {}
         for name in BASES:
             weights[name] = _field(z, path, f"{name}__weights", (num_groups(name), basis_size(name)))
             sigma[name] = _field(z, path, f"{name}__sigma")
@@ -68,8 +66,6 @@ def load_readout(cls, path: str | Path):
                 raise ValueError(f"belief read-out {path}: fields '{name}__sigma' / '{name}__edges' have shapes "
                                  f"{sigma[name].shape} / {edges[name].shape}, expected ({rows}, n) / "
                                  f"({VALUE_BINS - 1},)")
-            if f"{name}__sigma_quiet" in z:
-                quiet[name] = _field(z, path, f"{name}__sigma_quiet", sigma[name].shape)
         n = len(PROPERTY_NAMES)
         spans = _field(z, path, "spans", (n,))
         if not (spans > 0).all():
@@ -80,4 +76,4 @@ def load_readout(cls, path: str | Path):
                    feature_lo=_field(z, path, "features__lo", (NUM_FEATURE_COLUMNS,)),
                    feature_hi=_field(z, path, "features__hi", (NUM_FEATURE_COLUMNS,)),
                    size_std_fraction=float(_field(z, path, "size_std_fraction", ())),
-                   rig_shrinkage=_field(z, path, "rig_shrinkage", (n,)), sigma_quiet=quiet)
+                   rig_shrinkage=_field(z, path, "rig_shrinkage", (n,)))

@@ -4,14 +4,13 @@ Per property a ridge regression per group on its basis (:mod:`.readout`), fitted
 episodes or, for a property of ``mean_rows``, on those rows only. Its std tables come from the
 cross-validated residuals (folds never split an episode), by :func:`calibrated_scale` per
 evidence count, made non-increasing in the count (:func:`_envelope`):
+the residuals of the ``std_rows`` (the randomised rigs), so that the std covers any rig of
+the documented range. Folds never split an object (``fold_groups``): the std is that of an
+object the read-out never saw.
 
-* ``sigma``: the residuals of the ``std_rows`` (the randomised rigs), so that the std covers
-  any rig of the documented range;
-* ``sigma_quiet``: for the tactile properties (:data:`.rig_check.QUIET_PROPERTIES`), the
-  residuals of the rows whose rig reads as quiet as the reference rig
-  (:func:`.rig_check.quiet_rows`): on such a rig the evidence is as good as on the rig the
-  means were fitted on, and a std sized for the noisiest rig would let the look prior pull a
-  good measurement away.
+No std table is kept for rigs that look as quiet as the reference: a per-pillar gain error
+leaves no trace in the unloaded signals, so a rig that looks quiet may still read the mass 10 %
+off, and only a calibration on that rig may narrow the std (``.rig_calibration``).
 """
 from __future__ import annotations
 
@@ -20,13 +19,14 @@ import numpy as np
 from .friction_bound import fit_friction_bound
 from .readout import (_ALL, BASES, NUM_GROUPS, NUM_LEVELS, PROPERTY_NAMES, RIDGE, SIGMA_GROUPING, VALUE_BINS, _col,
                       _groups, _num, basis, evidence_count, group_index, num_groups)
-from .rig_check import QUIET_PROPERTIES, quiet_rows
 
 
 def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: int = 5, seed: int = 0,
-                std_rows: np.ndarray | None = None, mean_rows: dict[str, np.ndarray] | None = None):
+                std_rows: np.ndarray | None = None, mean_rows: dict[str, np.ndarray] | None = None,
+                fold_groups: np.ndarray | None = None):
     """E (N, NUM_EVIDENCE) evidence rows (every step of every episode), Y (N, 6) SI truth,
-    episode (N,) episode id per row (folds never split an episode). `std_rows` (N,) bool
+    episode (N,) episode id per row; `fold_groups` (N,) what a fold never splits (default the
+    episode; the object, so that the std is that of an object the read-out never saw). `std_rows` (N,) bool
     picks the rows whose cross-validated errors calibrate the std (default: all): the
     episodes of randomised rigs, so that the std covers any rig of the documented range.
     `mean_rows` maps a property name to the (N,) bool rows its regression is fitted on
@@ -38,11 +38,11 @@ def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: i
             np.nanmax(np.where(np.isfinite(cols), cols, np.nan), axis=0)
     f_lo, f_hi = np.nan_to_num(f_lo, nan=-np.inf), np.nan_to_num(f_hi, nan=np.inf)
     ids = np.unique(episode)
-    fold_of = dict(zip(ids, np.random.default_rng(seed).permutation(len(ids)) % folds))
-    fold = np.array([fold_of[e] for e in episode])
+    groups = episode if fold_groups is None else np.asarray(fold_groups)
+    gids, ginv = np.unique(groups, return_inverse=True)
+    fold = (np.random.default_rng(seed).permutation(len(gids)) % folds)[ginv]
     std_rows = np.ones(len(E), bool) if std_rows is None else np.asarray(std_rows, bool)
-    weights, sigma, edges, cv_rms, sigma_quiet = {}, {}, {}, {}, {}
-    quiet = quiet_rows(E)
+    weights, sigma, edges, cv_rms = {}, {}, {}, {}
     for name in PROPERTY_NAMES[1:]:
         j = PROPERTY_NAMES.index(name)
         log = BASES[name][2]
@@ -70,12 +70,6 @@ def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: i
         pooled = _envelope(np.abs(resid), cnt, ok & std_rows, n_max)
         tables = [_envelope(np.abs(resid), cnt, (vbin == b) & ok & std_rows, n_max) for b in range(nbins)]
         sigma[name] = np.stack([t if np.isfinite(t[1:]).any() else pooled for t in tables])
-        if name in QUIET_PROPERTIES:
-            calm = ok & quiet
-            pooled_q = _envelope(np.abs(resid), cnt, calm, n_max)
-            if np.isfinite(pooled_q[1:]).any():
-                tables = [_envelope(np.abs(resid), cnt, (vbin == b) & calm, n_max) for b in range(nbins)]
-                sigma_quiet[name] = np.stack([t if np.isfinite(t[1:]).any() else pooled_q for t in tables])
         cv_rms[name] = float(np.sqrt(np.nanmean(resid[ok] ** 2))) if ok.any() else float("nan")
     # shape: one verdict per episode (the fit happens once)
     first = np.unique(episode, return_index=True)[1]
@@ -90,8 +84,7 @@ def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: i
     meta = {"cv_rms_target_space": cv_rms, "episodes": int(len(ids)), "shape_errors": wrong,
             "shape_episodes": int(valid.sum()), "friction_bound": bound.tolist()}
     ranges = np.stack([Y.min(axis=0), Y.max(axis=0)], axis=1)
-    return cls(weights, sigma, edges, float(rate), spans, meta, bound, ranges, f_lo, f_hi,
-                   sigma_quiet=sigma_quiet)
+    return cls(weights, sigma, edges, float(rate), spans, meta, bound, ranges, f_lo, f_hi)
 
 
 

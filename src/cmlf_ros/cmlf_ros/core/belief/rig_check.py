@@ -51,23 +51,6 @@ UNREFERENCED_TEXTURE_STD = 0.20
 _I_NOISE, _I_DRIFT, _I_OFFSET = index("tare_noise_n"), index("drift_n"), index("tare_offset_n")
 _I_FRAMES, _I_REF_FRAMES, _I_REF_LOW = index("n_frames"), index("ref_frames"), index("ref_low")
 _SIGNALS = (("noise_n", _I_NOISE), ("drift_n", _I_DRIFT), ("offset_n", _I_OFFSET))
-# the properties read from touch, whose std has a table of its own on a rig as quiet as the reference
-QUIET_PROPERTIES: tuple[str, ...] = ("stiffness", "mass", "friction")
-
-
-def quiet_rows(E: np.ndarray) -> np.ndarray:
-    """(N,) bool: the rows of evidence `E` (N, NUM_EVIDENCE) whose tactile signals are all at most
-    the reference rig's (:data:`REFERENCE`; a signal not measured yet, NaN, does not count)."""
-    E = np.atleast_2d(np.asarray(E, np.float64))
-    loud = np.zeros(len(E), bool)
-    for key, i in _SIGNALS:
-        loud |= E[:, i] > REFERENCE[key]        # NaN compares False
-    return ~loud
-
-
-def is_quiet(e: np.ndarray) -> bool:
-    """:func:`quiet_rows` of one evidence vector (NUM_EVIDENCE,), in scalar arithmetic."""
-    return not any(float(e[i]) > REFERENCE[key] for key, i in _SIGNALS)
 # which properties each tactile signal touches
 _AFFECTS = {"noise_n": ("stiffness", "friction"), "offset_n": ("stiffness", "mass", "friction"),
             "drift_n": ("mass", "friction")}
