@@ -40,6 +40,16 @@ def test_quiet_time_counts_from_when_the_step_became_due():
     assert StepGate(("b",), 1.0).releasable(T, since_s=2.0, now_s=3.0)
 
 
+def test_an_optional_stream_is_waited_for_only_once_it_delivered():
+    g = StepGate(("color", "joint_states"), timeout_s=0.5, optional=("joint_states",))
+    g.arrived("color", T, now_s=0.0)
+    assert g.behind(T) == [] and g.releasable(T, since_s=0.0, now_s=0.0)   # a rig without it
+    g.arrived("joint_states", T - S, now_s=0.1)
+    assert g.behind(T) == ["joint_states"] and not g.releasable(T, since_s=0.0, now_s=0.2)
+    g.arrived("joint_states", T, now_s=0.3)
+    assert g.releasable(T, since_s=0.0, now_s=0.3)
+
+
 def test_lookahead_and_a_stream_that_moved_on():
     g = StepGate(("0", "1"), timeout_s=10.0, lookahead_ns={"0": 23_000_000, "1": 23_000_000})
     g.arrived("0", T + 22_000_000, 0.0)

@@ -27,6 +27,7 @@ mask_projector_node:
     superquadric_topic: /object/superquadric
     gripper_pose_topic: /gripper/pose
     action_topic: /gripper/action
+    joint_states_topic: /gripper/joint_states   # measured finger opening: release where actions are stale
     world_frame: world
     reliable_inputs: false
     qos_depth: 300          # image subscription queue depth

@@ -5,8 +5,8 @@ the exploration clouds at the start of an episode bag, so no superquadric is fit
 replay therefore waits before it plays:
 
 * by default, for the subscribers that the four processing nodes make with their default
-  parameters (:data:`NODE_SUBSCRIBERS`: four on /gripper/action, two on /gripper/pose, one on
-  /gripper/joint_states and on every camera and tactile topic), on the topics the bag has, at
+  parameters (:data:`NODE_SUBSCRIBERS`: four on /gripper/action, two on /gripper/pose and on
+  /gripper/joint_states, one on every camera and tactile topic), on the topics the bag has, at
   most ``DEFAULT_TIMEOUT_S``, then ``DEFAULT_SETTLE_S`` more so that the subscribers' side of
   the match completes too
   (a best-effort reader drops what arrives before it has matched the writer);
@@ -42,7 +42,7 @@ NODE_SUBSCRIBERS: Mapping[str, int] = {
     "/camera/color/camera_info": 1,
     "/camera/pose": 1,
     "/gripper/pose": 2,                         # mask projector, filter
-    "/gripper/joint_states": 1,                 # filter
+    "/gripper/joint_states": 2,                 # mask projector, filter
     "/gripper/action": 4,                       # all four
     "/tactile/left/state": 1,                   # tactile restructurer
     "/tactile/right/state": 1,

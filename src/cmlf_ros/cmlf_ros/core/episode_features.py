@@ -8,13 +8,16 @@
     t_k (T,) int64 ns
     phase (T,) uint8 (that action's phase), info["superquadric"] (7,) float64
     [a1, a2, a3 (m), eps1, eps2, fit rmse (m), shape class index] (NaN without a fit),
+    info["grasp_ns"] / info["release_ns"] grasp onset and release up to the last t_k (ns, None
+    if not found; core.release_detector; absent without a fit),
     info["measured_action"] the step counts of core.measured_action.MeasuredActionCounts
 
 The choices are the nodes' own, because the same core code makes them:
 * t0 = stamp of the first non-IDLE action; t_k = step_grid.step_time_ns(t0, k), k < 99.
 * vision: core.visual_observer (superquadric of all exploration clouds as published,
-  fixed crop, object pose with grasp / release from the actions, latest frame at or before
-  t_k and newer than t_k - 1/3 s, object_mask) - what mask_projector_node runs.
+  fixed crop, object pose with grasp / release from the actions and, where an action is
+  stale, the measured widths; latest frame at or before t_k and newer than t_k - 1/3 s,
+  object_mask) - what mask_projector_node runs.
 * tactile: pack_sensor_sample per sensor, restructure_window(..., t_k) (== the node's
   streaming TactileRestructurer); missing when all 400 expected input samples are absent.
 """
@@ -26,7 +29,7 @@ import numpy as np
 
 from .belief.look_evidence import superquadric_vector
 from .geometry import pose_to_matrix
-from .measured_action import episode_step_actions
+from .measured_action import episode_step_actions, episode_streams
 from .phases import IDLE
 from .step_grid import NUM_STEPS, step_times_ns
 from .superquadric import SHAPE_CLASSES
@@ -79,7 +82,8 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS,
     except ValueError:
         fit = None
     if fit is not None:
-        obs_v = EpisodeVisualObserver(fit, cam.K, cam.T_world_cam, cam.width, cam.height, visual_cfg)
+        obs_v = EpisodeVisualObserver(fit, cam.K, cam.T_world_cam, cam.width, cam.height, visual_cfg,
+                                      widths=episode_streams(ep)[0])
         for j in np.flatnonzero(a_st >= t0):
             obs_v.on_action(int(a_st[j]), int(ep.phase[j]), float(ep.action[j][0]))
         g_st = np.asarray(ep.gripper_stamps_ns, np.int64)
@@ -97,6 +101,7 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS,
             obs, _, _ = obs_v.observe(int(tk), frame, depth, tool_pose)
             vision[k, 0], vision[k, 1] = obs.gray, obs.depth
             mask_v[k], vis_ref[k] = obs.valid, obs.reference
+        info.update(grasp_ns=obs_v.pose_track.grasp_ns, release_ns=obs_v.pose_track.release_ns)
         info.update(shape_class=fit.shape_class, fit_height=fit.height, superquadric=superquadric_vector(
             fit.scale, fit.epsilon, fit.rmse, SHAPE_CLASSES.index(fit.shape_class)))
     info["measured_action"] = action_counts.as_dict()

@@ -188,6 +188,13 @@ def tool_motion(poses: StampedLookup | None, t_ns: int,
     return float(v_z), float(rel.as_rotvec()[1] / dt)
 
 
+def action_is_stale(t_ns: int, action_stamp_ns: int | None,
+                    cfg: MeasuredActionConfig = MeasuredActionConfig()) -> bool:
+    """The latest action at or before t_ns (stamped `action_stamp_ns`, None if there is none)
+    is older than ``cfg.stale_after_s``: its width and motion are no longer the gripper's."""
+    return action_stamp_ns is None or (int(t_ns) - int(action_stamp_ns)) / NS_PER_S > cfg.stale_after_s
+
+
 def measured_action(t_k_ns: int, action: np.ndarray | None, action_stamp_ns: int | None,
                     widths: StampedLookup | None, poses: StampedLookup | None,
                     cfg: MeasuredActionConfig = MeasuredActionConfig()) -> StepAction:
@@ -196,7 +203,7 @@ def measured_action(t_k_ns: int, action: np.ndarray | None, action_stamp_ns: int
     zeros, measured where the streams cover t_k); `widths`: measured widths (m) by stamp;
     `poses`: tool poses (7,) by stamp; either None when the rig does not publish it."""
     out = np.zeros(3, np.float32) if action is None else np.array(action, np.float32).reshape(3)
-    stale = action_stamp_ns is None or (t_k_ns - int(action_stamp_ns)) / NS_PER_S > cfg.stale_after_s
+    stale = action_is_stale(t_k_ns, action_stamp_ns, cfg)
     if not (stale or cfg.always):
         return StepAction(out, False, False, False, False)
     w = measured_width(widths, int(t_k_ns), cfg)

@@ -34,11 +34,14 @@ class StepGate:
     """Per-stream progress of the current epoch and the release rule of the module doc.
 
     ``streams``: the names of the streams a step needs; ``lookahead_ns``: per stream, how far
-    past t_k it must reach (e.g. the tactile FIR half-length), default 0.
+    past t_k it must reach (e.g. the tactile FIR half-length), default 0; ``optional``: streams
+    a rig may not publish at all (/gripper/joint_states), waited for only once they delivered
+    a message in this epoch, so that a rig without them pays no wait.
     """
 
     def __init__(self, streams: Iterable[str], timeout_s: float,
-                 lookahead_ns: Mapping[str, int] | None = None, stream_timeout_s: Mapping[str, float] | None = None):
+                 lookahead_ns: Mapping[str, int] | None = None, stream_timeout_s: Mapping[str, float] | None = None,
+                 optional: Iterable[str] = ()):
         if timeout_s < 0:
             raise ValueError(f"timeout_s must be >= 0 s, got {timeout_s}")
         self.streams = tuple(streams)
@@ -47,6 +50,7 @@ class StepGate:
         # on a phase change) is quiet for seconds by design, and is waited for only briefly
         self.stream_timeout_s = {k: float(v) for k, v in (stream_timeout_s or {}).items()}
         self.lookahead_ns = {s: int((lookahead_ns or {}).get(s, 0)) for s in self.streams}
+        self.optional = frozenset(optional)
         self.reset()
 
     def reset(self) -> None:
@@ -74,8 +78,9 @@ class StepGate:
         return newest is not None and newest >= int(t_ns) + self.lookahead_ns.get(stream, 0)
 
     def behind(self, t_ns: int) -> list[str]:
-        """The streams that have not passed ``t_ns`` yet."""
-        return [s for s in self.streams if not self.passed(s, t_ns)]
+        """The streams that have not passed ``t_ns`` yet (an optional one only once it delivered)."""
+        return [s for s in self.streams if not self.passed(s, t_ns)
+                and (s not in self.optional or s in self.newest)]
 
     def quiet(self, stream: str, since_s: float, now_s: float) -> bool:
         last = self.arrival.get(stream, since_s)

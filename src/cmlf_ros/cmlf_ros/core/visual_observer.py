@@ -8,12 +8,14 @@ same numbers:
 * a fixed square crop per episode (``visual_preproc.crop_for_episode``);
 * the object pose at t_k (``mask_projection.ObjectPoseTracker``): the initial fit until
   grasp onset (first action with phase >= GRASP), then rigidly attached to the tool pose
-  at or before t_k, frozen when the fingers open in PLACE;
+  at or before t_k, frozen when the fingers open in PLACE (``core.release_detector``: the
+  action's width, the measured one of /gripper/joint_states where the action is stale);
 * the frame for t_k: the latest color frame at or before t_k and newer than
   t_k - ``max_frame_age_s``; depth likewise (missing depth: zero channel, unrefined mask);
 * while the object is held (grasp onset to release) and depth is there: the attached pose
   corrected for in-grasp slip (``inhand_pose.refine_slip``, tracked from step to step), and
-  the mask pixels on the fingers dropped (``inhand_pose.drop_finger_pixels``);
+  the mask pixels on the fingers dropped (``inhand_pose.drop_finger_pixels``), both with the
+  finger opening at t_k of that same rule;
 * the mask: ``mask_projection.object_mask`` (projected silhouette + depth refinement).
 """
 from __future__ import annotations
@@ -26,9 +28,9 @@ import numpy as np
 from .geometry import matrix_to_pose, pose_to_matrix
 from .inhand_pose import FingerGeometry, SlipCorrection, SlipRefineConfig, drop_finger_pixels, refine_slip, slip_points
 from .mask_projection import ObjectPoseTracker, object_mask
-from .phases import GRASP, PLACE
+from .measured_action import MeasuredActionConfig, StampedLookup
+from .release_detector import ReleaseDetector
 from .scene_reference import SceneReferenceConfig
-from .stamped_buffer import StampedBuffer
 from .step_grid import NS_PER_S
 from .superquadric import SuperquadricFit, fit_superquadric
 from .visual_preproc import CropSpec, VisualObs, crop_for_episode, invalid_observation, make_visual_observation
@@ -85,50 +87,46 @@ Lookup = Callable[[int], "tuple[int, object] | None"]   # t_ns -> (stamp, value)
 
 
 class EpisodeObjectPose:
-    """World <- object pose through one episode, from the stamped actions and tool poses
-    (docs/design.md §6): the fitted pose until grasp onset (first action with phase >= GRASP),
-    then rigidly attached to the tool, frozen where the tool left it once the fingers open in
-    PLACE (commanded width > its minimum since grasp + `open_margin_m`). The mask projector,
-    the dataset builder and the filter node's published pose all use this one rule."""
+    """World <- object pose through one episode, from the stamped actions, measured widths and
+    tool poses (docs/design.md §6): the fitted pose until grasp onset (first action with phase
+    >= GRASP), then rigidly attached to the tool, frozen where the tool left it once the fingers
+    open in PLACE (``core.release_detector``: the opening > its minimum since grasp +
+    `open_margin_m`, measured where the action is stale). The mask projector, the dataset
+    builder and the filter node's published pose all use this one rule."""
 
-    def __init__(self, T_world_obj0: np.ndarray, open_margin_m: float = 0.003):
+    def __init__(self, T_world_obj0: np.ndarray, open_margin_m: float = 0.003,
+                 widths: StampedLookup | None = None, cfg: MeasuredActionConfig = MeasuredActionConfig()):
         self.T_world_obj0 = np.asarray(T_world_obj0, np.float64)
         self.open_margin_m = float(open_margin_m)
         self.tracker = ObjectPoseTracker(self.T_world_obj0)
-        self.grasp_ns: int | None = None
-        self.release_ns: int | None = None
-        self._min_width = float("inf")
+        self.grip = ReleaseDetector(self.open_margin_m, widths, cfg)
+
+    @property
+    def grasp_ns(self) -> int | None:
+        return self.grip.grasp_ns
+
+    @property
+    def release_ns(self) -> int | None:
+        """The release found so far (up to the latest instant asked about)."""
+        return self.grip.release_ns
 
     def on_action(self, stamp_ns: int, phase: int, gripper_width: float) -> None:
-        """Grasp onset and release times from the action stream (a pure function of the
-        stamped actions, so it does not matter how far ahead of the frames they arrive)."""
-        width = float(gripper_width)
-        if self.grasp_ns is None:
-            if int(phase) >= GRASP:
-                self.grasp_ns = int(stamp_ns)
-                self._min_width = width
-            return
-        if self.release_ns is None:
-            self._min_width = min(self._min_width, width)
-            if int(phase) == PLACE and width > self._min_width + self.open_margin_m:
-                self.release_ns = int(stamp_ns)
+        """Every action of the episode, in stamp order (ReleaseDetector.on_action)."""
+        self.grip.on_action(stamp_ns, phase, gripper_width)
 
     def held(self, t_ns: int) -> bool:
         """Between grasp onset and release (the fingers are around the object)."""
-        return self.grasp_ns is not None and t_ns >= self.grasp_ns and (self.release_ns is None
-                                                                         or t_ns < self.release_ns)
+        return self.grip.held(t_ns)
 
     def held_s(self, t_ns: int) -> float:
         """Seconds the object has been held (grasp onset to t_ns, or to the release): 0 before grasp."""
-        if self.grasp_ns is None or t_ns < self.grasp_ns:
-            return 0.0
-        end = t_ns if self.release_ns is None else min(t_ns, self.release_ns)
-        return (end - self.grasp_ns) / NS_PER_S
+        return self.grip.held_s(t_ns)
 
     def pose(self, t_ns: int, tool_pose: Lookup) -> np.ndarray:
         """World <- object at t_ns; `tool_pose(t)` gives the latest (stamp, 4x4 T_world_tool) <= t.
         Call in non-decreasing t_ns (the grasp and release poses are captured once)."""
         tr = self.tracker
+        self.grip.advance(t_ns)
         if self.grasp_ns is not None and t_ns >= self.grasp_ns and not tr.grasped:
             at = tool_pose(self.grasp_ns)
             if at is not None:
@@ -145,11 +143,12 @@ class EpisodeVisualObserver:
     """Per-episode state of the visual pipeline (see the module docstring).
 
     Feed every /gripper/action with :meth:`on_action` (in stamp order, as recorded), then call
-    :meth:`observe` for each step k in order.
+    :meth:`observe` for each step k in order, once every stream has passed t_k. `widths`: the
+    measured finger openings (m) by stamp (/gripper/joint_states; None: the rig has none).
     """
 
     def __init__(self, fit: SuperquadricFit, K: np.ndarray, T_world_cam: np.ndarray, width: int, height: int,
-                 cfg: VisualObserverConfig = VisualObserverConfig()):
+                 cfg: VisualObserverConfig = VisualObserverConfig(), widths: StampedLookup | None = None):
         self.fit = fit
         self.K = np.asarray(K, np.float64).reshape(3, 3)
         self.T_world_cam = np.asarray(T_world_cam, np.float64)
@@ -157,24 +156,23 @@ class EpisodeVisualObserver:
         self.cfg = cfg
         self.crop: CropSpec = crop_for_episode(fit.T_world_obj, self.K, self.T_world_cam, self.width, self.height,
                                                size_px=int(cfg.crop_size_px), lift_margin_m=float(cfg.lift_margin_m))
-        self.pose_track = EpisodeObjectPose(fit.T_world_obj, open_margin_m=float(cfg.release_open_margin_m))
+        self.pose_track = EpisodeObjectPose(fit.T_world_obj, open_margin_m=float(cfg.release_open_margin_m),
+                                            widths=widths)
         self.slip_cfg = SlipRefineConfig()
         self.fingers = FingerGeometry(float(cfg.finger_half_width_x_m), float(cfg.finger_z_min_m),
                                       float(cfg.finger_z_max_m))
         self.slip = SlipCorrection()
         self.slip_rms_m = float("nan")           # residual of the last slip update (m)
         self._frozen: np.ndarray | None = None   # slip-corrected pose left at the release
-        self._widths = StampedBuffer(1 << 20)   # the episode's commanded finger openings (m)
 
     def on_action(self, stamp_ns: int, phase: int, gripper_width: float) -> None:
         """Every /gripper/action of the episode, in stamp order (see EpisodeObjectPose)."""
         self.pose_track.on_action(stamp_ns, phase, gripper_width)
-        self._widths.add(int(stamp_ns), float(gripper_width))
 
     def gripper_width(self, t_ns: int) -> float | None:
-        """Commanded finger opening (m) of the latest action at or before t_ns."""
-        got = self._widths.at_or_before(t_ns)
-        return None if got is None else got[1]
+        """Finger opening (m) at t_ns: the latest action's width, the measured one where that
+        action is stale (ReleaseDetector.width_at); None before any action."""
+        return self.pose_track.grip.width_at(t_ns)
 
     def held(self, t_ns: int) -> bool:
         """Between grasp onset and release (EpisodeObjectPose.held)."""

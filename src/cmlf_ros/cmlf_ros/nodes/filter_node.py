@@ -15,7 +15,8 @@ All estimation lives in core: observations are paired per step by
 gated prior), with ``belief:=paper`` the CMLF read-out itself; the
 object pose follows the superquadric, rigidly attached to the gripper from grasp
 onset and left where the gripper released it (``core.visual_observer.EpisodeObjectPose``,
-the rule of the mask projector and the dataset builder). A step whose action is stale (a
+the rule of the mask projector and the dataset builder, with the measured finger opening where
+the action is stale). A step whose action is stale (a
 controller that publishes on phase change) takes the measured width and tool motion from
 /gripper/joint_states and /gripper/pose (``core.measured_action``, as the dataset builder).
 
@@ -482,7 +483,7 @@ class FilterNode(EpochAdmission, Node):
             pwc.covariance = cov.ravel().tolist()
             return pwc
         if self.pose_track is None:
-            self.pose_track = EpisodeObjectPose(self.T_world_obj0, float(self.p.release_open_margin_m))
+            self.pose_track = EpisodeObjectPose(self.T_world_obj0, float(self.p.release_open_margin_m), self.widths)
             for a in self.episode_actions:
                 self.pose_track.on_action(*a)
         T = self.pose_track.pose(t_k_ns, lambda t: tool_pose_at(self.tool_poses, t))

@@ -14,6 +14,8 @@ Subscribes
   /object/superquadric                 cmlf_msgs/Superquadric (latched)
   /gripper/pose                        geometry_msgs/PoseStamped world <- tool
   /gripper/action                      cmlf_msgs/InteractionAction (step grid, grasp / release)
+  /gripper/joint_states                sensor_msgs/JointState (measured finger opening: release and
+                                       in-hand width where the action is stale)
 Publishes (stamp t_k, frame_id = the camera optical frame)
   /object/mask       sensor_msgs/Image mono8 (255 = object), full resolution
   /cmlf/visual_obs   cmlf_msgs/VisualObservation (reliable, depth 100)
@@ -30,9 +32,12 @@ observation); depth is the latest depth frame at or before t_k in the same age w
 Object pose at t_k: initial superquadric pose until grasp onset (first action with phase
 >= GRASP), then rigidly attached to the gripper pose (latest at or before t_k), corrected
 for in-grasp slip from the depth image (`refine_slip`), frozen when the fingers open in
-PLACE; while held, mask pixels on the fingers are dropped (`drop_finger_pixels`,
-core.inhand_pose). /diagnostics reports the current slip correction (slip_mm, slip_deg)
-and its fit residual (slip_rms_mm). The crop is fixed per episode (see core.visual_preproc).
+PLACE (core.release_detector: the action's width, or the measured one of /gripper/joint_states
+where the action is stale, as the filter's action; a step then also waits for the joint
+states to pass t_k, once they have delivered anything); while held, mask pixels on the
+fingers are dropped (`drop_finger_pixels`, core.inhand_pose). /diagnostics reports the
+current slip correction (slip_mm, slip_deg) and its fit residual (slip_rms_mm). The crop is
+fixed per episode (see core.visual_preproc).
 
 Episodes: a stream whose stamps go back in time (a new bag, a replay --loop) delivers a new
 episode epoch (``core.step_gate.EpisodeEpochs``). Its messages are held until every step of
@@ -50,10 +55,11 @@ from collections import deque
 import numpy as np
 from rclpy.node import Node
 from geometry_msgs.msg import PoseStamped
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
 
 from cmlf_msgs.msg import InteractionAction, Superquadric, VisualObservation
 
+from ..core.measured_action import joint_width
 from ..core.stamped_buffer import StampedBuffer
 from ..core.step_gate import EpisodeEpochs, StepGate
 from ..core.step_grid import NS_PER_S, EpisodeTracker
@@ -87,6 +93,7 @@ class MaskProjectorNode(EpochAdmission, Node):
         # 60 s at 100 Hz: the tool pose at grasp onset is looked up when the first step after it
         # is processed, which at max-rate replay can be many seconds of poses later
         self.gripper = StampedBuffer(6000)
+        self.widths = StampedBuffer(6000)   # measured finger openings (m), 60 s at 100 Hz
         self.K = None
         self.cam_size = None
         self.cam_frame = ""
@@ -100,7 +107,7 @@ class MaskProjectorNode(EpochAdmission, Node):
         # a step waits until every stream has passed t_k, and gives a stream up only when it
         # went quiet (a backlog of queued messages at max-rate replay is not a dead stream)
         self.gate = StepGate(self.STEP_STREAMS, float(self.p.step_timeout_s),
-                             stream_timeout_s={"action": float(self.p.action_wait_s)})
+                             stream_timeout_s={"action": float(self.p.action_wait_s)}, optional=("joint_states",))
         self._init_epochs(EpisodeEpochs(max_held=4 * nb + 20000))
         self.fit_wall = None              # when self.fit arrived (wall)
         self.observer_wall = None         # when this episode's observer was built from self.fit
@@ -128,6 +135,8 @@ class MaskProjectorNode(EpochAdmission, Node):
                                  input_qos(bool(self.p.reliable_inputs), 2000), raw=True)
         self.create_subscription(InteractionAction, self.p.action_topic, self.on_action,
                                  action_qos(bool(self.p.reliable_inputs)))
+        self.create_subscription(JointState, self.p.joint_states_topic, self.on_joint_states,
+                                 input_qos(bool(self.p.reliable_inputs), 2000))
         create_wall_timer(self, 0.05, self.on_timer)
 
     def _new_episode_state(self) -> None:
@@ -182,6 +191,12 @@ class MaskProjectorNode(EpochAdmission, Node):
         if got is not None and self._admit("gripper", got[0], self.on_gripper, raw):
             self.gripper.add(*got)   # (7,); made a matrix only when a step looks it up
             self._arrived("gripper", got[0])
+
+    def on_joint_states(self, msg: JointState) -> None:
+        stamp, width = stamp_to_ns(msg.header.stamp), joint_width(msg.name, msg.position)
+        if width is not None and self._admit("joint_states", stamp, self.on_joint_states, msg):
+            self.widths.add(stamp, width)
+            self._arrived("joint_states", stamp)
 
     def _check_frame(self, kind: str, frame_id: str) -> bool:
         if self.cam_frame and frame_id and frame_id != self.cam_frame:
@@ -278,10 +293,11 @@ class MaskProjectorNode(EpochAdmission, Node):
         self._process()
 
     def _reset_epoch(self) -> str:
-        """Nothing of the finished epoch carries over: frames, poses, gate, superquadric."""
+        """Nothing of the finished epoch carries over: frames, poses, widths, gate, superquadric."""
         self.color.clear()
         self.depth.clear()
         self.gripper.clear()
+        self.widths.clear()
         self.gate.reset()
         self.prev_episode_end_ns = None
         self.episode_wall = None
@@ -300,9 +316,9 @@ class MaskProjectorNode(EpochAdmission, Node):
         for k, t_k in steps:
             self.pending.append((k, t_k, now))
 
-    # every stream a step needs must have passed t_k (depth, actions and gripper pose too:
-    # at max-rate replay topics arrive out of step with each other)
-    STEP_STREAMS = ("color", "depth", "action", "gripper")
+    # every stream a step needs must have passed t_k (depth, actions, gripper pose and joint
+    # states too: at max-rate replay topics arrive out of step with each other)
+    STEP_STREAMS = ("color", "depth", "action", "gripper", "joint_states")
 
     def _process(self, timer: bool = False) -> None:
         self._process_steps()
@@ -382,7 +398,7 @@ class MaskProjectorNode(EpochAdmission, Node):
             return invalid_observation(crop), None, frame_id
         W, H = self.cam_size
         if self.observer is None:
-            self.observer = EpisodeVisualObserver(self.fit, self.K, self.T_world_cam, W, H, self.cfg)
+            self.observer = EpisodeVisualObserver(self.fit, self.K, self.T_world_cam, W, H, self.cfg, self.widths)
             self.observer_wall = time.monotonic()
             for a in self.episode_actions:
                 self.observer.on_action(*a)
