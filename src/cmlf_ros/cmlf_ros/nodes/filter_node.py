@@ -38,7 +38,6 @@ import rclpy
 from cmlf_msgs.msg import (
     InteractionAction,
     ObjectProperties,
-    PropertyEstimate,
     Superquadric,
     TactileObservation,
     VisualObservation,
@@ -49,7 +48,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ..core.belief import BeliefTracker, prior_std_floor, superquadric_vector
-from ..core.measured_action import MeasuredActionCounts, joint_width, measured_action
+from ..core.measured_action import joint_width, measured_action
 from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
 from ..core.stamped_buffer import StampedBuffer
@@ -57,47 +56,24 @@ from ..core.step_gate import EpisodeEpochs, StepGate
 from ..core.step_grid import NS_PER_S, EpisodeTracker, step_time_ns
 from ..core.step_sync import StepSynchronizer
 from ..core.superquadric import SHAPE_CLASSES
-from ..core.tactile_restructure import WINDOW_INPUT_SAMPLES
 from ..core.visual_observer import EpisodeObjectPose
-from .arrays import ImageFormatError, image_to_numpy
-from .conversions import (matrix_to_pose_msg, ns_to_stamp, pose_msg_problem, pose_msg_to_matrix, read_tool_pose,
-                          stamp_to_ns, tool_pose_at)
+from .arrays import ImageFormatError
+from .conversions import pose_msg_problem, pose_msg_to_matrix, read_tool_pose, stamp_to_ns, tool_pose_at
 from .diagnostics import Diagnostics, ThrottledWarner
-from .epoch_admission import EpochAdmission
-from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
+from .filter_admission import EARLY_OBSERVATIONS_KEPT, MISSING, FilterAdmission
+from .filter_diagnostics import FILTER_COUNTERS, StepReport
+from .filter_observations import tactile_array, visual_arrays
+from .filter_output import pose_with_covariance, properties_msg
+from .filter_params import FILTER_PARAMS
+from .params import declare_parameters
 from .qos import action_qos, input_qos, latched_qos, reliable_qos
 from .runtime import create_wall_timer, run_node, watch_clock_jumps
 
-# Position/orientation std of the pose estimate before grasp comes from the fit
-# residual; after grasp the no-slip attachment adds this much per second of holding.
-ATTACHED_POSE_DRIFT_M_PER_S = 0.001
-# Observations held while their episode has not started yet (2 modalities x 99 steps).
-EARLY_OBSERVATIONS_KEPT = 400
 
-
-class FilterNode(EpochAdmission, Node):
+class FilterNode(FilterAdmission, Node):
     def __init__(self) -> None:
         super().__init__("filter_node")
-        self.p = declare_parameters(self, {
-            "model": Param("", "model directory (config.json, weights.pt, alignment.npz); "
-                               "empty = the default model shipped in models/"),
-            "cross_modal": Param(True, "use the cross-modal prior connections (w-cm models only)"),
-            "threads": Param(1, "torch CPU threads for the filter step", min=1, max=64),
-            "step_timeout": Param(1.0, "seconds (wall) to wait for the second modality of a step "
-                                       "before stepping predict-only for it", min=0.01, max=60.0),
-            "action_wait_s": Param(0.05, "seconds (wall) a step whose observations are in waits for a "
-                                         "/gripper/action stamped at or after t_k before it uses the latest "
-                                         "action before t_k (a controller that publishes only on phase change)",
-                                   min=0.0, max=60.0),
-            "num_steps": Param(99, "filter steps per episode (3 Hz)", min=1, max=10000),
-            "frame_id": Param("world", "frame of the published belief and pose", read_only=True),
-            "reliable_inputs": RELIABLE_INPUTS_PARAM,
-            "belief": Param("sensing", "published belief: 'sensing' (evidence with the CMLF read-out as a "
-                                       "gated prior; needs the model's belief.npz) or 'paper' (the CMLF "
-                                       "read-out alone, as in the paper)", read_only=True),
-            "release_open_margin_m": Param(0.003, "finger opening in PLACE that releases the object (m); "
-                                                  "as the mask projector's", min=0.0, max=0.1),
-        })
+        self.p = declare_parameters(self, FILTER_PARAMS)
         model_path = self.p.model or None
         loaded = load_model(model_path, threads=int(self.p.threads))
         self.filter = CMLFFilter(loaded, cross_modal=bool(self.p.cross_modal))
@@ -114,18 +90,10 @@ class FilterNode(EpochAdmission, Node):
                                      action_wait_s=float(self.p.action_wait_s))
         self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
         self._visual_refs: dict[int, np.ndarray] = {}   # t_k (ns) -> the step's scene reference grays
-        self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
-                                                "visual_missing", "tactile_missing", "episodes", "episode_resets",
-                                                "stale", "clock_jumps", "missed_starts", "superquadric_missing"))
+        self.diag = Diagnostics(self, counters=FILTER_COUNTERS)
         self.warn = ThrottledWarner(self)
         self._clock_jumps = watch_clock_jumps(self, self.diag)
-        # steps that used the latest action before t_k after waiting action_wait_s (event-driven actions)
-        self.diag.set_value("action_timeouts", lambda: self.sync.counters.action_timeouts)
-        # steps with a stale action: measured from joint states and poses, or not covered by them
-        self.action_counts = MeasuredActionCounts()
-        self.diag.set_value("actions_measured", lambda: self.action_counts.measured)
-        self.diag.set_value("actions_unmeasured", lambda: self.action_counts.unmeasured)
-        self.latency_ms: list[float] = []
+        self.report = StepReport(self.diag, self.warn, lambda: self.sync.counters.action_timeouts)
         self._busy_until = float("-inf")
         self._early: list = []   # observations that arrived before their episode's first action
         # an early observation waits until the actions passed its stamp (its episode has
@@ -168,23 +136,6 @@ class FilterNode(EpochAdmission, Node):
             f"step_timeout={self.p.step_timeout} s, warm-up {warm_s * 1e3:.0f} ms")
 
     # ------------------------------------------------------------------ episode epochs
-    def _new_epoch_message(self, stream: str, stamp_ns: int) -> None:
-        if stream in ("visual", "tactile") and stream not in self.sync.moved_on:
-            self.sync.move_on(stream, time.monotonic())
-            self.get_logger().info(f"/cmlf/{stream}_obs went back in time (stamp {stamp_ns} ns): a new episode "
-                                   f"epoch; finishing the current episode first")
-
-    def _after_hold(self) -> None:
-        self._maybe_advance()
-
-    def _episode_out(self) -> bool:
-        """Every step released, or both observation streams moved on (what is left is then
-        released predict-only by :meth:`_before_advance`)."""
-        return self.sync.finished or self.sync.t0_ns is None or {"visual", "tactile"} <= self.sync.moved_on
-
-    def _before_advance(self) -> None:
-        self._finish_episode()
-
     def _reset_epoch(self) -> str:
         self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps),
                                      action_wait_s=float(self.p.action_wait_s))
@@ -243,12 +194,9 @@ class FilterNode(EpochAdmission, Node):
         obs = None
         if msg.valid:
             try:
-                gray = image_to_numpy(msg.gray, expected=("32FC1",))
-                depth = image_to_numpy(msg.depth, expected=("32FC1",))
-                obs = np.stack([gray, depth]).astype(np.float32)
+                obs, refs = visual_arrays(msg)
                 # the scene references travel beside the step's observation, keyed by its t_k
-                self._visual_refs[stamp_to_ns(msg.header.stamp)] = np.array(
-                    [msg.reference_low_gray, msg.reference_high_gray], np.float32)
+                self._visual_refs[stamp_to_ns(msg.header.stamp)] = refs
                 while len(self._visual_refs) > EARLY_OBSERVATIONS_KEPT:
                     self._visual_refs.pop(next(iter(self._visual_refs)))
             except ImageFormatError as e:
@@ -261,58 +209,13 @@ class FilterNode(EpochAdmission, Node):
         if not self._admit("tactile", stamp_to_ns(msg.header.stamp), self.on_tactile, msg):
             return
         self.diag.inc("received")
-        obs = None
-        n = int(msg.rows) * int(msg.cols)
-        if len(msg.data) != n:
+        obs, problem = tactile_array(msg)
+        if problem is not None:
             self.diag.inc("rejected")
-            self.warn.warn("tactile_size", f"/cmlf/tactile_obs rejected: data has {len(msg.data)} values, "
-                                           f"rows*cols = {msg.rows}*{msg.cols} = {n}")
-        else:
-            obs = np.asarray(msg.data, dtype=np.float32).reshape(int(msg.rows), int(msg.cols))
+            self.warn.warn("tactile_size", f"/cmlf/tactile_obs rejected: {problem}")
         if msg.missing_samples:
             self.diag.inc("repaired", int(msg.missing_samples))
-        if msg.missing_samples >= 2 * WINDOW_INPUT_SAMPLES:
-            obs = None  # no sample of either sensor in the window: nothing was observed
         self._add("tactile", stamp_to_ns(msg.header.stamp), obs)
-
-    def _add(self, modality: str, stamp_ns: int, obs) -> None:
-        t0 = self.sync.t0_ns
-        if t0 is None or stamp_ns >= step_time_ns(t0, self.sync.num_steps):
-            # Its episode's first action has not been processed yet (topics arrive out of
-            # order at max-rate replay): hold it until that episode starts.
-            self._early.append((modality, stamp_ns, obs, time.monotonic()))
-            if len(self._early) > EARLY_OBSERVATIONS_KEPT:
-                self._drop_early(self._early.pop(0), "too many observations held")
-            return
-        add = self.sync.add_visual if modality == "visual" else self.sync.add_tactile
-        if not add(stamp_ns, obs if obs is not None else _MISSING, time.monotonic()):
-            self.diag.inc("dropped")
-            k = self.sync.step_of(stamp_ns)
-            why = ("no episode running (no non-IDLE /gripper/action yet)" if self.sync.t0_ns is None else
-                   f"not on the step grid of t0 = {self.sync.t0_ns} ns" if k is None else
-                   f"step {k} was already released or this step has one already")
-            self.warn.warn(f"drop_{modality}", f"{modality} observation stamped {stamp_ns} ns dropped: {why}")
-
-    def _release_early(self) -> None:
-        """Held observations: into the episode that covers them once it started; dropped once
-        the actions passed their stamp (or went quiet) with no episode covering them."""
-        if not self._early:
-            return
-        now = time.monotonic()
-        held, self._early = self._early, []
-        for item in held:
-            modality, stamp_ns, obs, since = item
-            t0 = self.sync.t0_ns
-            if t0 is not None and t0 <= stamp_ns < step_time_ns(t0, self.sync.num_steps):
-                self._add(modality, stamp_ns, obs)
-            elif self._early_gate.releasable(stamp_ns, since, now):
-                self._drop_early(item, "no episode covers it")
-            else:
-                self._early.append(item)
-
-    def _drop_early(self, item, why: str) -> None:
-        self.diag.inc("dropped")
-        self.warn.warn("drop_early", f"{item[0]} observation stamped {item[1]} ns dropped: {why}")
 
     def on_superquadric(self, msg: Superquadric) -> None:
         bad = pose_msg_problem(msg.pose)
@@ -397,11 +300,11 @@ class FilterNode(EpochAdmission, Node):
         self._busy_until = time.monotonic()
 
     def run_step(self, inputs) -> None:
-        vis = None if inputs.visual is _MISSING else inputs.visual
-        tac = None if inputs.tactile is _MISSING else inputs.tactile
+        vis = None if inputs.visual is MISSING else inputs.visual
+        tac = None if inputs.tactile is MISSING else inputs.tactile
         t_start = time.perf_counter()
         got = measured_action(inputs.t_k_ns, inputs.action, inputs.action_stamp_ns, self.widths, self.tool_poses)
-        self.action_counts.add(got)
+        self.report.action(got)
         inputs.action = got.action
         # the CMLF read-out is only the belief's prior: once every property has evidence it is unused
         self.filter.compute_properties = self.filter.alignment is not None and (
@@ -419,27 +322,9 @@ class FilterNode(EpochAdmission, Node):
             belief = self.belief.step(vis if out.visual_observed else None, tac if out.tactile_observed else None,
                                       inputs.action, self.phase_at(inputs.t_k_ns), out.property_mean,
                                       out.property_std, out.visual_observed, self._visual_refs.pop(inputs.t_k_ns, None))
-        self.latency_ms.append((time.perf_counter() - t_start) * 1e3)
-        self.latency_ms = self.latency_ms[-300:]
-        self.diag.inc("steps")
-        if belief is not None and belief.rig is not None:
-            self.report_rig(inputs.k, belief.rig)
-        if not out.visual_observed:
-            self.diag.inc("visual_missing")
-        if not out.tactile_observed:
-            self.diag.inc("tactile_missing")
-        self.diag.set_value("step_latency_p50_ms", f"{np.percentile(self.latency_ms, 50):.2f}")
-        self.diag.set_value("step_latency_max_ms", f"{max(self.latency_ms):.2f}")
+        self.report.step(inputs.k, (time.perf_counter() - t_start) * 1e3, out, None if belief is None else belief.rig)
         if rclpy.ok(context=self.context):  # not while shutting down (Ctrl-C mid-step)
             self.pub.publish(self.to_msg(inputs.k, inputs.t_k_ns, out, belief))
-
-    def report_rig(self, k: int, rig) -> None:
-        """The step's rig check (``core.belief.rig_check``) as the ``rig_consistency`` status, and a
-        warning naming the properties and causes when the rig does not match the calibration."""
-        self.diag.set_status("rig_consistency", not rig.consistent, rig.summary(), rig.values)
-        if not rig.consistent:
-            self.warn.warn("rig_consistency", f"rig_consistency: step {k}: {rig.summary()}; "
-                                              "their published std is widened")
 
     def phase_at(self, t_k_ns: int) -> int:
         """Phase of this episode's latest action at or before t_k (IDLE if none)."""
@@ -449,60 +334,17 @@ class FilterNode(EpochAdmission, Node):
         return InteractionAction.IDLE
 
     def to_msg(self, k: int, t_k_ns: int, out, belief=None) -> ObjectProperties:
-        msg = ObjectProperties()
-        msg.header.stamp = ns_to_stamp(t_k_ns)
-        msg.header.frame_id = self.p.frame_id
-        msg.step = int(k)
-        msg.model_id = self.model_id
-        means, stds = (out.property_mean, out.property_std) if belief is None else (belief.mean, belief.std)
         al = self.filter.alignment      # the names even on steps that skipped the read-out
-        names, units = (al.names, al.units) if al is not None else ((), ())
-        for name, unit, mean, std in zip(names, units, () if means is None else means, () if stds is None else stds):
-            msg.properties.append(PropertyEstimate(name=name, unit=unit, mean=float(mean), std=float(std)))
-        msg.pose = self.pose_estimate(t_k_ns)
-        msg.visual_latent_mean = out.visual_latent_mean.astype(np.float32).tolist()
-        msg.visual_latent_var = out.visual_latent_var.astype(np.float32).tolist()
-        msg.tactile_latent_mean = out.tactile_latent_mean.astype(np.float32).tolist()
-        msg.tactile_latent_var = out.tactile_latent_var.astype(np.float32).tolist()
-        msg.visual_observed = bool(out.visual_observed)
-        msg.tactile_observed = bool(out.tactile_observed)
-        # the published belief's prior weights say how much the look's prior still counts
-        src = out if belief is None else belief
-        msg.v2t_prior_weight = float(src.v2t_prior_weight)
-        msg.t2v_prior_weight = float(src.t2v_prior_weight)
-        return msg
+        return properties_msg(k, t_k_ns, self.p.frame_id, self.model_id, al, out, belief, self.pose_estimate(t_k_ns))
 
     def pose_estimate(self, t_k_ns: int):
         """World <- object pose with a diagonal covariance (m², rad²); zero pose, huge covariance if unknown."""
-        from geometry_msgs.msg import PoseWithCovariance
-
-        pwc = PoseWithCovariance()
-        cov = np.zeros((6, 6))
-        if self.T_world_obj0 is None:
-            np.fill_diagonal(cov, 1e6)
-            pwc.covariance = cov.ravel().tolist()
-            return pwc
-        if self.pose_track is None:
+        if self.T_world_obj0 is not None and self.pose_track is None:
             self.pose_track = EpisodeObjectPose(self.T_world_obj0, float(self.p.release_open_margin_m), self.widths)
             for a in self.episode_actions:
                 self.pose_track.on_action(*a)
-        T = self.pose_track.pose(t_k_ns, lambda t: tool_pose_at(self.tool_poses, t))
-        sigma = max(float(self.sq.fit_rmse), 1e-4) + ATTACHED_POSE_DRIFT_M_PER_S * self.pose_track.held_s(t_k_ns)
-        pwc.pose = matrix_to_pose_msg(T)
-        ang = sigma / max(float(min(self.sq.a1, self.sq.a2, self.sq.a3)), 1e-3)
-        np.fill_diagonal(cov, [sigma**2] * 3 + [ang**2] * 3)
-        pwc.covariance = cov.ravel().tolist()
-        return pwc
-
-
-class _Missing:
-    """Marker for 'this step's observation arrived but was unusable' (predict-only, counted)."""
-
-    def __repr__(self) -> str:
-        return "<missing>"
-
-
-_MISSING = _Missing()
+        track = self.pose_track if self.T_world_obj0 is not None else None
+        return pose_with_covariance(track, self.sq, t_k_ns, lambda t: tool_pose_at(self.tool_poses, t))
 
 
 def main(args=None) -> int:
