@@ -13,7 +13,7 @@ from sensor_msgs.msg import CompressedImage, Image
 
 from cmlf_ros.core.tactile_restructure import TactileRestructurer
 from cmlf_ros import cdr
-from cmlf_ros.nodes.tactile_restructurer_node import TactileCdrDecoder, decode_typed
+from cmlf_ros.nodes.tactile_decoder import TactileCdrDecoder, decode_typed
 
 
 def tactile_msg(rng, stamp_ns: int, sensor_id: int = 0, frame_id: str = "tactile_left",

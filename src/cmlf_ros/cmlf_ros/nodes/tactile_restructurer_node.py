@@ -1,7 +1,8 @@
 """tactile_restructurer_node: 2 × 600 Hz TactileSensorState -> /cmlf/tactile_obs at each step t_k.
 
 Thin adapter over core.tactile_restructure.TactileRestructurer (the same code the dataset
-builder runs in batch).
+builder runs in batch). Its parameters are declared in nodes.tactile_restructurer_params, its
+raw messages decoded by nodes.tactile_decoder.
 
 Subscribes (sensor-data QoS, raw CDR bytes decoded with a cached numpy offset table —
 several times cheaper than typed deserialisation of the 9 nested pillars)
@@ -37,141 +38,28 @@ from rclpy.node import Node
 from cmlf_msgs.msg import InteractionAction, TactileObservation, TactileSensorState
 
 from .. import cdr
-from ..cdr import TactileLayout, read_prefix, tactile_layout
 from ..core.step_gate import EpisodeEpochs, StepGate
-from ..core.step_grid import NUM_STEPS, EpisodeTracker
-from ..core.tactile_channels import CHANNEL_NAMES, SENSOR_SAMPLE_SIZE
-from ..core.papillarray import DEFAULT_TOPICS as PAPILLARRAY_TOPICS
+from ..core.step_grid import EpisodeTracker
+from ..core.tactile_channels import CHANNEL_NAMES
 from ..core.tactile_restructure import INPUT_PERIOD_NS, LOOKAHEAD_NS, TactileRestructurer, nominal_period_ns
 from .conversions import stamp_to_ns
 from .diagnostics import Diagnostics, ThrottledWarner
 from .epoch_admission import EpochAdmission
 from .papillarray_input import COUNTERS as PAPILLARRAY_COUNTERS
 from .papillarray_input import PapillarrayInput, warn_about_vendor_topics
-from .params import RELIABLE_INPUTS_PARAM, Param, declare_parameters
+from .params import declare_parameters
 from .qos import action_qos, input_qos, reliable_qos
 from .runtime import create_wall_timer, run_node, set_realtime_priority, watch_clock_jumps
+from .tactile_decoder import TactileCdrDecoder, decode_typed
+from .tactile_restructurer_params import TACTILE_RESTRUCTURER_PARAMS
 
-_U32 = struct.Struct("<I")
 _I32U32 = struct.Struct("<iI")
-
-
-class TactileCdrDecoder:
-    """Decode serialized cmlf_msgs/TactileSensorState (XCDR1 little endian) without rclpy.
-
-    The layout only depends on the frame_id length and the pillar count
-    (:func:`cmlf_ros.cdr.tactile_layout`, which read_episode decodes bags with), so
-    the float offsets are computed once per (len, count) and cached; decoding is one frombuffer +
-    fancy index. Returns (stamp_ns, sensor_id, sample (33,) float32 per pack_sensor_sample).
-    `decode_batch` does the same for a run of messages of one layout in a few numpy calls.
-    """
-
-    def __init__(self):
-        self._cache: dict[tuple[int, int], tuple[np.ndarray, TactileLayout]] = {}
-        # (serialized length, frame_id length) -> (float slots, sensor_id offset, pillar-count offset)
-        self._by_len: dict[tuple[int, int], tuple[np.ndarray, int, int]] = {}
-
-    @staticmethod
-    def _layout(slen: int, npil: int) -> tuple[np.ndarray, TactileLayout]:
-        """Float32 slots (absolute offset / 4) of pack_sensor_sample's 33 values, and the layout."""
-        lay = tactile_layout(slen, npil)
-        f, g = lay.pillar_floats[:9] // 4, lay.globals_at // 4
-        # sample (33,) per axis a: [gf_a, pillar fx/fy/fz (float 3 + a of each pillar), gt_a]
-        idx = np.empty(SENSOR_SAMPLE_SIZE, dtype=np.int64)
-        for a in range(3):
-            idx[11 * a] = g + a
-            idx[11 * a + 1: 11 * a + 10] = f + 3 + a if npil >= 9 else 0
-            idx[11 * a + 10] = g + 3 + a
-        return idx, lay
-
-    def decode(self, raw: bytes) -> tuple[int, int, np.ndarray]:
-        stamp, slen, npil = read_prefix(raw)   # TactileCdrError (a ValueError) says what is wrong
-        key = (slen, npil)
-        got = self._cache.get(key)
-        if got is None:
-            if npil != 9:
-                raise ValueError(f"expected 9 pillars, got {npil}")
-            got = self._cache[key] = self._layout(slen, npil)
-        idx, lay = got
-        if len(raw) < lay.size:
-            raise ValueError(f"truncated TactileSensorState ({len(raw)} B < {lay.size} B)")
-        self._by_len.setdefault((len(raw), slen), (idx, lay.sensor_id, lay.n_pillars_at))
-        f = np.frombuffer(raw, dtype="<f4", count=len(raw) // 4)
-        return stamp, int(raw[lay.sensor_id]), f[idx]
-
-    def decode_batch(self, raws: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """decode() of every message, for messages of one known layout (same serialized length,
-        frame_id length and 9 pillars: what one sensor publishes): (stamps (n,) int64, sensor ids
-        (n,) int64, samples (n, 33) float32). None if they are not; decode() them one by one."""
-        n, L = len(raws), len(raws[0])
-        if L < 16:
-            return None
-        slen = _U32.unpack_from(raws[0], 12)[0]
-        lay = self._by_len.get((L, slen))
-        if lay is None:
-            return None
-        buf = b"".join(raws)
-        if len(buf) != n * L:
-            return None
-        idx, sid_off, npil_off = lay
-
-        def column(dtype: str, offset: int, cols: int = 1) -> np.ndarray:
-            # one value (or `cols` consecutive 4-byte values) at `offset` of every message
-            shape, strides = ((n,), (L,)) if cols == 1 else ((n, cols), (L, 4))
-            return np.ndarray(shape, dtype=dtype, buffer=buf, offset=offset, strides=strides)
-
-        if not ((column("u1", 0) == 0).all() and (column("u1", 1) == 1).all()
-                and (column("<u4", 12) == slen).all() and (column("<u4", npil_off) == 9).all()):
-            return None
-        stamps = column("<i4", 4).astype(np.int64) * 1_000_000_000 + column("<u4", 8)
-        samples = column("<f4", 0, L // 4)[:, idx]
-        return stamps, column("u1", sid_off).astype(np.int64), samples
-
-
-def decode_typed(msg: TactileSensorState) -> tuple[int, int, np.ndarray]:
-    """Typed-message fallback producing the same (stamp_ns, sensor_id, sample)."""
-    s = np.empty(SENSOR_SAMPLE_SIZE, dtype=np.float32)
-    pf = np.array([[p.fx, p.fy, p.fz] for p in msg.pillars], dtype=np.float32)
-    g = (msg.gfx, msg.gfy, msg.gfz)
-    t = (msg.gtx, msg.gty, msg.gtz)
-    for a in range(3):
-        s[11 * a] = g[a]
-        s[11 * a + 1: 11 * a + 10] = pf[:, a]
-        s[11 * a + 10] = t[a]
-    return stamp_to_ns(msg.header.stamp), int(msg.sensor_id), s
 
 
 class TactileRestructurerNode(EpochAdmission, Node):
     def __init__(self):
         super().__init__("tactile_restructurer_node")
-        P = Param
-        self.p = declare_parameters(self, {
-            "left_topic": P("/tactile/left/state", "left sensor (s0)", read_only=True),
-            "right_topic": P("/tactile/right/state", "right sensor (s1)", read_only=True),
-            "tactile_layout": P("cmlf", "input message layout: 'cmlf' (cmlf_msgs/TactileSensorState on left_topic, "
-                                        "right_topic) or 'papillarray' (the PapillArray driver's SensorState on "
-                                        "papillarray_left_topic, papillarray_right_topic)", read_only=True,
-                                additional_constraints="cmlf or papillarray"),
-            "papillarray_left_topic": P(PAPILLARRAY_TOPICS[0], "SensorState topic of the left sensor (s0)",
-                                        read_only=True),
-            "papillarray_right_topic": P(PAPILLARRAY_TOPICS[1], "SensorState topic of the right sensor (s1)",
-                                         read_only=True),
-            "action_topic": P("/gripper/action", "gripper actions (step grid)", read_only=True),
-            "output_topic": P("/cmlf/tactile_obs", "tactile observations", read_only=True),
-            "raw_decode": P(True, "subscribe raw CDR and decode with the fast decoder", read_only=True),
-            "qos_depth": P(10000, "subscription queue depth", min=1, max=100000, read_only=True),
-            "reliable_inputs": RELIABLE_INPUTS_PARAM,
-            "step_timeout_s": P(0.5, "publish a window with what arrived this long after t_k + lookahead (s)",
-                                min=0.0, max=30.0),
-            "num_steps": P(NUM_STEPS, "steps per episode", min=1, max=100000),
-            "buffer_s": P(60.0, "per-sensor ring buffer length (s of samples; covers one sensor running ahead "
-                                "of the other at max-rate replay)", min=0.5, max=600.0, read_only=True),
-            "frame_id": P("tool0", "frame_id of the published observations (gripper tool frame)"),
-            "realtime_priority": P(0, "SCHED_RR priority (1-99) for the node's threads, so that a window "
-                                      "is not delayed by other processes' time slices; 0 = normal "
-                                      "scheduling (needs CAP_SYS_NICE or an rtprio limit)",
-                                   min=0, max=99, read_only=True),
-        })
+        self.p = declare_parameters(self, TACTILE_RESTRUCTURER_PARAMS)
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "windows",
                                                 "episode_resets", "stale", "clock_jumps", "missed_starts",
                                                 *PAPILLARRAY_COUNTERS))
