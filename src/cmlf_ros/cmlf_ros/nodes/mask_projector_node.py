@@ -3,7 +3,9 @@
 Thin adapter over core.visual_observer (EpisodeVisualObserver: object_mask, the object pose,
 the slip correction of core.inhand_pose, the crop and observation of core.visual_preproc).
 Its parameters are declared in nodes.mask_projector_params, its frames read and decoded by
-nodes.camera_frames, its episode epochs advanced by nodes.epoch_admission.
+nodes.camera_frames, its camera model and superquadric taken in by nodes.mask_scene_inputs, its
+steps observed and published by nodes.mask_step_output, its episode epochs advanced by
+nodes.epoch_admission.
 
 Subscribes
   /camera/color/image_raw              sensor_msgs/Image rgb8 / bgr8 (sensor QoS)
@@ -52,7 +54,6 @@ from __future__ import annotations
 import time
 from collections import deque
 
-import numpy as np
 from rclpy.node import Node
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
@@ -64,21 +65,20 @@ from ..core.stamped_buffer import StampedBuffer
 from ..core.step_gate import EpisodeEpochs, StepGate
 from ..core.step_grid import NS_PER_S, EpisodeTracker
 from ..core.visual_observer import EpisodeVisualObserver
-from ..core.visual_preproc import invalid_observation
-from .arrays import numpy_to_image
-from .camera_frames import FrameError, color_rgb, depth_m, stored_frame, visual_observation_msg
-from .conversions import (msg_to_fit, ns_to_stamp, pose_msg_problem, pose_stamped_to_matrix, read_tool_pose,
-                          stamp_to_ns, tool_pose_at)
+from .camera_frames import FrameError, stored_frame
+from .conversions import read_tool_pose, stamp_to_ns
 from .color_source import ColorSource
 from .diagnostics import Diagnostics, ThrottledWarner
 from .epoch_admission import EpochAdmission
 from .mask_projector_params import MASK_PROJECTOR_PARAMS, observer_config, reference_rois
+from .mask_scene_inputs import SceneInputs
+from .mask_step_output import MaskStepOutput
 from .params import declare_parameters
 from .qos import action_qos, input_qos, reliable_qos, subscribe_latched
 from .runtime import create_wall_timer, run_node, watch_clock_jumps
 
 
-class MaskProjectorNode(EpochAdmission, Node):
+class MaskProjectorNode(SceneInputs, MaskStepOutput, EpochAdmission, Node):
     def __init__(self):
         super().__init__("mask_projector_node")
         self.p = declare_parameters(self, MASK_PROJECTOR_PARAMS)
@@ -144,48 +144,6 @@ class MaskProjectorNode(EpochAdmission, Node):
         self.episode_actions: list[tuple[int, int, float]] = []   # fed to the observer once it exists
 
     # ----------------------------------------------------------------- inputs
-    def on_info(self, msg: CameraInfo) -> None:
-        K = np.asarray(msg.k, dtype=np.float64).reshape(3, 3)
-        if K[0, 0] <= 0 or K[1, 1] <= 0 or msg.width == 0 or msg.height == 0:
-            self.diag.inc("rejected")
-            self.warn.warn("info", f"camera_info unusable (fx={K[0, 0]}, fy={K[1, 1]}, {msg.width}x{msg.height})")
-            return
-        self.K = K
-        self.cam_size = (int(msg.width), int(msg.height))
-        self.cam_frame = msg.header.frame_id
-
-    def _world_pose_problem(self, msg: PoseStamped | Superquadric) -> tuple[str, str] | None:
-        """(warning key, what is wrong) when `msg` is not a finite pose in the world frame."""
-        if msg.header.frame_id and msg.header.frame_id != self.p.world_frame:
-            return "frame", f"frame_id '{msg.header.frame_id}' != world_frame '{self.p.world_frame}'"
-        bad = pose_msg_problem(msg.pose)
-        return ("value", bad) if bad else None
-
-    def on_cam_pose(self, msg: PoseStamped) -> None:
-        bad = self._world_pose_problem(msg)
-        if bad:
-            self.diag.inc("rejected")
-            self.warn.warn(f"campose_{bad[0]}", f"/camera/pose rejected: {bad[1]}; keeping the previous camera pose")
-            return
-        self.T_world_cam = pose_stamped_to_matrix(msg)
-
-    def on_superquadric(self, msg: Superquadric) -> None:
-        bad = self._world_pose_problem(msg)
-        if bad:
-            self.diag.inc("rejected")
-            self.warn.warn(f"sq_{bad[0]}", f"superquadric rejected: {bad[1]}")
-            return
-        stamp = stamp_to_ns(msg.header.stamp)
-        now = time.monotonic()
-        if self.fit_wall is not None and stamp == self.fit_stamp and now - self.fit_wall < 1.0:
-            return   # the same sample through the second (latched / volatile) subscription
-        if self.epochs.pending:
-            self.next_fit = (msg_to_fit(msg), stamp, now)   # for the episode epoch to come
-            return
-        self.fit = msg_to_fit(msg)
-        self.fit_stamp = stamp
-        self.fit_wall = now
-
     def on_gripper(self, raw: bytes) -> None:
         got = read_tool_pose(raw, self.p.world_frame, self.diag, self.warn)
         if got is not None and self._admit("gripper", got[0], self.on_gripper, raw):
@@ -350,83 +308,10 @@ class MaskProjectorNode(EpochAdmission, Node):
             self.color.drop_before(horizon)
             self.depth.drop_before(horizon)
 
-    def _superquadric_ready(self) -> bool:
-        """The episode's superquadric (stamped after the previous episode), camera_info and camera
-        pose have arrived, or the wait timed out."""
-        have_camera = self.K is not None and self.T_world_cam is not None
-        if have_camera and self.fit is not None and (
-                self.prev_episode_end_ns is None or self.fit_stamp > self.prev_episode_end_ns):
-            return True
-        # camera_info / camera pose (latched) can arrive after the first frames at max-rate replay
-        return self.episode_wall is not None and time.monotonic() - self.episode_wall >= self.p.superquadric_timeout_s
-
     def _flush_pending(self, force: bool) -> None:
         while self.pending:
             k, t_k, _ = self.pending.popleft()
             self._emit(k, t_k)
-
-    def _emit(self, k: int, t_k: int) -> None:
-        obs, mask, frame_id = self._observe(k, t_k)
-        stamp = ns_to_stamp(t_k)
-        m = visual_observation_msg(obs, t_k, frame_id)
-        if mask is not None and self.pub_mask.get_subscription_count() > 0:  # a full-size image: only when wanted
-            self.pub_mask.publish(numpy_to_image(mask.astype(np.uint8) * 255, "mono8", stamp=stamp,
-                                                 frame_id=frame_id))
-        self.pub_obs.publish(m)
-        self.diag.inc("steps")
-        if not obs.valid:
-            self.diag.inc("invalid_steps")
-        self.diag.set_value("last_step", k)
-        if self.observer is not None and self.cfg.refine_slip:
-            sl = self.observer.slip
-            self.diag.set_value("slip_mm", float(np.hypot(sl.tx, sl.tz) * 1e3))
-            self.diag.set_value("slip_deg", float(np.degrees(sl.theta)))
-            self.diag.set_value("slip_rms_mm", float(self.observer.slip_rms_m * 1e3))
-
-    def _observe(self, k: int, t_k: int):
-        frame_id = self.cam_frame or "camera_color_optical_frame"
-        crop = self.observer.crop if self.observer is not None else None
-        if self.K is None:
-            self.warn.warn("noinfo", f"step {k}: no camera_info received yet on {self.p.camera_info_topic} "
-                                     f"(camera_info_topic; realsense-ros: config/realsense.yaml): invalid observation")
-            return invalid_observation(crop), None, frame_id
-        if self.T_world_cam is None:
-            self.warn.warn("nopose", f"step {k}: no /camera/pose received yet: invalid observation")
-            return invalid_observation(crop), None, frame_id
-        if self.fit is None:
-            self.warn.warn("nosq", f"step {k}: no /object/superquadric received yet: invalid observation")
-            return invalid_observation(crop), None, frame_id
-        W, H = self.cam_size
-        if self.observer is None:
-            self.observer = EpisodeVisualObserver(self.fit, self.K, self.T_world_cam, W, H, self.cfg, self.widths)
-            self.observer_wall = time.monotonic()
-            for a in self.episode_actions:
-                self.observer.on_action(*a)
-        color = self._decoded(k, self.color.at_or_before(t_k), color_rgb, W, H)
-        depth = self._decoded(k, self.depth.at_or_before(t_k), depth_m, W, H)
-        obs, mask, status = self.observer.observe(t_k, color, depth, self._tool_pose)
-        if status == "no_frame":
-            self.diag.inc("dropped")
-            self.warn.warn("noframe", f"step {k}: no usable color frame at or before t_k = {t_k} ns within "
-                                      f"{self.p.max_frame_age_s:.3f} s: invalid observation")
-        elif status == "no_depth":
-            self.diag.inc("repaired")
-            self.warn.warn("nodepth", f"step {k}: no usable depth frame; depth channel zero, mask unrefined")
-        return obs, mask, frame_id
-
-    def _decoded(self, k: int, got, decode, width: int, height: int):
-        """(stamp, decoded frame) of a stored (stamp, frame), None if none or unusable (counted)."""
-        if got is None:
-            return None
-        try:
-            return got[0], decode(got[1], width, height)
-        except FrameError as e:
-            self.diag.inc("rejected")
-            self.warn.warn(e.key, f"step {k}: {e}")
-            return None
-
-    def _tool_pose(self, t_ns: int):
-        return tool_pose_at(self.gripper, t_ns)
 
 
 def main(args=None):
