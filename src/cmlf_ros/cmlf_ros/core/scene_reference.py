@@ -30,10 +30,11 @@ import cv2
 import numpy as np
 
 # The nominal camera's median gray of the simulator's table strip and back wall (sim/render.py:
-# albedos 0.42 and 0.72 under its light, measured over the catalogue's episodes): the gray
-# levels that texture is read in.
-NOMINAL_LOW_GRAY = 0.62
-NOMINAL_HIGH_GRAY = 0.76
+# albedos 0.42 and 0.72 under its light; medians over the 310 episodes of data/belief_train,
+# 0.631 and 0.769, 90 % of episodes within +-0.03 by the simulator's per-episode exposure): the
+# gray levels that texture is read in.
+NOMINAL_LOW_GRAY = 0.63
+NOMINAL_HIGH_GRAY = 0.77
 MIN_REFERENCE_GRAY = 0.03      # darker and the region shows padding or shadow, not the scene
 MAX_REFERENCE_GRAY = 0.96      # brighter and the region may be clipped by the sensor
 MIN_LOG_SPAN = 0.05            # log(high / low) below which the two fix no slope
