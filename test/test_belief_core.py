@@ -97,11 +97,11 @@ def test_readout_learns_the_mass_and_its_std_never_grows_with_evidence(tmp_path)
 
 def test_readout_file_errors_name_the_file_and_field(tmp_path):
     bad = tmp_path / "belief.npz"
-    np.savez(bad, format=np.array("cmlf-belief-readout/3"))
+    np.savez(bad, format=np.array("cmlf-belief-readout/4"))
     with pytest.raises(ValueError, match="belief.npz: field 'size__weights' missing"):
         EvidenceReadout.load(bad)
-    np.savez(bad, format=np.array("cmlf-belief-readout/2"))
-    with pytest.raises(ValueError, match="'format' is 'cmlf-belief-readout/2', expected 'cmlf-belief-readout/3' "
+    np.savez(bad, format=np.array("cmlf-belief-readout/3"))
+    with pytest.raises(ValueError, match="'format' is 'cmlf-belief-readout/3', expected 'cmlf-belief-readout/4' "
                                          r"\(refit it with python -m cmlf_ros.training.fit_belief\)"):
         EvidenceReadout.load(bad)
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
