@@ -88,12 +88,16 @@ def test_a_shifted_rig_is_honest_without_calibration(rig_bags, tmp_path):
 
 
 def test_calibrating_on_ten_bags_lowers_the_error_on_five_more(rig_bags, calibrated, tmp_path):
+    """The rig's own error (its depth scale: the size) falls by half on bags the calibration did
+    not see; the errors that are each episode's own (the grasp for friction, docs/rigs.md) may
+    not fall, but no property gets worse by more than a quarter plus 0.5 % of its span."""
     test_bags = rig_bags[10:]
     before = np.array([normalised_errors(infer(b, MODEL, tmp_path / f"u_{b.name}.json")) for b in test_bags])
     after = np.array([normalised_errors(infer(b, calibrated, tmp_path / f"c_{b.name}.json")) for b in test_bags])
-    rms_before, rms_after = np.sqrt((before ** 2).mean()), np.sqrt((after ** 2).mean())
-    assert rms_after < 0.8 * rms_before, \
-        f"normalised RMS error {rms_before:.4f} uncalibrated, {rms_after:.4f} calibrated"
+    rms_before, rms_after = np.sqrt((before ** 2).mean(axis=0)), np.sqrt((after ** 2).mean(axis=0))
+    report = f"normalised RMS error per property {NAMES[1:]}: {np.round(rms_before, 4)} -> {np.round(rms_after, 4)}"
+    assert rms_after[0] < 0.5 * rms_before[0], report
+    assert (rms_after <= 1.25 * rms_before + 0.005).all(), report
 
 
 def test_a_node_with_the_calibrated_model_equals_infer_bag(rig_bags, calibrated, tmp_path):
