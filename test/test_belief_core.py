@@ -95,6 +95,21 @@ def test_readout_learns_the_mass_and_its_std_never_grows_with_evidence(tmp_path)
         np.testing.assert_allclose(s, rows_std[i], rtol=1e-12)
 
 
+def test_a_longer_grasp_than_any_in_training_keeps_its_measurement():
+    """Heavy objects were held for at most 5 windows in training, light ones for 19. A heavy
+    object held for 12 (a longer protocol phase) still gets the 5-window std, not none."""
+    E, Y, ep = _synthetic_rows()
+    heavy = Y[:, 4] > 0.6
+    E[heavy, index("n_held")] = np.minimum(E[heavy, index("n_held")], 5)
+    ro = EvidenceReadout.fit(E, Y, ep)
+    e = E[np.flatnonzero(heavy)[-1]].copy()
+    e[index("n_held")] = 12
+    mean, std, count = ro.predict(e)
+    e[index("n_held")] = 5
+    assert count[4] == 12 and np.isfinite(std[4])
+    assert std[4] == pytest.approx(ro.predict(e)[1][4])
+
+
 def test_readout_file_errors_name_the_file_and_field(tmp_path):
     bad = tmp_path / "belief.npz"
     np.savez(bad, format=np.array("cmlf-belief-readout/4"))

@@ -89,7 +89,9 @@ def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: i
 
 
 def _envelope(abs_err: np.ndarray, count: np.ndarray, rows: np.ndarray, n_max: int) -> np.ndarray:
-    """(n_max + 1,) non-increasing calibrated std over the evidence count, from `rows`."""
+    """(n_max + 1,) non-increasing calibrated std over the evidence count, from `rows`. Beyond
+    the most evidence these rows had (a longer grasp than any of them) it stays at that count's
+    std: more evidence is no reason to ignore the measurement."""
     scale = np.full(n_max + 1, np.nan)
     for n in range(1, n_max + 1):
         r = abs_err[rows & (count == n)]
@@ -101,6 +103,9 @@ def _envelope(abs_err: np.ndarray, count: np.ndarray, rows: np.ndarray, n_max: i
         if np.isfinite(scale[n]):
             run = max(run, scale[n])
         sig[n] = run if run > 0 else np.inf
+    seen = np.flatnonzero(np.isfinite(sig))
+    if seen.size:
+        sig[seen[-1] + 1:] = sig[seen[-1]]
     return sig
 
 
