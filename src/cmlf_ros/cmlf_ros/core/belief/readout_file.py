@@ -1,6 +1,6 @@
 """``belief.npz``: the evidence read-out's arrays on disk (``np.load(allow_pickle=False)``).
 
-Format ``cmlf-belief-readout/3``: per property ``<name>__weights`` (groups, basis),
+Format ``cmlf-belief-readout/4``: per property ``<name>__weights`` (groups, basis),
 ``<name>__sigma`` (bins, n_max + 1) and ``<name>__edges`` (VALUE_BINS - 1,); ``shape_error_rate``;
 ``spans`` (6,) and ``ranges`` (6, 2) of the training truth (SI); ``friction__bound`` (3,);
 ``features__lo`` / ``features__hi`` (the basis columns' training range, to which a reading is
