@@ -60,7 +60,8 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS,
     T = len(tks)
     # --- actions: the latest at or before t_k, with the measured width and tool motion where
     #     it is stale (core.measured_action, as filter_node does)
-    action, phase, action_counts = episode_step_actions(ep, tks)
+    streams = episode_streams(ep)
+    action, phase, action_counts = episode_step_actions(ep, tks, streams=streams)
     # --- touch
     left, right = ep.tactile
     sl = pack_sensor_sample(left.pillar_force, left.global_force, left.global_torque)
@@ -83,7 +84,7 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS,
         fit = None
     if fit is not None:
         obs_v = EpisodeVisualObserver(fit, cam.K, cam.T_world_cam, cam.width, cam.height, visual_cfg,
-                                      widths=episode_streams(ep)[0])
+                                      widths=streams[0])
         for j in np.flatnonzero(a_st >= t0):
             obs_v.on_action(int(a_st[j]), int(ep.phase[j]), float(ep.action[j][0]))
         g_st = np.asarray(ep.gripper_stamps_ns, np.int64)

@@ -225,13 +225,15 @@ def episode_streams(ep: Any) -> tuple[ArrayLookup | None, ArrayLookup | None]:
     return widths, poses
 
 
-def episode_step_actions(ep: Any, tks: np.ndarray, cfg: MeasuredActionConfig = MeasuredActionConfig()
+def episode_step_actions(ep: Any, tks: np.ndarray, cfg: MeasuredActionConfig = MeasuredActionConfig(),
+                         streams: tuple[ArrayLookup | None, ArrayLookup | None] | None = None
                          ) -> tuple[np.ndarray, np.ndarray, MeasuredActionCounts]:
     """Per step of an Episode at t_k `tks` (T,) int64 ns: the action (T, 3) float32 of
     :func:`measured_action`, the phase (T,) uint8 of the latest action at or before t_k (IDLE
-    if none), and the counts."""
+    if none), and the counts. `streams`: the episode's :func:`episode_streams` if the caller
+    has them already."""
     a_st = np.asarray(ep.action_stamps_ns, np.int64)
-    widths, poses = episode_streams(ep)
+    widths, poses = episode_streams(ep) if streams is None else streams
     T = len(tks)
     action = np.zeros((T, 3), np.float32)
     phase = np.zeros(T, np.uint8)

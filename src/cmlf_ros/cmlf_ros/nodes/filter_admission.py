@@ -57,8 +57,9 @@ class FilterAdmission(EpochAdmission):
 
     # ------------------------------------------------------------------ early observations
     def _add(self, modality: str, stamp_ns: int, obs: Any) -> None:
-        """An observation of `modality` ("visual" / "tactile") stamped `stamp_ns`: `obs` the array,
-        None when it arrived but is unusable (the step runs predict-only for it)."""
+        """An observation of `modality` ("visual" / "tactile") stamped `stamp_ns`: `obs` what the
+        step gets (the tactile window, the visual ``filter_observations.VisualStep``), None when
+        it arrived but is unusable (the step runs predict-only for it)."""
         t0 = self.sync.t0_ns
         if t0 is None or stamp_ns >= step_time_ns(t0, self.sync.num_steps):
             # Its episode's first action has not been processed yet (topics arrive out of

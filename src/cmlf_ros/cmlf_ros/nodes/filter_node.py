@@ -60,7 +60,7 @@ from ..core.visual_observer import EpisodeObjectPose
 from .arrays import ImageFormatError
 from .conversions import pose_msg_problem, pose_msg_to_matrix, read_tool_pose, stamp_to_ns, tool_pose_at
 from .diagnostics import Diagnostics, ThrottledWarner
-from .filter_admission import EARLY_OBSERVATIONS_KEPT, MISSING, FilterAdmission
+from .filter_admission import MISSING, FilterAdmission
 from .filter_diagnostics import FILTER_COUNTERS, StepReport
 from .filter_observations import tactile_array, visual_arrays
 from .filter_output import pose_with_covariance, properties_msg
@@ -89,7 +89,6 @@ class FilterNode(FilterAdmission, Node):
         self.sync = StepSynchronizer(timeout_s=float(self.p.step_timeout), num_steps=int(self.p.num_steps),
                                      action_wait_s=float(self.p.action_wait_s))
         self.tracker = EpisodeTracker(num_steps=int(self.p.num_steps))
-        self._visual_refs: dict[int, np.ndarray] = {}   # t_k (ns) -> the step's scene reference grays
         self.diag = Diagnostics(self, counters=FILTER_COUNTERS)
         self.warn = ThrottledWarner(self)
         self._clock_jumps = watch_clock_jumps(self, self.diag)
@@ -194,11 +193,7 @@ class FilterNode(FilterAdmission, Node):
         obs = None
         if msg.valid:
             try:
-                obs, refs = visual_arrays(msg)
-                # the scene references travel beside the step's observation, keyed by its t_k
-                self._visual_refs[stamp_to_ns(msg.header.stamp)] = refs
-                while len(self._visual_refs) > EARLY_OBSERVATIONS_KEPT:
-                    self._visual_refs.pop(next(iter(self._visual_refs)))
+                obs = visual_arrays(msg)   # the scene references travel with the observation
             except ImageFormatError as e:
                 self.diag.inc("rejected")
                 self.warn.warn("visual_format", f"/cmlf/visual_obs rejected: {e}; stepping predict-only for vision")
@@ -300,7 +295,8 @@ class FilterNode(FilterAdmission, Node):
         self._busy_until = time.monotonic()
 
     def run_step(self, inputs) -> None:
-        vis = None if inputs.visual is MISSING else inputs.visual
+        # None: no observation arrived for the step; MISSING: one arrived but was unusable
+        vis, vis_ref = (None, None) if inputs.visual is None or inputs.visual is MISSING else inputs.visual
         tac = None if inputs.tactile is MISSING else inputs.tactile
         t_start = time.perf_counter()
         got = measured_action(inputs.t_k_ns, inputs.action, inputs.action_stamp_ns, self.widths, self.tool_poses)
@@ -321,7 +317,7 @@ class FilterNode(FilterAdmission, Node):
         if self.belief is not None:
             belief = self.belief.step(vis if out.visual_observed else None, tac if out.tactile_observed else None,
                                       inputs.action, self.phase_at(inputs.t_k_ns), out.property_mean,
-                                      out.property_std, out.visual_observed, self._visual_refs.pop(inputs.t_k_ns, None))
+                                      out.property_std, out.visual_observed, vis_ref)
         self.report.step(inputs.k, (time.perf_counter() - t_start) * 1e3, out, None if belief is None else belief.rig)
         if rclpy.ok(context=self.context):  # not while shutting down (Ctrl-C mid-step)
             self.pub.publish(self.to_msg(inputs.k, inputs.t_k_ns, out, belief))

@@ -2,6 +2,8 @@
 /cmlf/visual_obs (the mask projector's) and /cmlf/tactile_obs (the tactile restructurer's)."""
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from cmlf_msgs.msg import TactileObservation, VisualObservation
 
@@ -9,13 +11,21 @@ from ..core.tactile_restructure import WINDOW_INPUT_SAMPLES
 from .arrays import image_to_numpy
 
 
-def visual_arrays(msg: VisualObservation) -> tuple[np.ndarray, np.ndarray]:
-    """(observation (2, H, W) float32 [gray, depth m], scene reference grays (2,) float32
-    [low, high]) of a valid /cmlf/visual_obs; arrays.ImageFormatError when an image is not 32FC1."""
+class VisualStep(NamedTuple):
+    """One step's visual input as it travels through the step pairing: the observation (2, H, W)
+    float32 [gray, depth m] and the frame's scene reference grays (2,) float32 [low, high]."""
+
+    obs: np.ndarray
+    reference: np.ndarray
+
+
+def visual_arrays(msg: VisualObservation) -> VisualStep:
+    """The :class:`VisualStep` of a valid /cmlf/visual_obs; arrays.ImageFormatError when an
+    image is not 32FC1."""
     gray = image_to_numpy(msg.gray, expected=("32FC1",))
     depth = image_to_numpy(msg.depth, expected=("32FC1",))
     refs = np.array([msg.reference_low_gray, msg.reference_high_gray], np.float32)
-    return np.stack([gray, depth]).astype(np.float32), refs
+    return VisualStep(np.stack([gray, depth]).astype(np.float32), refs)
 
 
 def tactile_array(msg: TactileObservation) -> tuple[np.ndarray | None, str | None]:
