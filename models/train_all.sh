@@ -50,8 +50,8 @@ wait
 #     --rig-seed 7000 --episodes-per-rig 6; done
 BELIEF_DATA=${BELIEF_DATA:-data/belief_train data/belief_train2 data/rig_train}
 # means on every dataset (texture read through the scene references, so in the nominal camera's
-# levels on every rig), the std on the randomised rigs (and, for touch, on rigs as quiet as the
-# nominal one), the calibration's shrinkage from data/rig_groups (docs/rigs.md)
+# levels on every rig), the std on the randomised rigs, the calibration's shrinkage from
+# data/rig_groups (docs/rigs.md)
 BELIEF_FIT=(--std-data data/rig_train --rig-groups data/rig_groups)
 for m in cmlf_w-cm cmlf_wo-cm cmlf_joint; do
   python -m cmlf_ros.training.fit_belief --data $BELIEF_DATA "${BELIEF_FIT[@]}" --model "models/$m" --no-progress

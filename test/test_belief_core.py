@@ -98,7 +98,7 @@ def test_readout_learns_the_mass_and_its_std_never_grows_with_evidence(tmp_path)
 def test_a_longer_grasp_than_any_in_training_keeps_its_measurement():
     """Heavy objects were held for at most 5 windows in training, light ones for 19. A heavy
     object held for 12 (a longer protocol phase) still gets the 5-window std, not none."""
-    E, Y, ep = _synthetic_rows()
+    E, Y, ep = _synthetic_rows(n_ep=120)     # 30 episodes per quartile of the mass: a table each
     heavy = Y[:, 4] > 0.6
     E[heavy, index("n_held")] = np.minimum(E[heavy, index("n_held")], 5)
     ro = EvidenceReadout.fit(E, Y, ep)
@@ -112,11 +112,11 @@ def test_a_longer_grasp_than_any_in_training_keeps_its_measurement():
 
 def test_readout_file_errors_name_the_file_and_field(tmp_path):
     bad = tmp_path / "belief.npz"
-    np.savez(bad, format=np.array("cmlf-belief-readout/4"))
+    np.savez(bad, format=np.array("cmlf-belief-readout/5"))
     with pytest.raises(ValueError, match="belief.npz: field 'size__weights' missing"):
         EvidenceReadout.load(bad)
-    np.savez(bad, format=np.array("cmlf-belief-readout/3"))
-    with pytest.raises(ValueError, match="'format' is 'cmlf-belief-readout/3', expected 'cmlf-belief-readout/4' "
+    np.savez(bad, format=np.array("cmlf-belief-readout/4"))
+    with pytest.raises(ValueError, match="'format' is 'cmlf-belief-readout/4', expected 'cmlf-belief-readout/5' "
                                          r"\(refit it with python -m cmlf_ros.training.fit_belief\)"):
         EvidenceReadout.load(bad)
     (tmp_path / "junk.npz").write_bytes(b"not a zip")

@@ -127,6 +127,19 @@ def _num(kind: str | None) -> int:
     return {"shape_levels": NUM_GROUPS, "shape": NUM_SHAPES, "slip": 2}.get(kind, 1)
 
 
+def num_sigma_rows(name: str) -> int:
+    """Rows of property `name`'s std table (see SIGMA_GROUPING)."""
+    kind = SIGMA_GROUPING.get(name)
+    return VALUE_BINS if kind is None else _num(kind)
+
+
+def sigma_row(E: np.ndarray, name: str, value_bin: np.ndarray) -> np.ndarray:
+    """(N,) row of property `name`'s std table for evidence rows `E` whose predictions fall in
+    `value_bin` (N,) (the quartile of the predicted value)."""
+    kind = SIGMA_GROUPING.get(name)
+    return value_bin if kind is None else _groups(E, kind)
+
+
 def group_index(E: np.ndarray, name: str) -> np.ndarray:
     """(N,) regression group of each row for property `name` (see GROUPING)."""
     return _groups(E, GROUPING.get(name))
@@ -240,8 +253,7 @@ class EvidenceReadout:
             W = self.weights[name]
             z = (X * W[gi]).sum(axis=1)
             table = self.sigma[name]
-            kind = SIGMA_GROUPING.get(name)
-            row = _groups(E[ok], kind) if kind else np.searchsorted(self.edges[name], z)
+            row = sigma_row(E[ok], name, np.searchsorted(self.edges[name], z))
             sig = table[row, np.minimum(cnt[ok], table.shape[1] - 1)]
             if self.calibration is not None:
                 z, sig = self.calibration.correct_rows(j, z, sig)

@@ -1,13 +1,14 @@
 """``belief.npz``: the evidence read-out's arrays on disk (``np.load(allow_pickle=False)``).
 
-Format ``cmlf-belief-readout/4``: per property ``<name>__weights`` (groups, basis),
+Format ``cmlf-belief-readout/5``: per property ``<name>__weights`` (groups, basis),
 ``<name>__sigma`` (bins, n_max + 1) and ``<name>__edges`` (VALUE_BINS - 1,); ``shape_error_rate``;
 ``spans`` (6,) and ``ranges`` (6, 2) of the training truth (SI); ``friction__bound`` (3,);
 ``features__lo`` / ``features__hi`` (the basis columns' training range, to which a reading is
 clamped before the regression); ``size_std_fraction`` (the size std's floor as a fraction of
 the size); ``rig_shrinkage`` (6,) (the pseudo-episodes of a rig calibration). /3 adds the last
 four to /2; /4 reads texture through the scene references (``VISUAL_FEATURE_NAMES``), so a /3
-file's texture regression does not apply.
+file's texture regression does not apply; /5 counts each episode once per evidence count in
+every std table (``readout_fit._envelope``).
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import numpy as np
 
 from .friction_bound import NO_BOUND
 
-FORMAT = "cmlf-belief-readout/4"
+FORMAT = "cmlf-belief-readout/5"
 
 
 def save_readout(ro, path: str | Path) -> None:
@@ -45,8 +46,8 @@ def _field(z, path, key: str, shape: tuple | None = None) -> np.ndarray:
 def load_readout(cls, path: str | Path):
     """An ``cls`` (EvidenceReadout) from `path`; ValueError naming the file and the field when it is
     not a belief read-out of this format."""
-    from .readout import BASES, NUM_FEATURE_COLUMNS, PROPERTY_NAMES, SIGMA_GROUPING, VALUE_BINS, _num, basis_size, \
-        num_groups
+    from .readout import BASES, NUM_FEATURE_COLUMNS, PROPERTY_NAMES, VALUE_BINS, basis_size, num_groups, \
+        num_sigma_rows
     try:
         z = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as e:
@@ -61,7 +62,7 @@ def load_readout(cls, path: str | Path):
             weights[name] = _field(z, path, f"{name}__weights", (num_groups(name), basis_size(name)))
             sigma[name] = _field(z, path, f"{name}__sigma")
             edges[name] = _field(z, path, f"{name}__edges")
-            rows = _num(SIGMA_GROUPING[name]) if name in SIGMA_GROUPING else VALUE_BINS
+            rows = num_sigma_rows(name)
             if sigma[name].ndim != 2 or sigma[name].shape[0] != rows or edges[name].shape != (VALUE_BINS - 1,):
                 raise ValueError(f"belief read-out {path}: fields '{name}__sigma' / '{name}__edges' have shapes "
                                  f"{sigma[name].shape} / {edges[name].shape}, expected ({rows}, n) / "

@@ -17,8 +17,10 @@ from __future__ import annotations
 import numpy as np
 
 from .friction_bound import fit_friction_bound
-from .readout import (_ALL, BASES, NUM_GROUPS, NUM_LEVELS, PROPERTY_NAMES, RIDGE, SIGMA_GROUPING, VALUE_BINS, _col,
-                      _groups, _num, basis, evidence_count, group_index, num_groups)
+from .readout import (_ALL, BASES, NUM_GROUPS, NUM_LEVELS, PROPERTY_NAMES, RIDGE, VALUE_BINS, _col, _groups, basis,
+                      evidence_count, group_index, num_groups, num_sigma_rows, sigma_row)
+
+MIN_EPISODES = 20       # episodes at one evidence count for a std at that count (its 92nd percentile)
 
 
 def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: int = 5, seed: int = 0,
@@ -63,12 +65,10 @@ def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: i
         n_max = int(cnt.max()) if ok.any() else 0
         edges[name] = np.quantile(pred[ok], np.arange(1, VALUE_BINS) / VALUE_BINS) if ok.any() \
             else np.zeros(VALUE_BINS - 1)
-        if SIGMA_GROUPING.get(name):
-            vbin, nbins = _groups(E, SIGMA_GROUPING[name]), _num(SIGMA_GROUPING[name])
-        else:
-            vbin, nbins = np.searchsorted(edges[name], np.nan_to_num(pred)), VALUE_BINS
-        pooled = _envelope(np.abs(resid), cnt, ok & std_rows, n_max)
-        tables = [_envelope(np.abs(resid), cnt, (vbin == b) & ok & std_rows, n_max) for b in range(nbins)]
+        row = sigma_row(E, name, np.searchsorted(edges[name], np.nan_to_num(pred)))
+        pooled = _envelope(np.abs(resid), cnt, ok & std_rows, n_max, episode)
+        tables = [_envelope(np.abs(resid), cnt, (row == b) & ok & std_rows, n_max, episode)
+                  for b in range(num_sigma_rows(name))]
         sigma[name] = np.stack([t if np.isfinite(t[1:]).any() else pooled for t in tables])
         cv_rms[name] = float(np.sqrt(np.nanmean(resid[ok] ** 2))) if ok.any() else float("nan")
     # shape: one verdict per episode (the fit happens once)
@@ -88,14 +88,28 @@ def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: i
 
 
 
-def _envelope(abs_err: np.ndarray, count: np.ndarray, rows: np.ndarray, n_max: int) -> np.ndarray:
-    """(n_max + 1,) non-increasing calibrated std over the evidence count, from `rows`. Beyond
-    the most evidence these rows had (a longer grasp than any of them) it stays at that count's
-    std: more evidence is no reason to ignore the measurement."""
+def _last_per_count(rows: np.ndarray, count: np.ndarray, episode: np.ndarray) -> np.ndarray:
+    """Indices of `rows` (N,) bool: per episode and evidence count, the episode's last step at that
+    count. Every step is a row, and an episode whose evidence stops growing at n (a grasp that
+    ends there) repeats the same reading for the rest of the episode; counted per row, two such
+    episodes outweighed fifty others at that n."""
+    sel = np.flatnonzero(rows)
+    key = np.unique(episode[sel], return_inverse=True)[1].astype(np.int64) * (int(count.max()) + 1) + count[sel]
+    return np.sort(sel[len(sel) - 1 - np.unique(key[::-1], return_index=True)[1]])
+
+
+def _envelope(abs_err: np.ndarray, count: np.ndarray, rows: np.ndarray, n_max: int,
+              episode: np.ndarray) -> np.ndarray:
+    """(n_max + 1,) non-increasing calibrated std over the evidence count, from `rows`, one
+    reading per episode and count (:func:`_last_per_count`). A count seen in fewer than
+    :data:`MIN_EPISODES` episodes gives no std. Beyond the most evidence these rows had (a
+    longer grasp than any of them) it stays at that count's std: more evidence is no reason to
+    ignore the measurement."""
     scale = np.full(n_max + 1, np.nan)
+    last = _last_per_count(rows, count, episode) if rows.any() else np.zeros(0, np.int64)
     for n in range(1, n_max + 1):
-        r = abs_err[rows & (count == n)]
-        if r.size >= 8:
+        r = abs_err[last[count[last] == n]]
+        if r.size >= MIN_EPISODES:
             scale[n] = calibrated_scale(r)
     sig = np.full(n_max + 1, np.inf)
     run = 0.0
