@@ -110,6 +110,21 @@ def test_a_longer_grasp_than_any_in_training_keeps_its_measurement():
     assert std[4] == pytest.approx(ro.predict(e)[1][4])
 
 
+def test_episodes_whose_evidence_stops_growing_do_not_set_the_std_of_the_others():
+    """Two badly read episodes whose hold ends after 3 windows repeat that reading for their 16
+    remaining steps. At 3 held windows they are 2 of 62 episodes, not 32 of 92 rows: the mass
+    std there stays that of the other 60 (0.03 / sqrt(3) kg)."""
+    E, Y, ep = _synthetic_rows(n_ep=62, T=30)
+    stuck = ep >= 60
+    E[stuck, index("n_held")] = np.minimum(E[stuck, index("n_held")], 3)
+    E[stuck, index("held_load_kg")] = Y[stuck, 4] + np.where(ep[stuck] == 60, 0.15, -0.15)
+    ro = EvidenceReadout.fit(E, Y, ep)
+    clean = EvidenceReadout.fit(E[~stuck], Y[~stuck], ep[~stuck])
+    sig, ref = ro.sigma["mass"][:, 3], clean.sigma["mass"][:, 3]
+    assert np.all(ref < 0.03)
+    np.testing.assert_allclose(sig, ref, rtol=0.25)     # counted per row: 0.15 in one quartile
+
+
 def test_readout_file_errors_name_the_file_and_field(tmp_path):
     bad = tmp_path / "belief.npz"
     np.savez(bad, format=np.array("cmlf-belief-readout/5"))
