@@ -177,6 +177,9 @@ class EvidenceReadout:
     # (6,) within-rig over between-rig error variance of the final read-out: the pseudo-episodes a
     # rig calibration shrinks by (.rig_calibration; fit_belief --rig-groups measures them)
     rig_shrinkage: np.ndarray = field(default_factory=lambda: np.ones(len(PROPERTY_NAMES)))
+    # name -> (bins,) the most evidence a std table's own episodes had (beyond it the table keeps
+    # that count's std: .readout_fit._envelope); the rig check names a reading beyond it
+    measured: dict[str, np.ndarray] = field(default_factory=dict)
 
     # ---------------------------------------------------------------- prediction
     def predict(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -188,16 +191,25 @@ class EvidenceReadout:
         key = e.tobytes()
         if key != self._cache[0]:        # unchanged evidence (e.g. after the release) reads the same
             self._cache = (key, self._predict_lists(e))
-        mean, std, count = self._cache[1]
+        mean, std, count, _ = self._cache[1]
         return np.array(mean), np.array(std), np.array(count, np.int64)
 
-    def _predict_lists(self, e: np.ndarray) -> tuple[list[float], list[float], list[int]]:
-        """:meth:`predict` for evidence `e` (float64), as lists."""
+    def beyond_measured(self, e: np.ndarray) -> dict[str, tuple[int, int]]:
+        """Per property whose evidence count in `e` (NUM_EVIDENCE,) exceeds the most its std table
+        measured: (count, most measured). Empty when the read-out has no ``measured`` counts."""
+        self.predict(e)
+        _, _, count, most = self._cache[1]
+        return {name: (count[j], most[j]) for j, name in enumerate(PROPERTY_NAMES) if 0 < most[j] < count[j]}
+
+    def _predict_lists(self, e: np.ndarray) -> tuple[list[float], list[float], list[int], list[int]]:
+        """:meth:`predict` for evidence `e` (float64), as lists, and per property the most evidence
+        its std table measured (0: unknown)."""
         x = np.minimum(np.maximum(e[_ALL], self.feature_lo), self.feature_hi)
         rows = np.concatenate((x, x * x, np.log(np.abs(x) + 1e-3)))
         mean = [0.0] * len(PROPERTY_NAMES)
         std = [math.inf] * len(PROPERTY_NAMES)
         count = [0] * len(PROPERTY_NAMES)
+        most = [0] * len(PROPERTY_NAMES)
         cls = float(e[_I_CLASS])
         fitted = math.isfinite(cls) and math.isfinite(float(e[_I_A3]))
         shape = min(max(int(cls), 0), NUM_SHAPES - 1) if math.isfinite(cls) else 0
@@ -213,7 +225,10 @@ class EvidenceReadout:
             W = self.weights[name][groups[GROUPING.get(name)]]
             z = float(W[0] + W[1:] @ rows[_ROW[name]])
             kind = SIGMA_GROUPING.get(name)
-            table = self.sigma[name][groups[kind] if kind else bisect.bisect_left(self._edge_lists[name], z)]
+            row = groups[kind] if kind else bisect.bisect_left(self._edge_lists[name], z)
+            table = self.sigma[name][row]
+            if name in self.measured:
+                most[j] = int(self.measured[name][row])
             sig = float(table[min(n, len(table) - 1)])
             if self.calibration is not None:
                 z, sig = self.calibration.correct(j, z, sig)
@@ -225,7 +240,7 @@ class EvidenceReadout:
                 mean[j], std[j] = truncate_below(z, sig, lower_bound(self.friction_bound, e))
             else:
                 mean[j], std[j] = z, sig
-        return mean, std, count
+        return mean, std, count, most
 
     def __post_init__(self) -> None:
         self._cache: tuple[bytes | None, tuple] = (None, ())

@@ -1,14 +1,15 @@
 """``belief.npz``: the evidence read-out's arrays on disk (``np.load(allow_pickle=False)``).
 
 Format ``cmlf-belief-readout/5``: per property ``<name>__weights`` (groups, basis),
-``<name>__sigma`` (bins, n_max + 1) and ``<name>__edges`` (VALUE_BINS - 1,); ``shape_error_rate``;
+``<name>__sigma`` (bins, n_max + 1), ``<name>__edges`` (VALUE_BINS - 1,) and ``<name>__measured``
+(bins,) (the most evidence each std table measured); ``shape_error_rate``;
 ``spans`` (6,) and ``ranges`` (6, 2) of the training truth (SI); ``friction__bound`` (3,);
 ``features__lo`` / ``features__hi`` (the basis columns' training range, to which a reading is
 clamped before the regression); ``size_std_fraction`` (the size std's floor as a fraction of
 the size); ``rig_shrinkage`` (6,) (the pseudo-episodes of a rig calibration). /3 adds the last
 four to /2; /4 reads texture through the scene references (``VISUAL_FEATURE_NAMES``), so a /3
 file's texture regression does not apply; /5 counts each episode once per evidence count in
-every std table (``readout_fit._envelope``).
+every std table (``readout_fit._envelope``) and adds ``__measured``.
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ def save_readout(ro, path: str | Path) -> None:
         arrays[f"{name}__weights"] = ro.weights[name]
         arrays[f"{name}__sigma"] = ro.sigma[name]
         arrays[f"{name}__edges"] = ro.edges[name]
+        arrays[f"{name}__measured"] = np.asarray(ro.measured[name], np.int64)
     np.savez(path, format=np.array(FORMAT), **arrays)
 
 
@@ -57,12 +59,13 @@ def load_readout(cls, path: str | Path):
             found = str(z["format"]) if "format" in z else "missing"
             raise ValueError(f"belief read-out {path}: field 'format' is {found!r}, expected {FORMAT!r} "
                              f"(refit it with python -m cmlf_ros.training.fit_belief)")
-        weights, sigma, edges = {}, {}, {}
+        weights, sigma, edges, measured = {}, {}, {}, {}
         for name in BASES:
             weights[name] = _field(z, path, f"{name}__weights", (num_groups(name), basis_size(name)))
             sigma[name] = _field(z, path, f"{name}__sigma")
             edges[name] = _field(z, path, f"{name}__edges")
             rows = num_sigma_rows(name)
+            measured[name] = _field(z, path, f"{name}__measured", (rows,)).astype(np.int64)
             if sigma[name].ndim != 2 or sigma[name].shape[0] != rows or edges[name].shape != (VALUE_BINS - 1,):
                 raise ValueError(f"belief read-out {path}: fields '{name}__sigma' / '{name}__edges' have shapes "
                                  f"{sigma[name].shape} / {edges[name].shape}, expected ({rows}, n) / "
@@ -77,4 +80,4 @@ def load_readout(cls, path: str | Path):
                    feature_lo=_field(z, path, "features__lo", (NUM_FEATURE_COLUMNS,)),
                    feature_hi=_field(z, path, "features__hi", (NUM_FEATURE_COLUMNS,)),
                    size_std_fraction=float(_field(z, path, "size_std_fraction", ())),
-                   rig_shrinkage=_field(z, path, "rig_shrinkage", (n,)))
+                   rig_shrinkage=_field(z, path, "rig_shrinkage", (n,)), measured=measured)

@@ -44,7 +44,7 @@ def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: i
     gids, ginv = np.unique(groups, return_inverse=True)
     fold = (np.random.default_rng(seed).permutation(len(gids)) % folds)[ginv]
     std_rows = np.ones(len(E), bool) if std_rows is None else np.asarray(std_rows, bool)
-    weights, sigma, edges, cv_rms = {}, {}, {}, {}
+    weights, sigma, edges, cv_rms, measured = {}, {}, {}, {}, {}
     for name in PROPERTY_NAMES[1:]:
         j = PROPERTY_NAMES.index(name)
         log = BASES[name][2]
@@ -69,7 +69,9 @@ def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: i
         pooled = _envelope(np.abs(resid), cnt, ok & std_rows, n_max, episode)
         tables = [_envelope(np.abs(resid), cnt, (row == b) & ok & std_rows, n_max, episode)
                   for b in range(num_sigma_rows(name))]
-        sigma[name] = np.stack([t if np.isfinite(t[1:]).any() else pooled for t in tables])
+        tables = [t if np.isfinite(t[0][1:]).any() else pooled for t in tables]
+        sigma[name] = np.stack([t[0] for t in tables])
+        measured[name] = np.array([t[1] for t in tables], np.int64)
         cv_rms[name] = float(np.sqrt(np.nanmean(resid[ok] ** 2))) if ok.any() else float("nan")
     # shape: one verdict per episode (the fit happens once)
     first = np.unique(episode, return_index=True)[1]
@@ -84,7 +86,7 @@ def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: i
     meta = {"cv_rms_target_space": cv_rms, "episodes": int(len(ids)), "shape_errors": wrong,
             "shape_episodes": int(valid.sum()), "friction_bound": bound.tolist()}
     ranges = np.stack([Y.min(axis=0), Y.max(axis=0)], axis=1)
-    return cls(weights, sigma, edges, float(rate), spans, meta, bound, ranges, f_lo, f_hi)
+    return cls(weights, sigma, edges, float(rate), spans, meta, bound, ranges, f_lo, f_hi, measured=measured)
 
 
 
@@ -99,8 +101,9 @@ def _last_per_count(rows: np.ndarray, count: np.ndarray, episode: np.ndarray) ->
 
 
 def _envelope(abs_err: np.ndarray, count: np.ndarray, rows: np.ndarray, n_max: int,
-              episode: np.ndarray) -> np.ndarray:
-    """(n_max + 1,) non-increasing calibrated std over the evidence count, from `rows`, one
+              episode: np.ndarray) -> tuple[np.ndarray, int]:
+    """(n_max + 1,) non-increasing calibrated std over the evidence count, and the largest count
+    with a std of its own (0: none), from `rows`, one
     reading per episode and count (:func:`_last_per_count`). A count seen in fewer than
     :data:`MIN_EPISODES` episodes gives no std. Beyond the most evidence these rows had (a
     longer grasp than any of them) it stays at that count's std: more evidence is no reason to
@@ -120,7 +123,8 @@ def _envelope(abs_err: np.ndarray, count: np.ndarray, rows: np.ndarray, n_max: i
     seen = np.flatnonzero(np.isfinite(sig))
     if seen.size:
         sig[seen[-1] + 1:] = sig[seen[-1]]
-    return sig
+    own = np.flatnonzero(np.isfinite(scale))
+    return sig, int(own[-1]) if own.size else 0
 
 
 def calibrated_scale(abs_err: np.ndarray) -> float:

@@ -11,6 +11,11 @@ one rig (``rig_calibration.json``). Each episode's own evidence shows where its 
   load, so mass and friction, carried that offset;
 * **tare offset**: the sensors read far from zero before the episode's tare: stiffness, mass
   and friction (the suite re-tares, but a rig that leaves such offsets is not the reference);
+* **a longer loading curve than calibrated**: the grasp gave more loading windows than any
+  episode its stiffness std was measured on (a slower or longer GRASP than the training's,
+  e.g. a protocol with longer phases). The read-out keeps the std of the most it measured, but
+  in training the few soft objects squeezed that long read 3 times off; mass and friction only
+  average more held windows, and are not named;
 * **no scene reference**: frames were read for texture but none had both scene references
   usable (``core.scene_reference``: missing, too dark or clipped). With the table reference
   alone the camera's gain is corrected but not its gamma; with neither, texture is read in this
@@ -43,6 +48,9 @@ LIMITS = {"noise_n": 0.12, "drift_n": 0.025 * math.sqrt(35.0), "offset_n": 0.10,
 NOISE_INFLATION = 1.5
 OFFSET_INFLATION = 1.5
 OUT_OF_RANGE_INFLATION = 2.0
+LONG_EVIDENCE_INFLATION = 2.0
+# the properties whose reading changes with how long its evidence lasted, not just its precision
+_LENGTH_SENSITIVE = ("stiffness",)
 PILLAR_AXES = 2 * 9       # per axis, both sensors: the summed load adds 18 independent drifts
 # RMS texture error of the read-out on the documented cameras read with the table reference
 # alone (gain corrected, not gamma) and with no reference (docs/rigs.md)
@@ -90,9 +98,11 @@ def texture_unreferenced(evidence: np.ndarray) -> bool:
 
 
 def check_rig(evidence: np.ndarray, outside: dict[str, float], mass: float,
-              reference: dict[str, float] | None = None, covered: dict[str, float] | None = None) -> RigCheck:
+              reference: dict[str, float] | None = None, covered: dict[str, float] | None = None,
+              beyond: dict[str, tuple[int, int]] | None = None) -> RigCheck:
     """`evidence` (NUM_EVIDENCE,), `outside` the read-out's :meth:`.readout.EvidenceReadout.outside_training`
-    of it, `mass` the current mass estimate (kg, for the drift's share of the load). A signal above
+    of it, `mass` the current mass estimate (kg, for the drift's share of the load), `beyond` its
+    :meth:`.readout.EvidenceReadout.beyond_measured` (None: not checked). A signal above
     `reference` (default :data:`REFERENCE`, the rig the model was calibrated on) is named; above
     `covered` (default :data:`LIMITS`, what its std was trained to cover) it also widens the std."""
     ref = dict(REFERENCE, **(reference or {}))
@@ -118,6 +128,10 @@ def check_rig(evidence: np.ndarray, outside: dict[str, float], mass: float,
         if excess > cov["out_of_range"]:
             flag(prop, f"evidence {excess:.0%} of its training span outside the training range (extrapolated)",
                  OUT_OF_RANGE_INFLATION)
+    for prop, (n, most) in (beyond or {}).items():
+        if prop in _LENGTH_SENSITIVE:
+            flag(prop, f"loading curve of {n} windows, longer than the {most} its std was measured on: std widened",
+                 LONG_EVIDENCE_INFLATION)
     for key, v in vals.items():
         if not (math.isfinite(v) and v > ref[key]):
             continue

@@ -76,7 +76,8 @@ class BeliefTracker:
         b = self.fusion.step(prior_mean, prior_std, e, visual_observed)
         # the rig check widens what is published, not the fusion's own state: a later step
         # re-checks from the evidence it has then
-        self.rig = check_rig(e, self.readout.outside_training(e), float(b.mean[4]), self.rig_limits, self.rig_limits)
+        self.rig = check_rig(e, self.readout.outside_training(e), float(b.mean[4]), self.rig_limits, self.rig_limits,
+                             self.readout.beyond_measured(e))
         if not self.rig.consistent:
             b.std = apply_check(b.std, self.rig)
         b.rig, b.evidence_row = self.rig, e
