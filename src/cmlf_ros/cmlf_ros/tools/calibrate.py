@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.belief.bounds import PHYSICAL_RANGES, PROPERTY_NAMES
-from ..core.belief.rig_calibration import RigCalibration
+from ..core.belief.rig_calibration import AFFINE_MIN, RigCalibration
 from .bag_cli import BAG_PROBLEMS, warn
 
 PROG = "calibrate"
@@ -195,7 +195,9 @@ def fit_from_rows(rows: list, shrinkage: np.ndarray | None = None, **meta) -> Ri
     with `shrinkage` (6,) pseudo-episodes (the read-out's ``rig_shrinkage``), and the rig limits
     the rig check compares later episodes against: twice the worst noise, drift and offset of the
     calibration episodes; texture read without scene references is this rig's normal state when
-    the calibration's texture labels were read so."""
+    the calibration's texture labels were read so; so is the longest loading curve of five or more
+    stiffness episodes."""
+    from ..core.belief.evidence import index
     from ..core.belief.rig_check import LIMITS, REFERENCE, rig_signals, texture_unreferenced
     z, sig, truth, ev = (np.stack([r[k] for r in rows]) for k in range(4))
     size = z[:, PROPERTY_NAMES.index("size")]
@@ -207,6 +209,11 @@ def fit_from_rows(rows: list, shrinkage: np.ndarray | None = None, **meta) -> Ri
         limits[key] = float(min(max(2.0 * v.max(), REFERENCE[key]), LIMITS[key])) if v.size else LIMITS[key]
     textured = np.isfinite(truth[:, PROPERTY_NAMES.index("visual_texture")])
     limits["unreferenced_texture"] = float(bool(textured.any()) and all(texture_unreferenced(e) for e in ev[textured]))
+    # a loading curve as long as the calibration's stiffness episodes' had is this rig's protocol,
+    # once they were enough to rescale the std
+    stiff = np.isfinite(truth[:, PROPERTY_NAMES.index("stiffness")])
+    if stiff.sum() >= AFFINE_MIN:
+        limits["grasp_windows"] = float(ev[stiff, index("n_grasp")].max())
     return RigCalibration.fit(z, sig, truth, size, shrinkage, rig_limits=limits, episodes_used=len(rows), **meta)
 
 

@@ -15,7 +15,8 @@ one rig (``rig_calibration.json``). Each episode's own evidence shows where its 
   episode its stiffness std was measured on (a slower or longer GRASP than the training's,
   e.g. a protocol with longer phases). The read-out keeps the std of the most it measured, but
   in training the few soft objects squeezed that long read 3 times off; mass and friction only
-  average more held windows, and are not named;
+  average more held windows, and are not named. A calibration whose stiffness episodes had
+  such curves (five or more) makes them this rig's normal (``grasp_windows``);
 * **no scene reference**: frames were read for texture but none had both scene references
   usable (``core.scene_reference``: missing, too dark or clipped). With the table reference
   alone the camera's gain is corrected but not its gamma; with neither, texture is read in this
@@ -129,7 +130,7 @@ def check_rig(evidence: np.ndarray, outside: dict[str, float], mass: float,
             flag(prop, f"evidence {excess:.0%} of its training span outside the training range (extrapolated)",
                  OUT_OF_RANGE_INFLATION)
     for prop, (n, most) in (beyond or {}).items():
-        if prop in _LENGTH_SENSITIVE:
+        if prop in _LENGTH_SENSITIVE and n > ref.get("grasp_windows", 0.0):
             flag(prop, f"loading curve of {n} windows, longer than the {most} its std was measured on: std widened",
                  LONG_EVIDENCE_INFLATION)
     for key, v in vals.items():

@@ -76,10 +76,12 @@ class TouchEvidence:
         """New episode: nothing is carried over."""
         self.tare = BaselineTare()
         self._contact = False
-        self._pre_contact: tuple[np.ndarray, np.ndarray] | None = None   # last unloaded GRASP window
+        # the last unloaded PALPATION or GRASP window: (step, summed normal force, widths)
+        self._pre_contact: tuple[int, np.ndarray, np.ndarray] | None = None
         self._lifted = False
         self._d_prev: float | None = None
         self._d_contact: float | None = None
+        self._d_touch: float | None = None            # where the palpation's press first touched (m)
         self._delta_at = [math.nan] * len(FORCE_LEVELS_N)
         self._grasp_force = 0.0
         self._n_grasp = 0
@@ -117,8 +119,12 @@ class TouchEvidence:
         # before the first contact every unloaded window re-tares, the closing fingers' included:
         # the freshest tare leaves the least drift for the contact threshold to mistake for touch
         if not self._contact and phase in (IDLE, PALPATION, GRASP) and self.tare.offer(w, self._k):
-            if phase == GRASP:       # the onset may begin in this window's tail: keep it for the next
-                self._pre_contact = (w[:, _Z + GLOBAL].sum(axis=1), _widths(d_prev, d, w.shape[0]))
+            if phase in (PALPATION, GRASP):   # the onset may begin in this window's tail: keep it for the next
+                self._pre_contact = (self._k, w[:, _Z + GLOBAL].sum(axis=1), _widths(d_prev, d, w.shape[0]))
+            return
+        if phase == PALPATION and self._d_touch is None and not self._contact:
+            normal = smooth(w[:, _Z + GLOBAL].sum(axis=1) - self.tare.mean[_Z + GLOBAL].sum())
+            self._d_touch, _ = self._onset(normal, _widths(d_prev, d, w.shape[0]))
             return
         # released for the whole window: open wider than at contact onset from its first sample on
         released = self._d_contact is not None and min(d_prev, d) > self._d_contact + RELEASE_MARGIN_M
@@ -138,26 +144,42 @@ class TouchEvidence:
         self._n_grasp += 1
         widths = _widths(d_prev, d, normal.size)
         self._grasp_force = max(self._grasp_force, float(normal.max()))
+        pressed = False
         if self._d_contact is None:
-            on = np.flatnonzero(normal > self.tare.contact_n)
-            if not on.size:
+            onset, seen = self._onset(normal, widths)
+            if onset is None:
                 return
-            # the onset is where the force left the noise band, before it crossed the threshold:
-            # a noisy rig's higher threshold then does not move the onset
-            rise, at = normal[: on[0] + 1], widths[: on[0] + 1]
-            if self._pre_contact is not None:   # the window before, tared as this one is now
-                raw, w_prev = self._pre_contact
-                rise = np.concatenate([smooth(raw - self.tare.mean[_Z + GLOBAL].sum()), rise])
-                at = np.concatenate([w_prev, at])
-            quiet = np.flatnonzero(rise <= self.tare.noise_band_n)
             self._contact = True
-            self._d_contact = float(at[quiet[-1]] if quiet.size else widths[on[0]])
+            # a grasp that began still pressed into the object (a palpation too short to reopen)
+            # shows no onset of its own: the palpation's press touched where the grasp did
+            pressed = not seen and self._d_touch is not None
+            self._d_contact = max(onset, self._d_touch) if pressed else onset
         delta = np.maximum(0.5 * (self._d_contact - widths), 0.0)    # per finger
         for j, level in enumerate(FORCE_LEVELS_N):
             if math.isnan(self._delta_at[j]):
                 hit = np.flatnonzero(normal >= level)
                 if hit.size and delta[hit[0]] > 0.0:
-                    self._delta_at[j] = float(delta[hit[0]])
+                    at = float(delta[hit[0]])
+                    if pressed and hit[0] == 0:   # crossed before the grasp: on the secant from the touch
+                        at *= level / max(float(normal[0]), level)
+                    self._delta_at[j] = at
+
+    def _onset(self, normal: np.ndarray, widths: np.ndarray) -> tuple[float | None, bool]:
+        """Where the smoothed summed normal force `normal` (n,) N first crossed the contact
+        threshold, as the width (m) at which it left the noise band before (the window kept in
+        ``_pre_contact`` included), and whether that departure was seen (False: the force was
+        above the band from the first sample on, and the width is that sample's). (None, False)
+        while the threshold is not crossed. A noisy rig's higher threshold does not move it."""
+        on = np.flatnonzero(normal > self.tare.contact_n)
+        if not on.size:
+            return None, False
+        rise, at = normal[: on[0] + 1], widths[: on[0] + 1]
+        if self._pre_contact is not None and self._pre_contact[0] == self._k - 1:   # the window before
+            _, raw, w_prev = self._pre_contact                                       # tared as this one
+            rise = np.concatenate([smooth(raw - self.tare.mean[_Z + GLOBAL].sum()), rise])
+            at = np.concatenate([w_prev, at])
+        quiet = np.flatnonzero(rise <= self.tare.noise_band_n)
+        return (float(at[quiet[-1]]), True) if quiet.size else (float(widths[on[0]]), False)
 
     def _held(self, w: np.ndarray, normal: np.ndarray) -> None:
         self._contact = True
