@@ -89,7 +89,6 @@ def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: i
     return cls(weights, sigma, edges, float(rate), spans, meta, bound, ranges, f_lo, f_hi, measured=measured)
 
 
-
 def _last_per_count(rows: np.ndarray, count: np.ndarray, episode: np.ndarray) -> np.ndarray:
     """Indices of `rows` (N,) bool: per episode and evidence count, the episode's last step at that
     count. Every step is a row, and an episode whose evidence stops growing at n (a grasp that

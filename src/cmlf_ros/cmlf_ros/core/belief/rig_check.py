@@ -14,7 +14,8 @@ one rig (``rig_calibration.json``). Each episode's own evidence shows where its 
 * **a longer loading curve than calibrated**: the grasp gave more loading windows than any
   episode its stiffness std was measured on (a slower or longer GRASP than the training's,
   e.g. a protocol with longer phases). The read-out keeps the std of the most it measured, but
-  in training the few soft objects squeezed that long read 3 times off; mass and friction only
+  in training the few curves that long came from noisy rigs, and several read far off (one 3.4
+  times); mass and friction only
   average more held windows, and are not named. A calibration whose stiffness episodes had
   such curves (five or more) makes them this rig's normal (``grasp_windows``);
 * **no scene reference**: frames were read for texture but none had both scene references

@@ -14,6 +14,8 @@ What the signals carry (DESIGN.md section 5), and what is kept of each window:
   follows the foam, ``F = E * G_shape(delta)``. Kept: the closing ``delta`` (m, per finger,
   from the contact onset) at which the summed normal force first crosses each of
   ``FORCE_LEVELS_N``; ``log(F / delta)`` at those levels is linear in ``log E`` per shape.
+  A grasp that begins still pressed from the palpation (a palpation too short to reopen) shows
+  no onset of its own: its closure counts from where the palpation's press first touched.
 * **friction**: a pillar slips once its shear exceeds ``mu * F_n``, so the upper envelope of
   the pillars' shear-to-normal ratio during LIFT and ROTATE reads the friction coefficient
   (a lower bound where nothing slipped). Kept: running maxima of per-window ratio quantiles.
