@@ -56,6 +56,9 @@ mask_projector_node:
     # front of the object and of a brighter static background; w or h 0 switches one off
     reference_low_roi: [0.0, 0.92, 1.0, 0.08]
     reference_high_roi: [0.0, 0.0, 1.0, 0.10]
+    # largest principal point error registered against the depth image before grasp (px, 0: off;
+    # core/mask_registration.py)
+    register_max_shift_px: 6
 
 tactile_restructurer_node:
   ros__parameters:

@@ -102,7 +102,8 @@ def episode_features(ep: Any, num_steps: int = NUM_STEPS,
             obs, _, _ = obs_v.observe(int(tk), frame, depth, tool_pose)
             vision[k, 0], vision[k, 1] = obs.gray, obs.depth
             mask_v[k], vis_ref[k] = obs.valid, obs.reference
-        info.update(grasp_ns=obs_v.pose_track.grasp_ns, release_ns=obs_v.pose_track.release_ns)
+        info.update(grasp_ns=obs_v.pose_track.grasp_ns, release_ns=obs_v.pose_track.release_ns,
+                    principal_point_shift_px=obs_v.registration.shift if obs_v.registration is not None else (0, 0))
         info.update(shape_class=fit.shape_class, fit_height=fit.height, superquadric=superquadric_vector(
             fit.scale, fit.epsilon, fit.rmse, SHAPE_CLASSES.index(fit.shape_class)))
     info["measured_action"] = action_counts.as_dict()

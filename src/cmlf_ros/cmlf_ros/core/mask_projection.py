@@ -108,7 +108,7 @@ class RigidAttachment:
         return np.asarray(T_world_tool_now, float) @ self.T_tool_obj
 
 
-def _render_depth_roi(fit: SuperquadricFit, T_world_obj: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray,
+def render_depth_roi(fit: SuperquadricFit, T_world_obj: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray,
                       width: int, height: int, num_surface_points: int = 12000
                       ) -> tuple[np.ndarray, int, int] | None:
     """:func:`render_depth` restricted to the box around the splats: (zb, v0, u0), zb the
@@ -143,7 +143,7 @@ def render_depth(fit: SuperquadricFit, T_world_obj: np.ndarray, K: np.ndarray, T
     """(H, W) float32 z-buffer of the superquadric (camera z of its nearest surface, inf where
     it does not project): dense surface splats, holes closed by a 3 × 3 min filter."""
     full = np.full((int(height), int(width)), np.inf, dtype=np.float32)
-    got = _render_depth_roi(fit, T_world_obj, K, T_world_cam, width, height, num_surface_points)
+    got = render_depth_roi(fit, T_world_obj, K, T_world_cam, width, height, num_surface_points)
     if got is not None:
         zb, v0, u0 = got
         full[v0:v0 + zb.shape[0], u0:u0 + zb.shape[1]] = zb
@@ -162,7 +162,7 @@ def refine_mask_with_rendered_depth(mask: np.ndarray, depth_m: np.ndarray, fit: 
     """
     H, W = mask.shape
     out = np.array(mask, dtype=bool)
-    got = _render_depth_roi(fit, T_world_obj, K, T_world_cam, W, H)
+    got = render_depth_roi(fit, T_world_obj, K, T_world_cam, W, H)
     if got is None:   # no rendered surface anywhere: nothing to compare with
         return out
     zb, v0, u0 = got

@@ -16,7 +16,10 @@ same numbers:
   corrected for in-grasp slip (``inhand_pose.refine_slip``, tracked from step to step), and
   the mask pixels on the fingers dropped (``inhand_pose.drop_finger_pixels``), both with the
   finger opening at t_k of that same rule;
-* the mask: ``mask_projection.object_mask`` (projected silhouette + depth refinement).
+* the mask: ``mask_projection.object_mask`` (projected silhouette + depth refinement), through
+  the camera_info's K with its principal point registered to the colour image
+  (``mask_registration``: the outline's shift onto the image edges, scored on the frames before
+  grasp onset), which also serves the finger footprint and the slip points.
 """
 from __future__ import annotations
 
@@ -27,7 +30,8 @@ import numpy as np
 
 from .geometry import matrix_to_pose, pose_to_matrix
 from .inhand_pose import FingerGeometry, SlipCorrection, SlipRefineConfig, drop_finger_pixels, refine_slip, slip_points
-from .mask_projection import ObjectPoseTracker, object_mask
+from .mask_projection import ObjectPoseTracker, render_depth_roi, object_mask
+from .mask_registration import MAX_SHIFT_PX, MaskRegistration, shifted_k
 from .measured_action import MeasuredActionConfig, StampedLookup
 from .release_detector import ReleaseDetector
 from .scene_reference import SceneReferenceConfig
@@ -60,6 +64,8 @@ class VisualObserverConfig:
     # scene references for texture (core.scene_reference): (x, y, w, h) image fractions, () = off
     reference_low_roi: tuple[float, ...] = SceneReferenceConfig.low_roi
     reference_high_roi: tuple[float, ...] = SceneReferenceConfig.high_roi
+    # principal point registration to the colour image (core.mask_registration); 0 = off
+    register_max_shift_px: int = MAX_SHIFT_PX
 
 
 def as_published(fit: SuperquadricFit) -> SuperquadricFit:
@@ -164,6 +170,9 @@ class EpisodeVisualObserver:
         self.slip = SlipCorrection()
         self.slip_rms_m = float("nan")           # residual of the last slip update (m)
         self._frozen: np.ndarray | None = None   # slip-corrected pose left at the release
+        self.registration = MaskRegistration(self.K, self.T_world_cam, float(cfg.table_z_m),
+                                             int(cfg.register_max_shift_px)) if cfg.register_max_shift_px > 0 else None
+        self.K_image = self.K                    # the K that projects onto the colour pixels (registered)
 
     def on_action(self, stamp_ns: int, phase: int, gripper_width: float) -> None:
         """Every /gripper/action of the episode, in stamp order (see EpisodeObjectPose)."""
@@ -199,7 +208,7 @@ class EpisodeVisualObserver:
         if tr.attachment is None or tr.released:
             return
         T_pred = self.slip.apply(T_world_tool, tr.attachment.T_tool_obj)
-        pts = slip_points(self.fit, T_pred, T_world_tool, depth, self.K, self.T_world_cam, width, self.slip_cfg,
+        pts = slip_points(self.fit, T_pred, T_world_tool, depth, self.K_image, self.T_world_cam, width, self.slip_cfg,
                           table_z=float(self.cfg.table_z_m), geom=self.fingers)
         self.slip, self.slip_rms_m = refine_slip(self.fit, tr.attachment.T_tool_obj, pts, self.slip, self.slip_cfg)
 
@@ -220,14 +229,19 @@ class EpisodeVisualObserver:
         now, width = tool_pose(t_k_ns), self.gripper_width(t_k_ns)
         # the in-hand steps need depth, the tool pose and the finger opening at t_k
         in_hand = self.held(t_k_ns) and d is not None and now is not None and width is not None
+        grasp = self.pose_track.grasp_ns
+        if self.registration is not None and d is not None and (grasp is None or t_k_ns < grasp):
+            self.registration.add(d, render_depth_roi(self.fit, T_wo, self.K, self.T_world_cam, self.width,
+                                                       self.height, 3000))
+            self.K_image = shifted_k(self.K, self.registration.shift)
         if in_hand and c.refine_slip:
             self._update_slip(d, now[1], width)
             T_wo = self.object_pose(t_k_ns, tool_pose)
-        mask = object_mask(self.fit, T_wo, self.K, self.T_world_cam, self.width, self.height, d,
+        mask = object_mask(self.fit, T_wo, self.K_image, self.T_world_cam, self.width, self.height, d,
                            dilate_px=int(c.dilate_px), refine=bool(c.refine_with_depth),
                            margin_front=float(c.margin_front_m), margin_back=float(c.margin_back_m))
         if in_hand and c.drop_finger_pixels:
-            mask = drop_finger_pixels(mask, d, self.K, self.T_world_cam, now[1], width, self.fingers,
+            mask = drop_finger_pixels(mask, d, self.K_image, self.T_world_cam, now[1], width, self.fingers,
                                       float(c.finger_margin_m))
         depth_for_obs = d if d is not None else np.full((self.height, self.width), np.nan, np.float32)
         obs = make_visual_observation(rgb, depth_for_obs, mask, self.crop, min_coverage=float(c.min_coverage),

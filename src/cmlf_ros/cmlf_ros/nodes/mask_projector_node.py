@@ -38,7 +38,9 @@ PLACE (core.release_detector: the action's width, or the measured one of /grippe
 where the action is stale, as the filter's action; a step then also waits for the joint
 states to pass t_k, once they have delivered anything); while held, mask pixels on the
 fingers are dropped (`drop_finger_pixels`, core.inhand_pose). /diagnostics reports the
-current slip correction (slip_mm, slip_deg) and its fit residual (slip_rms_mm). The crop is
+current slip correction (slip_mm, slip_deg) and its fit residual (slip_rms_mm), and the
+shift of the camera_info's principal point registered against the depth image before grasp
+(principal_point_shift_px, core.mask_registration; a nonzero one is warned). The crop is
 fixed per episode (see core.visual_preproc).
 
 Episodes: a stream whose stamps go back in time (a new bag, a replay --loop) delivers a new

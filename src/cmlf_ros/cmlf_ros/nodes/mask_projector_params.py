@@ -61,6 +61,9 @@ MASK_PROJECTOR_PARAMS: dict[str, Param] = {
                                read_only=True),
     "reference_high_roi": Param([0.0, 0.0, 1.0, 0.10], "scene reference for texture: a brighter static background, "
                                 "[x, y, w, h] fractions of the image (w or h 0: off)", read_only=True),
+    "register_max_shift_px": Param(6, "largest camera_info principal point error (px) registered against the "
+                                      "depth image before grasp (core/mask_registration.py; 0: off)",
+                                   min=0, max=50),
     "table_z": Param(0.0, "height of the support plane in the world frame (m; as superquadric_node)",
                  min=-5.0, max=5.0),
 }
@@ -92,4 +95,5 @@ def observer_config(p: Any) -> VisualObserverConfig:
         refine_slip=bool(p.refine_slip), drop_finger_pixels=bool(p.drop_finger_pixels),
         finger_margin_m=float(p.finger_margin_m), finger_half_width_x_m=float(p.finger_half_width_x_m),
         finger_z_min_m=float(p.finger_z_min_m), finger_z_max_m=float(p.finger_z_max_m),
-        table_z_m=float(p.table_z), reference_low_roi=low, reference_high_roi=high)
+        table_z_m=float(p.table_z), reference_low_roi=low, reference_high_roi=high,
+        register_max_shift_px=int(p.register_max_shift_px))

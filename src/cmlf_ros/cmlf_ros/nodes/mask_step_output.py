@@ -37,6 +37,13 @@ class MaskStepOutput:
             self.diag.set_value("slip_mm", float(np.hypot(sl.tx, sl.tz) * 1e3))
             self.diag.set_value("slip_deg", float(np.degrees(sl.theta)))
             self.diag.set_value("slip_rms_mm", float(self.observer.slip_rms_m * 1e3))
+        if self.observer is not None and self.observer.registration is not None:
+            du, dv = self.observer.registration.shift
+            self.diag.set_value("principal_point_shift_px", f"{du},{dv}")
+            if (du, dv) != (0, 0):
+                self.warn.warn("ppshift", f"step {k}: the object lies ({du}, {dv}) px from where camera_info "
+                                          f"projects it in the depth image; masks are projected with the principal "
+                                          f"point moved by that (register_max_shift_px; recalibrate the camera)")
 
     def _observe(self, k: int, t_k: int):
         frame_id = self.cam_frame or "camera_color_optical_frame"
