@@ -221,6 +221,9 @@ def test_mask_projector_node_output(pipeline):
         ious.append(mask_iou(image_to_numpy(mk) > 0, ep.true_mask[fi]))
     assert len({(m.roi.x_offset, m.roi.y_offset) for m in vo}) == 1  # fixed crop within the episode
     assert np.median(ious) >= 0.9 and min(ious) >= 0.75, ious
+    # the simulator's own camera_info: the registration against the depth image moves nothing
+    d = col.wait_diag("mask_projector_node", lambda d: "principal_point_shift_px" in d)
+    assert d.get("principal_point_shift_px") == "0,0", d
 
 
 def test_nodes_survive_bad_input(pipeline):

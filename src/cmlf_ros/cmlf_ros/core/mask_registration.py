@@ -45,7 +45,7 @@ class MaskRegistration:
         self.scores = np.zeros((n, n))      # [dv + R, du + R], summed over frames
         self.frames = 0
         dv, du = np.mgrid[-self.radius:self.radius + 1, -self.radius:self.radius + 1]
-        self._dv, self._du = dv[..., None], du[..., None]
+        self._dv, self._du = dv, du          # (n, n) the shifts, as the scores hold them
 
     def add(self, depth_m: np.ndarray, rendered: tuple[np.ndarray, int, int] | None) -> None:
         """Score one frame. `depth_m` (H, W) float32 measured depth (m, NaN: no return);
@@ -68,8 +68,12 @@ class MaskRegistration:
         d = self._off_table(np.asarray(depth_m, np.float32)[b0:b1, a0:a1], a0, b0)
         pad = cv2.copyMakeBorder(np.nan_to_num(d, nan=-1.0), b0 - (v0 - R), (v0 + zb.shape[0] + R) - b1,
                                  a0 - (u0 - R), (u0 + zb.shape[1] + R) - a1, cv2.BORDER_CONSTANT, value=-1.0)
-        got = pad[ys + R + self._dv, xs + R + self._du]
-        self.scores += (np.abs(got - zb[ys, xs]) < AGREE_M).mean(axis=-1)
+        # one flat gather for every shift: (shifts, pixels) indices into the padded box
+        wp = pad.shape[1]
+        at = (ys + R) * wp + (xs + R)
+        got = np.take(pad.ravel(), (self._dv * wp + self._du).reshape(-1, 1) + at)
+        agree = np.count_nonzero(np.abs(got - zb[ys, xs]) < AGREE_M, axis=1)
+        self.scores += (agree / xs.size).reshape(self.scores.shape)
         self.frames += 1
 
     def _off_table(self, d: np.ndarray, u0: int, v0: int) -> np.ndarray:

@@ -17,9 +17,10 @@ same numbers:
   the mask pixels on the fingers dropped (``inhand_pose.drop_finger_pixels``), both with the
   finger opening at t_k of that same rule;
 * the mask: ``mask_projection.object_mask`` (projected silhouette + depth refinement), through
-  the camera_info's K with its principal point registered to the colour image
-  (``mask_registration``: the outline's shift onto the image edges, scored on the frames before
-  grasp onset), which also serves the finger footprint and the slip points.
+  the camera_info's K with its principal point registered to the camera's pixels
+  (``mask_registration``: the image shift that puts the rendered superquadric on the measured
+  depth, scored on the frames before grasp onset), which also serves the finger footprint and
+  the slip points.
 """
 from __future__ import annotations
 
@@ -64,7 +65,7 @@ class VisualObserverConfig:
     # scene references for texture (core.scene_reference): (x, y, w, h) image fractions, () = off
     reference_low_roi: tuple[float, ...] = SceneReferenceConfig.low_roi
     reference_high_roi: tuple[float, ...] = SceneReferenceConfig.high_roi
-    # principal point registration to the colour image (core.mask_registration); 0 = off
+    # largest principal point error registered against the depth image (px, core.mask_registration); 0 = off
     register_max_shift_px: int = MAX_SHIFT_PX
 
 
