@@ -19,7 +19,10 @@ least_squares trf + soft-L1 on the radial distance, PCA start, no support plane)
 --mask-iou: the mask the mask projector publishes (its core, core.visual_observer, fed from
 arrays as test_frontend_mask.episode_masks does: slip correction and finger removal included) against the
 simulator's true visible-object mask, per phase, on full-length 3 Hz episodes (5 primitives
-× 2 height/texture/configuration combinations); writes bench/results/mask_iou.json.
+× 2 height/texture/configuration combinations), and before grasp on the same episodes through
+the cameras of three unseen random rigs: the published mask (principal point registered to the
+depth image, core/mask_registration.py) against the camera_info's own K (the reference, same
+run); writes bench/results/mask_iou.json.
 
 Prints tables and writes bench/results/superquadric.json (with the machine description).
 """
@@ -169,33 +172,54 @@ def clouds(seeds: int):
     return out
 
 
+RIG_SEEDS = (5000, 5004, 5005)      # unseen random rigs of bench_rig_shift, camera shift only
+
+
 def mask_iou_bench(out: str) -> int:
     from cmlf_ros.core.catalog import get_object
     from cmlf_ros.sim.episode import simulate_episode
     from cmlf_ros.sim.protocol import get_config
-    from test_frontend_mask import PHASES, episode_masks
+    from cmlf_ros.core.phases import PHASE_NAMES
+    from test_frontend_mask import episode_masks
 
     info = machine()
-    res, per_ep = {}, []
+    res, per_ep, eps = {}, [], []
     for shape in SHAPE_CLASSES:
         for h, tex, cfg in ((120, 0, 3), (175, 4, 12)):
             ep = simulate_episode(get_object(f"{shape}_h{h}_t{tex}"), get_config(cfg), seed=7, frame_rate_hz=3.0,
                                   duration_scale=1.0)
+            eps.append(ep)
             _, _, rows = episode_masks(ep)
             per_ep.append({"object": ep.obj.object_id, "config": cfg,
                            "median_iou": float(np.median([i for _, i in rows]))})
             for p, i in rows:
-                for key in (PHASES[p], "ALL", shape, "before_grasp" if p <= 1 else "after_grasp"):
+                for key in (PHASE_NAMES[p], "ALL", shape, "before_grasp" if p <= 1 else "after_grasp"):
                     res.setdefault(key, []).append(i)
+    # the same episodes through the cameras of three unseen random rigs (principal point 2-5 px
+    # off): the mask as published (registered to the depth image) against the reference, the
+    # camera_info's own K (register_max_shift_px 0), before grasp where texture is read
+    from dataclasses import replace
+
+    from cmlf_ros.core.visual_observer import VisualObserverConfig
+    from cmlf_ros.sim.rig import draw_rig
+    from cmlf_ros.sim.rig_apply import apply_rig
+    unregistered = replace(VisualObserverConfig(), register_max_shift_px=0)
+    for rig_seed in RIG_SEEDS:
+        rig = draw_rig(rig_seed, ("camera",))
+        for ep in eps:
+            shifted = apply_rig(ep, rig, rig_seed)
+            for key, cfg in (("rigs_registered", VisualObserverConfig()), ("rigs_camera_info_K", unregistered)):
+                _, _, rows = episode_masks(shifted, cfg)
+                res.setdefault(key, []).extend(i for p, i in rows if p <= 1)
     summ = {k: {"n": len(v), "median": float(np.median(v)), "p10": float(np.percentile(v, 10)), "min": float(np.min(v))}
             for k, v in res.items()}
     info["loadavg_end"] = os.getloadavg()
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     Path(out).write_text(json.dumps({"benchmark": "mask_iou", "machine": info, "summary": summ, "episodes": per_ep},
                                     indent=1))
-    print(f"{'set':16s} {'n':>5s} {'median':>7s} {'p10':>7s} {'min':>7s}")
+    print(f"{'set':20s} {'n':>5s} {'median':>7s} {'p10':>7s} {'min':>7s}")
     for k, v in summ.items():
-        print(f"{k:16s} {v['n']:5d} {v['median']:7.3f} {v['p10']:7.3f} {v['min']:7.3f}")
+        print(f"{k:20s} {v['n']:5d} {v['median']:7.3f} {v['p10']:7.3f} {v['min']:7.3f}")
     print(f"wrote {out}")
     return 0
 
