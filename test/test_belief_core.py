@@ -125,6 +125,23 @@ def test_episodes_whose_evidence_stops_growing_do_not_set_the_std_of_the_others(
     np.testing.assert_allclose(sig, ref, rtol=0.25)     # counted per row: 0.15 in one quartile
 
 
+def test_std_bins_do_not_split_a_cluster_of_predictions():
+    """Catalogue textures read at five levels: a value-bin edge at a quantile ran through the
+    0.39 cluster and gave its low readings the std of black objects. The edges fall between
+    clusters; a smooth distribution keeps its quantiles."""
+    from cmlf_ros.core.belief.readout_fit import value_edges
+    gen = np.random.default_rng(3)
+    levels = np.array([0.0, 0.39, 0.59, 0.78, 1.0])
+    pred = np.concatenate([lv + gen.normal(0.0, 0.005 if lv == 0 else 0.03, 300) for lv in levels])
+    edges = value_edges(pred)
+    assert len(edges) == 3
+    # every edge between two levels, more than 2.5 of their spreads from either
+    assert np.abs(edges[:, None] - levels[None, :]).min() > 0.075, edges
+    assert np.quantile(pred, 0.25) == pytest.approx(0.39, abs=0.05)  # where the quantile edge was
+    smooth = gen.lognormal(0.0, 1.0, 2000)
+    np.testing.assert_allclose(value_edges(smooth), np.quantile(smooth, [0.25, 0.5, 0.75]))
+
+
 def test_readout_file_errors_name_the_file_and_field(tmp_path):
     bad = tmp_path / "belief.npz"
     np.savez(bad, format=np.array("cmlf-belief-readout/5"))

@@ -10,7 +10,8 @@ mass and friction, frames for texture): the scale that holds 68 % of the held-ou
 1 std and at least 92 % within 2 std (errors have heavier tails than a Gaussian), made
 non-increasing in ``n`` by the upper envelope ``sigma[n] = max_{n' >= n} scale[n']``: more
 evidence never claims more than the data showed for any larger amount. The scale is kept per
-quartile of the predicted value (``VALUE_BINS``: a black texture is read far more precisely
+quartile of the predicted value (``VALUE_BINS``, edges moved between clusters of predictions:
+``readout_fit.value_edges``; a black texture is read far more precisely
 than a white one), the friction's per slip group (a slipping grasp reads the coefficient, one
 that held only bounds it) and the size's per superquadric shape class (an ellipsoid's height
 is the hardest to fit). With no evidence (``n = 0``) a property has no measurement.
@@ -56,7 +57,7 @@ POLY = ("friction", "visual_texture", "stiffness")
 # ("shape_levels") or per "slip" (did the grip tighten while held, the reflex to a gross slip:
 # a slip reads the friction coefficient, no slip only bounds it); the others pool all rows
 GROUPING = {"stiffness": "shape_levels", "visual_texture": "shape", "friction": "slip"}
-# std tables per shape or per slip group; the others per quartile of the predicted value
+# std tables per shape or per slip group; the others per value bin (about a quartile) of the prediction
 SIGMA_GROUPING = {"size": "shape", "friction": "slip"}
 SLIP_GROWTH = 1.05             # held normal force / its first held value beyond which the grasp slipped
 BASES: dict[str, tuple[tuple[str, ...], str | None, bool]] = {
@@ -135,7 +136,7 @@ def num_sigma_rows(name: str) -> int:
 
 def sigma_row(E: np.ndarray, name: str, value_bin: np.ndarray) -> np.ndarray:
     """(N,) row of property `name`'s std table for evidence rows `E` whose predictions fall in
-    `value_bin` (N,) (the quartile of the predicted value)."""
+    `value_bin` (N,) (the value bin of the prediction, about its quartile)."""
     kind = SIGMA_GROUPING.get(name)
     return value_bin if kind is None else _groups(E, kind)
 

@@ -21,6 +21,9 @@ from .readout import (_ALL, BASES, NUM_GROUPS, NUM_LEVELS, PROPERTY_NAMES, RIDGE
                       evidence_count, group_index, num_groups, num_sigma_rows, sigma_row)
 
 MIN_EPISODES = 20       # episodes at one evidence count for a std at that count (its 92nd percentile)
+EDGE_CANDIDATES = 41    # positions tried per value-bin edge
+EDGE_HALF_WIDTH = 0.02  # of the predictions' 1-99 % range: the window whose count an edge minimises
+VALLEY_RATIO = 0.25     # an edge moves only to a window this much emptier than the one at its quantile
 
 
 def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: int = 5, seed: int = 0,
@@ -63,8 +66,7 @@ def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: i
         resid[ok] = t[ok] - pred[ok]
         weights[name] = _ridge_groups(X[fit_rows], t[fit_rows], g[fit_rows], ng)
         n_max = int(cnt.max()) if ok.any() else 0
-        edges[name] = np.quantile(pred[ok], np.arange(1, VALUE_BINS) / VALUE_BINS) if ok.any() \
-            else np.zeros(VALUE_BINS - 1)
+        edges[name] = value_edges(pred[ok]) if ok.any() else np.zeros(VALUE_BINS - 1)
         row = sigma_row(E, name, np.searchsorted(edges[name], np.nan_to_num(pred)))
         pooled = _envelope(np.abs(resid), cnt, ok & std_rows, n_max, episode)
         tables = [_envelope(np.abs(resid), cnt, (row == b) & ok & std_rows, n_max, episode)
@@ -87,6 +89,33 @@ def fit_readout(cls, E: np.ndarray, Y: np.ndarray, episode: np.ndarray, folds: i
             "shape_episodes": int(valid.sum()), "friction_bound": bound.tolist()}
     ranges = np.stack([Y.min(axis=0), Y.max(axis=0)], axis=1)
     return cls(weights, sigma, edges, float(rate), spans, meta, bound, ranges, f_lo, f_hi, measured=measured)
+
+
+def value_edges(pred: np.ndarray, bins: int = VALUE_BINS) -> np.ndarray:
+    """(bins - 1,) edges between the value bins of a std table: edge k near the k / bins quantile
+    of the predictions `pred` (N,), moved within the half-bins on either side to the middle of the
+    emptiest stretch (the fewest predictions within :data:`EDGE_HALF_WIDTH` of the range), where
+    that stretch holds under :data:`VALLEY_RATIO` of the predictions at the quantile. Predictions
+    cluster (a catalogue's texture levels), and an edge through a cluster splits one population
+    of errors over two tables: a 0.39 texture read 0.33 took the std of black objects, 0.020
+    against its own 0.03-0.04. Without clusters the edges stay near the quantiles."""
+    q = np.quantile(pred, np.arange(1, 2 * bins) / (2 * bins))
+    lo, hi = np.quantile(pred, (0.01, 0.99))
+    w = EDGE_HALF_WIDTH * max(float(hi - lo), 1e-12)
+    s = np.sort(pred)
+    edges = []
+    for k in range(1, bins):
+        cand = np.linspace(q[2 * k - 2], q[2 * k], EDGE_CANDIDATES)
+        count = np.searchsorted(s, cand + w) - np.searchsorted(s, cand - w)
+        at_quantile = np.searchsorted(s, q[2 * k - 1] + w) - np.searchsorted(s, q[2 * k - 1] - w)
+        if count.min() > VALLEY_RATIO * at_quantile:     # no valley: a smooth density keeps its quantile
+            edges.append(float(q[2 * k - 1]))
+            continue
+        low = np.flatnonzero(count == count.min())
+        runs = np.split(low, np.flatnonzero(np.diff(low) > 1) + 1)   # consecutive candidates
+        mids = np.array([0.5 * (cand[r[0]] + cand[r[-1]]) for r in runs])
+        edges.append(float(mids[np.argmin(np.abs(mids - q[2 * k - 1]))]))
+    return np.array(edges)
 
 
 def _last_per_count(rows: np.ndarray, count: np.ndarray, episode: np.ndarray) -> np.ndarray:
