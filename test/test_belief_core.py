@@ -18,6 +18,7 @@ from belief_rows import mass_rows
 from touch_windows import window as touch_window
 
 rng = np.random.default_rng(0)
+Y_PILLARS = np.r_[24:33, 33:42]          # the vertical shear channels of both pads' pillars
 
 
 def window(normal_n: float = 0.0, vertical_load_n: float = 0.0, bias: float = 0.01) -> np.ndarray:
@@ -25,10 +26,15 @@ def window(normal_n: float = 0.0, vertical_load_n: float = 0.0, bias: float = 0.
     return touch_window(normal_n, vertical_load_n, offset=bias, rng=rng)
 
 
-def run_protocol(mass_kg: float, missing: set[int] = frozenset()) -> tuple[TouchEvidence, list[np.ndarray]]:
+def run_protocol(mass_kg: float, missing: set[int] = frozenset(),
+                 shear_gain: np.ndarray | None = None) -> tuple[TouchEvidence, list[np.ndarray]]:
     """A scripted episode: 6 palpation windows without contact, 6 grasp windows closing 3 mm per
-    step with the force rising, then LIFT / ROTATE windows holding the mass."""
+    step with the force rising, then LIFT / ROTATE windows holding the mass; `shear_gain` (18,)
+    scales each pillar's vertical shear channel (a rig's per-pillar gain error)."""
     te = TouchEvidence()
+    gain = np.ones(80)
+    if shear_gain is not None:
+        gain[Y_PILLARS] = shear_gain
     feats = []
     k = 0
     for _ in range(6):
@@ -41,7 +47,7 @@ def run_protocol(mass_kg: float, missing: set[int] = frozenset()) -> tuple[Touch
         k += 1
     for j in range(20):
         load = mass_kg * G if j >= 2 else 0.0
-        te.add(None if k in missing else window(4.0, load), np.array([0.055, 0.01 if j >= 1 else 0.0, 0]),
+        te.add(None if k in missing else window(4.0, load) * gain, np.array([0.055, 0.01 if j >= 1 else 0.0, 0]),
                LIFT if j < 10 else ROTATE)
         feats.append(te.features())
         k += 1
@@ -55,6 +61,21 @@ def test_held_load_reads_the_mass_and_removes_the_sensor_bias():
     # the windows before the load arrived are not counted as held
     assert f["n_held"] == 18
     assert f["levels_reached"] >= 3          # the loading curve crossed 0.5, 1 and 2 N
+
+
+def test_pillar_quantiles_of_the_ratio_barely_follow_one_pillar_whose_gain_runs_high():
+    """Every pillar carries the same shear-to-normal ratio. A rig whose pillar shear gains spread
+    by 10 % (one at +25 %) moves the maximum over pillars by that pillar's gain; the median over
+    the pillars of each one's peak moves by the median gain."""
+    _, base = run_protocol(0.43)
+    gain = np.exp(np.random.default_rng(5).normal(0.0, 0.1, 18))
+    gain[7] = 1.25
+    _, shifted = run_protocol(0.43, shear_gain=gain)
+    f0, f1 = dict(zip(EVIDENCE_NAMES, base[-1])), dict(zip(EVIDENCE_NAMES, shifted[-1]))
+    assert f0["pillar_ratio_p50"] == pytest.approx(f0["ratio_max"], rel=0.05)   # one ratio everywhere
+    assert f1["ratio_max"] / f0["ratio_max"] == pytest.approx(1.25, abs=0.03)
+    assert f1["pillar_ratio_p50"] / f0["pillar_ratio_p50"] == pytest.approx(np.median(gain), abs=0.02)
+    assert abs(np.median(gain) - 1.0) < 0.08
 
 
 def test_missing_windows_leave_the_evidence_where_it_was():
@@ -144,11 +165,11 @@ def test_std_bins_do_not_split_a_cluster_of_predictions():
 
 def test_readout_file_errors_name_the_file_and_field(tmp_path):
     bad = tmp_path / "belief.npz"
-    np.savez(bad, format=np.array("cmlf-belief-readout/5"))
+    np.savez(bad, format=np.array("cmlf-belief-readout/6"))
     with pytest.raises(ValueError, match="belief.npz: field 'size__weights' missing"):
         EvidenceReadout.load(bad)
-    np.savez(bad, format=np.array("cmlf-belief-readout/4"))
-    with pytest.raises(ValueError, match="'format' is 'cmlf-belief-readout/4', expected 'cmlf-belief-readout/5' "
+    np.savez(bad, format=np.array("cmlf-belief-readout/5"))
+    with pytest.raises(ValueError, match="'format' is 'cmlf-belief-readout/5', expected 'cmlf-belief-readout/6' "
                                          r"\(refit it with python -m cmlf_ros.training.fit_belief\)"):
         EvidenceReadout.load(bad)
     (tmp_path / "junk.npz").write_bytes(b"not a zip")

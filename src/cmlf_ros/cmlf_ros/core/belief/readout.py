@@ -69,7 +69,8 @@ BASES: dict[str, tuple[tuple[str, ...], str | None, bool]] = {
                   "n_grasp", True),
     "mass": (("held_load_kg",), "n_held", False),
     "friction": (("ratio_p90_max", "ratio_p99_max", "ratio_max", "ratio_mean_p90", "global_ratio_max", "demand",
-                  "index_max", "index_mean_p90", "torque_ratio_max", "normal_growth"),
+                  "index_max", "index_mean_p90", "torque_ratio_max", "normal_growth", "pillar_ratio_p50",
+                  "pillar_ratio_p75"),
                  "n_held", False),
 }
 _COLS = {name: np.array([index(c) for c in cols]) for name, (cols, *_) in BASES.items()}

@@ -1,6 +1,6 @@
 """``belief.npz``: the evidence read-out's arrays on disk (``np.load(allow_pickle=False)``).
 
-Format ``cmlf-belief-readout/5``: per property ``<name>__weights`` (groups, basis),
+Format ``cmlf-belief-readout/6``: per property ``<name>__weights`` (groups, basis),
 ``<name>__sigma`` (bins, n_max + 1), ``<name>__edges`` (VALUE_BINS - 1,) and ``<name>__measured``
 (bins,) (the most evidence each std table measured); ``shape_error_rate``;
 ``spans`` (6,) and ``ranges`` (6, 2) of the training truth (SI); ``friction__bound`` (3,);
@@ -9,7 +9,9 @@ clamped before the regression); ``size_std_fraction`` (the size std's floor as a
 the size); ``rig_shrinkage`` (6,) (the pseudo-episodes of a rig calibration). /3 adds the last
 four to /2; /4 reads texture through the scene references (``VISUAL_FEATURE_NAMES``), so a /3
 file's texture regression does not apply; /5 counts each episode once per evidence count in
-every std table (``readout_fit._envelope``) and adds ``__measured``.
+every std table (``readout_fit._envelope``) and adds ``__measured``; /6 adds the pillar
+quantiles of the peak ratio to the friction basis (``touch_evidence``) and places the value
+bins' edges between clusters of predictions (``readout_fit.value_edges``).
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ import numpy as np
 
 from .friction_bound import NO_BOUND
 
-FORMAT = "cmlf-belief-readout/5"
+FORMAT = "cmlf-belief-readout/6"
 
 
 def save_readout(ro, path: str | Path) -> None:

@@ -18,7 +18,10 @@ What the signals carry (DESIGN.md section 5), and what is kept of each window:
   no onset of its own: its closure counts from where the palpation's press first touched.
 * **friction**: a pillar slips once its shear exceeds ``mu * F_n``, so the upper envelope of
   the pillars' shear-to-normal ratio during LIFT and ROTATE reads the friction coefficient
-  (a lower bound where nothing slipped). Kept: running maxima of per-window ratio quantiles.
+  (a lower bound where nothing slipped). Kept: running maxima of per-window ratio quantiles,
+  and per pillar its highest window-mean ratio, whose median and upper quartile over the
+  pillars that carried load are features too: a pillar's own gain error scales only its
+  ratio, so they do not follow the one pillar whose shear gain runs highest, as the maxima do.
 
 The window layout is ``core.tactile_channels`` (80 samples x 80 channels, SI units); sensor
 axes: z normal (into the pad), y vertical (up), x horizontal (left: +tool x, right: -tool x).
@@ -55,7 +58,7 @@ FEATURE_NAMES: tuple[str, ...] = (
     "levels_reached", "log_grasp_force",
     "held_load_kg", "held_load_spread_kg",
     "ratio_p90_max", "ratio_p99_max", "ratio_max", "ratio_mean_p90", "global_ratio_max", "demand",
-    "index_max", "index_mean_p90", "torque_ratio_max", "normal_growth",
+    "index_max", "index_mean_p90", "torque_ratio_max", "normal_growth", "pillar_ratio_p50", "pillar_ratio_p75",
     "tare_offset_n", "tare_noise_n", "drift_n",
 )
 # torsion enters the grasp's friction limit divided by the pressure distribution's friction
@@ -93,6 +96,7 @@ class TouchEvidence:
         self._held_k: list[int] = []                  # step of each held window
         self._held_xy: list[tuple[float, float]] = []  # its median tool-x and vertical shear (N)
         self._n_ratio = 0
+        self._pillar_peak = np.full(2 * NUM_PILLARS, np.nan)   # per pillar: highest window-mean ratio
         self._r90_sum = self._r90_max = 0.0
         self._r99 = 0.0
         self._rmax = 0.0
@@ -205,6 +209,13 @@ class TouchEvidence:
             self._r90_max = max(self._r90_max, float(part[i90]))
             self._r99 = max(self._r99, float(part[i99]))
             self._rmax = max(self._rmax, float(part[n - 1]))
+            # each pillar's own mean ratio over the window: a pillar's gain error scales its ratio
+            # alone, so the quantiles across pillars of their peaks do not pick the pillar whose
+            # shear gain runs highest, as the maximum over all pillars and samples does
+            with np.errstate(invalid="ignore"):
+                mean_r = np.where(ok.any(axis=0), (np.where(ok, shear, 0.0).sum(axis=0) /
+                                                   np.maximum(np.where(ok, pz, 0.0).sum(axis=0), 1e-9)), np.nan)
+            self._pillar_peak = np.fmax(self._pillar_peak, mean_r)
         gz = w[:, _Z + GLOBAL]
         gs = np.hypot(w[:, _X + GLOBAL], w[:, _Y + GLOBAL])
         tq = np.abs(w[:, _Z + TORQUE])
@@ -238,6 +249,13 @@ class TouchEvidence:
             xy = xy - np.outer(frac, [d[_X] - d[_X + 1], d[_Y] + d[_Y + 1]])
         m = np.hypot(xy[:, 0], xy[:, 1]) / G
         return float(m.mean()), float(m.std())
+
+    def _pillar_quantiles(self) -> tuple[float, float]:
+        """Median and upper quartile over the pillars that carried load of their peak ratio (0: none)."""
+        peak = self._pillar_peak[np.isfinite(self._pillar_peak)]
+        if not peak.size:
+            return 0.0, 0.0
+        return float(np.median(peak)), float(np.quantile(peak, 0.75))
 
     # ------------------------------------------------------------------ read-out
     @property
@@ -274,5 +292,6 @@ class TouchEvidence:
             self._gmax, load * G / max(normal, 1e-3),
             self._imax, self._i90_sum / nh, self._tmax,
             self._normal_max / self._normal_first if self._normal_first else 1.0,
+            *self._pillar_quantiles(),
             self.tare.offset_n, self.tare.noise_n, self.tare.drift_n,
         ])
