@@ -51,8 +51,14 @@ def test_signal_at_a_random_moment_of_start_up_or_idle():
             time.sleep(delay)
             code, out = stop(proc, sig)
             # 0: stopped by rclpy; 128 + N: by the launcher during the imports; -N: by the signal
-            # itself, before the interpreter got to any handler
-            if code is None or code not in (0, 128 + sig, -sig) or "Traceback" in out:
+            # itself, before the interpreter got to any handler. A SIGINT in the first few tens of
+            # milliseconds lands while CPython itself is still starting (importing site or runpy,
+            # before any module of the suite runs): the interpreter then exits 1 with its own
+            # KeyboardInterrupt, which no code of the suite can catch
+            interpreter_start = (code == 1 and out.rstrip().endswith("KeyboardInterrupt") and "cmlf_ros" not in out
+                                 and ("Could not import runpy module" in out or "init_import_site" in out))
+            if code is None or (code not in (0, 128 + sig, -sig) and not interpreter_start) or \
+                    ("Traceback" in out and not interpreter_start):
                 failures.append(f"{name} {sig.name} after {delay:.2f} s: exit {code}\n{out[-2000:]}")
     assert not failures, "\n---\n".join(failures)
 
