@@ -157,7 +157,10 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *, 
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             pass
         except Exception as e:
-            if rclpy.ok():
+            # a SIGINT whose KeyboardInterrupt lands while the events executor converts a callback's
+            # argument surfaces as pybind11's conversion error, before rclpy shut the context down
+            interrupted = isinstance(e, RuntimeError) and "Unable to convert call argument" in str(e)
+            if rclpy.ok() and not interrupted:
                 raise
             # SIGTERM shuts the context down under a running wait or callback; that is a clean stop
             print(f"[{getattr(node, 'get_name', lambda: '?')()}] stopped during shutdown: {type(e).__name__}: {e}",
