@@ -15,9 +15,9 @@ one rig (``rig_calibration.json``). Each episode's own evidence shows where its 
   episode its stiffness std was measured on (a slower or longer GRASP than the training's,
   e.g. a protocol with longer phases). The read-out keeps the std of the most it measured, but
   in training the few curves that long came from noisy rigs, and several read far off (one 3.4
-  times); mass and friction only
-  average more held windows, and are not named. A calibration whose stiffness episodes had
-  such curves (five or more) makes them this rig's normal (``grasp_windows``);
+  times); mass and friction only average more held windows, and are not named. A calibration
+  whose stiffness episodes had such curves (five or more) makes them this rig's normal
+  (``grasp_windows``);
 * **no scene reference**: frames were read for texture but none had both scene references
   usable (``core.scene_reference``: missing, too dark or clipped). With the table reference
   alone the camera's gain is corrected but not its gamma; with neither, texture is read in this
