@@ -48,11 +48,27 @@ class BaselineTare:
         self._noise: list[float] = []          # their smoothed summed-normal stds (N)
         self._first: np.ndarray | None = None  # the first window's mean: the raw offset before any tare
         self._after: list[np.ndarray] = []     # unloaded window means after the release
+        self.version = 0                       # counts the changes: callers cache what they derive
+        self._refresh()
+
+    def _refresh(self) -> None:
+        """Recompute what the properties report. They are read several times per held window
+        at every filter step, and the windows behind them change only in :meth:`offer`,
+        :meth:`offer_after_release` and :meth:`reset`."""
+        self.version = getattr(self, "version", 0) + 1
+        self._mean = np.mean(self._windows, axis=0) if self._windows else np.zeros(80)
+        self._noise_n = float(np.median(self._noise)) if self._noise else 0.0
+        self._offset_n = 0.0 if self._first is None else float(math.sqrt(np.mean(self._first[_PILLAR_CHANNELS] ** 2)))
+        self._drift = None
+        if self._after and self._windows:
+            d = np.mean(self._after[-TARE_WINDOWS:], axis=0) - self._mean
+            self._drift = ((float(np.mean(self._steps)), float(np.mean(self._after_steps[-TARE_WINDOWS:]))), d)
+        self._drift_n = 0.0 if self._drift is None else float(math.sqrt(np.mean(self._drift[1][_PILLAR_CHANNELS] ** 2)))
 
     @property
     def mean(self) -> np.ndarray:
-        """(80,) the tare (zeros before the first unloaded window)."""
-        return np.mean(self._windows, axis=0) if self._windows else np.zeros(80)
+        """(80,) the tare (zeros before the first unloaded window). Read-only: do not modify."""
+        return self._mean
 
     @property
     def count(self) -> int:
@@ -61,17 +77,17 @@ class BaselineTare:
     @property
     def noise_n(self) -> float:
         """Std (N) of the smoothed summed normal force on the unloaded sensors (0 before a tare)."""
-        return float(np.median(self._noise)) if self._noise else 0.0
+        return self._noise_n
 
     @property
     def contact_n(self) -> float:
         """Summed normal force (N, tared, smoothed) above which the pads touch something."""
-        return max(CONTACT_N, CONTACT_SIGMAS * self.noise_n)
+        return max(CONTACT_N, CONTACT_SIGMAS * self._noise_n)
 
     @property
     def noise_band_n(self) -> float:
         """Summed normal force (N, tared, smoothed) within which an unloaded reading stays."""
-        return max(BAND_MIN_N, BAND_SIGMAS * self.noise_n)
+        return max(BAND_MIN_N, BAND_SIGMAS * self._noise_n)
 
     def offer(self, w: np.ndarray, k: int = 0) -> bool:
         """Offer a pre-contact window (80, 80); True when it was unloaded and re-tared the sensors.
@@ -81,11 +97,12 @@ class BaselineTare:
         normal = smooth(w[:, _NORMAL].sum(axis=1))
         if self._first is None:
             self._first = mean
-        elif np.abs(normal - self.mean[_NORMAL].sum()).max() >= self.contact_n:
+        elif np.abs(normal - self._mean[_NORMAL].sum()).max() >= self.contact_n:
             return False
         self._windows = (self._windows + [mean])[-TARE_WINDOWS:]
         self._steps = (self._steps + [k])[-TARE_WINDOWS:]
         self._noise = (self._noise + [float(np.std(normal - normal.mean()))])[-TARE_WINDOWS:]
+        self._refresh()
         return True
 
     def offer_after_release(self, w: np.ndarray, k: int = 0) -> None:
@@ -95,28 +112,21 @@ class BaselineTare:
         if self._windows:
             self._after.append(w.mean(axis=0))
             self._after_steps.append(k)
+            self._refresh()
 
     @property
     def offset_n(self) -> float:
         """RMS (N) over pillar-axes of the raw reading before the tare: the residual the rig's own
         tare left (0 on the nominal rig)."""
-        if self._first is None:
-            return 0.0
-        return float(math.sqrt(np.mean(self._first[_PILLAR_CHANNELS] ** 2)))
+        return self._offset_n
 
     def drift_between(self) -> tuple[tuple[float, float], np.ndarray] | None:
         """((step of the tare, step of the post-release reading), drift (80,) between them), or
         None before an unloaded window after the release."""
-        if not self._after or not self._windows:
-            return None
-        d = np.mean(self._after[-TARE_WINDOWS:], axis=0) - self.mean
-        return (float(np.mean(self._steps)), float(np.mean(self._after_steps[-TARE_WINDOWS:]))), d
+        return self._drift
 
     @property
     def drift_n(self) -> float:
         """RMS (N) over pillar-axes of the unloaded reading after the release minus the tare
         (0 until an unloaded window after the release)."""
-        if not self._after or not self._windows:
-            return 0.0
-        d = np.mean(self._after[-TARE_WINDOWS:], axis=0) - self.mean
-        return float(math.sqrt(np.mean(d[_PILLAR_CHANNELS] ** 2)))
+        return self._drift_n

@@ -71,6 +71,16 @@ def _widths(d_prev: float, d: float, n: int) -> np.ndarray:
     return d_prev + (d - d_prev) * (np.arange(1, n + 1) / n)
 
 
+def _linear_quantile(ordered: list[float], q: float) -> float:
+    """Quantile `q` of the ascending values `ordered` (non-empty), numpy's default (linear) rule."""
+    pos = q * (len(ordered) - 1)
+    i = min(int(pos), len(ordered) - 2) if len(ordered) > 1 else 0
+    if len(ordered) == 1:
+        return float(ordered[0])
+    a, b, t = ordered[i], ordered[i + 1], pos - i
+    return float(b - (b - a) * (1.0 - t) if t >= 0.5 else a + (b - a) * t)
+
+
 class TouchEvidence:
     """Accumulates :data:`FEATURE_NAMES` for one episode; ``add`` once per filter step."""
 
@@ -97,6 +107,8 @@ class TouchEvidence:
         self._held_xy: list[tuple[float, float]] = []  # its median tool-x and vertical shear (N)
         self._n_ratio = 0
         self._pillar_peak = np.full(2 * NUM_PILLARS, np.nan)   # per pillar: highest window-mean ratio
+        self._pillar_q = (0.0, 0.0)                   # its median and upper quartile (_pillar_quantiles)
+        self._load_cache: tuple[tuple[int, int], tuple[float, float]] | None = None
         self._r90_sum = self._r90_max = 0.0
         self._r99 = 0.0
         self._rmax = 0.0
@@ -216,6 +228,7 @@ class TouchEvidence:
                 mean_r = np.where(ok.any(axis=0), (np.where(ok, shear, 0.0).sum(axis=0) /
                                                    np.maximum(np.where(ok, pz, 0.0).sum(axis=0), 1e-9)), np.nan)
             self._pillar_peak = np.fmax(self._pillar_peak, mean_r)
+            self._pillar_q = self._pillar_quantiles()
         gz = w[:, _Z + GLOBAL]
         gs = np.hypot(w[:, _X + GLOBAL], w[:, _Y + GLOBAL])
         tq = np.abs(w[:, _Z + TORQUE])
@@ -238,7 +251,14 @@ class TouchEvidence:
             self._n_slip += 1
 
     def _held_load(self) -> tuple[float, float]:
-        """(mean, spread) in kg of the held windows' load, drift-corrected once the drift is known."""
+        """(mean, spread) in kg of the held windows' load, drift-corrected once the drift is known.
+        Cached until a held window or the tare's drift changes: it is read at every filter step."""
+        key = (self._n_held, self.tare.version)
+        if self._load_cache is None or self._load_cache[0] != key:
+            self._load_cache = (key, self._held_load_now())
+        return self._load_cache[1]
+
+    def _held_load_now(self) -> tuple[float, float]:
         if not self._held_xy:
             return 0.0, 0.0
         xy = np.array(self._held_xy)
@@ -251,11 +271,13 @@ class TouchEvidence:
         return float(m.mean()), float(m.std())
 
     def _pillar_quantiles(self) -> tuple[float, float]:
-        """Median and upper quartile over the pillars that carried load of their peak ratio (0: none)."""
-        peak = self._pillar_peak[np.isfinite(self._pillar_peak)]
-        if not peak.size:
+        """Median and upper quartile over the pillars that carried load of their peak ratio (0: none),
+        as np.quantile's linear rule on at most 18 values (np.median and np.quantile cost 40 us each,
+        per held window)."""
+        peak = np.sort(self._pillar_peak[np.isfinite(self._pillar_peak)]).tolist()
+        if not peak:
             return 0.0, 0.0
-        return float(np.median(peak)), float(np.quantile(peak, 0.75))
+        return _linear_quantile(peak, 0.5), _linear_quantile(peak, 0.75)
 
     # ------------------------------------------------------------------ read-out
     @property
@@ -292,6 +314,6 @@ class TouchEvidence:
             self._gmax, load * G / max(normal, 1e-3),
             self._imax, self._i90_sum / nh, self._tmax,
             self._normal_max / self._normal_first if self._normal_first else 1.0,
-            *self._pillar_quantiles(),
+            *self._pillar_q,
             self.tare.offset_n, self.tare.noise_n, self.tare.drift_n,
         ])
