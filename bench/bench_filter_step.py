@@ -13,11 +13,12 @@ Gaussian tactile windows instead, as this bench did before: their latents lie fa
 support point of the read-out, which is not what a filter sees.
 
 Rows: the bare forward (the reference), CMLFFilter.step without properties, with the
-model's own property read-out (its alignment's ``uncertainty`` mode), and the published belief
-(that step plus ``core.belief.BeliefTracker.step``: evidence accumulation, its read-out and the
-gated fusion, what filter_node runs by default) are measured *interleaved* - at every step each
-of the four runs once, in rotating order - so that a slow spell of this shared machine hits
-all alike instead of whichever row ran then. A
+model's own property read-out (its alignment's ``uncertainty`` mode), the published belief
+(that step plus ``core.belief.BeliefTracker.step``: evidence accumulation, its read-out, the
+gated fusion and the rig checks, what filter_node runs by default) and the same without the
+rig checks are measured *interleaved* - at every step each of the five runs once, in rotating
+order - so that a slow spell of this shared machine hits all alike instead of whichever row
+ran then. The p50 difference of the last two rows is what the rig checks cost. A
 separate pass with the unscented transform forced follows, for comparison.
 """
 from __future__ import annotations
@@ -89,12 +90,15 @@ def main() -> int:
             self.st, _ = m.step(self.st, m.encode(vp, tp), true_, torch.from_numpy(u)[None])
 
     class Published:
-        """CMLFFilter.step with its read-out, then the published belief (filter_node's default)."""
-        def __init__(self):
+        """CMLFFilter.step with its read-out, then the published belief (filter_node's default).
+        `rig_checks` False: the tracker's step without ``check_rig`` (evidence, read-out and
+        fusion only), so that the checks' own cost is measured in the same run."""
+        def __init__(self, rig_checks: bool = True):
             self.f = CMLFFilter(lm, compute_properties=True)
             self.b = BeliefTracker(lm.belief, prior_std_floor(lm.alignment))
             self.b.set_superquadric(sq)
             self.k = 0
+            self.rig_checks = rig_checks
 
         def reset(self):
             self.f.reset()
@@ -104,13 +108,24 @@ def main() -> int:
         def step(self, v, t, u):
             self.f.compute_properties = self.b.needs_prior     # as filter_node does
             o = self.f.step(v, t, u)
-            self.b.step(v, t, u, int(phase[self.k % len(phase)]), o.property_mean, o.property_std, True)
+            ph = int(phase[self.k % len(phase)])
+            if self.rig_checks:
+                self.b.step(v, t, u, ph, o.property_mean, o.property_std, True)
+            else:
+                b = self.b
+                e = b.evidence.step(v, t, u, ph, None)
+                ps = o.property_std
+                if ps is not None and b.prior_floor is not None:
+                    ps = np.maximum(ps, b.prior_floor[min(b.k, len(b.prior_floor) - 1)])
+                b.k += 1
+                b.fusion.step(o.property_mean, ps, e, True)
             self.k += 1
 
     runs = {"bare_forward": Bare(), "filter_step": CMLFFilter(lm, compute_properties=False),
             f"filter_step+properties({lm.alignment.uncertainty})": CMLFFilter(lm, compute_properties=True)}
     if lm.belief is not None:
         runs["published_belief(step+belief)"] = Published()
+        runs["published_belief_without_rig_checks"] = Published(rig_checks=False)
     order = list(runs)
     times: dict[str, list[float]] = {k: [] for k in order}
     for r in runs.values():                      # warm-up (torch's first calls, lazy caches)
@@ -144,13 +159,20 @@ def main() -> int:
     out = {"benchmark": "filter_step", "machine": machine_info.machine(torch=torch.__version__, threads=1),
            "model": lm.model_id, "uncertainty": lm.alignment.uncertainty, "inputs": source, "steps": steps,
            "reference": "bare_forward p99",
-           "measurement": "bare / step / step+properties / published belief interleaved per step",
+           "measurement": "bare / step / step+properties / published belief with and without the rig checks "
+                          "interleaved per step",
            "target": "filter step p99 <= 1.3 x bare forward p99", "results": {}}
     print(f"{'what':<36} {'p50 ms':>8} {'p99 ms':>8} {'p99 / bare p99':>15}")
     for k, v in res.items():
         r = {"p50_ms": pct(v, 50), "p99_ms": pct(v, 99), "p99_ratio_to_bare": pct(v, 99) / ref}
         out["results"][k] = r
         print(f"{k:<36} {r['p50_ms']:8.3f} {r['p99_ms']:8.3f} {r['p99_ratio_to_bare']:15.2f}")
+    full, bare_checks = "published_belief(step+belief)", "published_belief_without_rig_checks"
+    if full in out["results"]:
+        cost = out["results"][full]["p50_ms"] - out["results"][bare_checks]["p50_ms"]
+        out["rig_checks_p50_ms"] = cost
+        out["rig_checks_share_of_bare_p50"] = cost / out["results"]["bare_forward"]["p50_ms"]
+        print(f"the rig checks: {cost:+.3f} ms at p50 ({out['rig_checks_share_of_bare_p50']:+.1%} of the bare forward)")
     print(f"inputs: {source}, {steps} steps")
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(out, indent=2))

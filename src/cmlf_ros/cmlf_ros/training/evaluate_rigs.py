@@ -80,6 +80,11 @@ def _rows(readout, res: dict, truth: np.ndarray, sel: np.ndarray) -> list:
     return rows
 
 
+def _subset(res: dict, idx: np.ndarray) -> dict:
+    """The episodes `idx` of :func:`episode_beliefs`' result (its per-episode arrays)."""
+    return {k: v[idx] for k, v in res.items() if k != "prior"}
+
+
 def evaluate(loaded, rigs: str, pool: int, nominal: str | None, kinds: list[str]) -> dict:
     from tqdm import tqdm
     store = EpisodeStore.open(rigs)
@@ -91,10 +96,17 @@ def evaluate(loaded, rigs: str, pool: int, nominal: str | None, kinds: list[str]
     truth, phase = store.arr["props"], store.arr["phase"]
     rig_ids = sorted(set(seeds.tolist()))
     test = np.concatenate([np.flatnonzero(seeds == r)[pool:] for r in rig_ids])
-    sub = {k: v[test] if isinstance(v, np.ndarray) else v for k, v in res.items() if k != "prior"}
     out: dict = {"rigs": rig_ids, "episodes": int(len(seeds)), "test_episodes": int(len(test)),
                  "uncalibrated_all": scores({**res}, truth, phase, ranges),
-                 "uncalibrated_test": scores(sub, truth[test], phase[test], ranges), "calibrated": {}}
+                 "uncalibrated_test": scores(_subset(res, test), truth[test], phase[test], ranges),
+                 "uncalibrated_by_set": {}, "calibrated": {}}
+    # the read-out was fitted on the catalogue's objects (other configurations, other rigs), and
+    # its std is that of an object it never saw (readout_fit: folds by object): the sets say which
+    sets = object_sets(store)
+    sets["unseen"] = np.union1d(sets["surprise"], sets["decorrelated"])
+    for set_name, idx in sets.items():
+        if len(idx):
+            out["uncalibrated_by_set"][set_name] = scores(_subset(res, idx), truth[idx], phase[idx], ranges)
     for N in tqdm(CALIBRATION_N, desc="calibration N", file=sys.stderr):
         if N > pool:
             continue
@@ -145,6 +157,9 @@ def table(out: dict) -> str:
         row(f"nominal, {set_name}", m)
     row("random rigs, uncalibrated (all)", out["uncalibrated_all"])
     row("random rigs, uncalibrated (test)", out["uncalibrated_test"])
+    for set_name, m in out.get("uncalibrated_by_set", {}).items():
+        what = "objects the read-out never saw (surprise + decorrelated)" if set_name == "unseen" else set_name
+        row(f"random rigs, uncalibrated, {what}", m)
     for N, m in out["calibrated"].items():
         row(f"calibrated, N = {N}", m)
     for kind, m in out["kinds"].items():

@@ -47,9 +47,20 @@ PILLAR_MIN_N = 0.12                        # pillars carrying less normal force 
 
 # channel offsets of one axis block (22 channels): global s0, s1, pillars s0, pillars s1, torque s0, s1
 _X, _Y, _Z = 0, 22, 44
-GLOBAL = np.array([0, 1])
-TORQUE = np.array([20, 21])
-PILLARS = np.arange(2, 2 + 2 * NUM_PILLARS)
+GLOBAL = slice(0, 2)
+TORQUE = slice(20, 22)
+PILLARS = slice(2, 2 + 2 * NUM_PILLARS)
+
+
+def _axis(block: int, part: slice) -> slice:
+    """Channels `part` of the axis block starting at `block`: a slice, so a window's columns are
+    views, not copies (this runs for every held window at every filter step)."""
+    return slice(block + part.start, block + part.stop)
+
+
+_ZG, _XG, _YG = _axis(_Z, GLOBAL), _axis(_X, GLOBAL), _axis(_Y, GLOBAL)
+_ZP, _XP, _YP = _axis(_Z, PILLARS), _axis(_X, PILLARS), _axis(_Y, PILLARS)
+_ZT = _axis(_Z, TORQUE)
 
 FEATURE_NAMES: tuple[str, ...] = (
     "n_grasp", "n_held", "n_slip",
@@ -138,10 +149,10 @@ class TouchEvidence:
         # the freshest tare leaves the least drift for the contact threshold to mistake for touch
         if not self._contact and phase in (IDLE, PALPATION, GRASP) and self.tare.offer(w, self._k):
             if phase in (PALPATION, GRASP):   # the onset may begin in this window's tail: keep it for the next
-                self._pre_contact = (self._k, w[:, _Z + GLOBAL].sum(axis=1), _widths(d_prev, d, w.shape[0]))
+                self._pre_contact = (self._k, w[:, _ZG].sum(axis=1), _widths(d_prev, d, w.shape[0]))
             return
         if phase == PALPATION and self._d_touch is None and not self._contact:
-            normal = smooth(w[:, _Z + GLOBAL].sum(axis=1) - self.tare.mean[_Z + GLOBAL].sum())
+            normal = smooth(w[:, _ZG].sum(axis=1) - self.tare.mean[_ZG].sum())
             self._d_touch, _ = self._onset(normal, _widths(d_prev, d, w.shape[0]))
             return
         # released for the whole window: open wider than at contact onset from its first sample on
@@ -152,7 +163,7 @@ class TouchEvidence:
         if phase != GRASP and not held:
             return                                                # PLACE and after: nothing to read
         w = w - self.tare.mean
-        normal = w[:, _Z + GLOBAL].sum(axis=1)                  # (80,) summed normal force of both pads
+        normal = w[:, _ZG].sum(axis=1)                  # (80,) summed normal force of both pads
         if phase == GRASP:
             self._grasp(smooth(normal), d_prev, d)
         if held and normal.mean() > self.tare.contact_n:
@@ -194,7 +205,7 @@ class TouchEvidence:
         rise, at = normal[: on[0] + 1], widths[: on[0] + 1]
         if self._pre_contact is not None and self._pre_contact[0] == self._k - 1:   # the window before
             _, raw, w_prev = self._pre_contact                                       # tared as this one
-            rise = np.concatenate([smooth(raw - self.tare.mean[_Z + GLOBAL].sum()), rise])
+            rise = np.concatenate([smooth(raw - self.tare.mean[_ZG].sum()), rise])
             at = np.concatenate([w_prev, at])
         quiet = np.flatnonzero(rise <= self.tare.noise_band_n)
         return (float(at[quiet[-1]]), True) if quiet.size else (float(widths[on[0]]), False)
@@ -208,8 +219,8 @@ class TouchEvidence:
         self._n_held += 1
         self._normal_sum += float(normal.mean())
         # every second sample (120 Hz) is plenty for the ratio quantiles and halves their cost
-        pz = w[::2, _Z + PILLARS]
-        shear = np.hypot(w[::2, _X + PILLARS], w[::2, _Y + PILLARS])
+        pz = w[::2, _ZP]
+        shear = np.hypot(w[::2, _XP], w[::2, _YP])
         ok = pz > PILLAR_MIN_N
         if ok.any():
             r = shear[ok] / pz[ok]
@@ -229,9 +240,9 @@ class TouchEvidence:
                                                    np.maximum(np.where(ok, pz, 0.0).sum(axis=0), 1e-9)), np.nan)
             self._pillar_peak = np.fmax(self._pillar_peak, mean_r)
             self._pillar_q = self._pillar_quantiles()
-        gz = w[:, _Z + GLOBAL]
-        gs = np.hypot(w[:, _X + GLOBAL], w[:, _Y + GLOBAL])
-        tq = np.abs(w[:, _Z + TORQUE])
+        gz = w[:, _ZG]
+        gs = np.hypot(w[:, _XG], w[:, _YG])
+        tq = np.abs(w[:, _ZT])
         okg = gz > self.tare.contact_n / 2
         if okg.any():
             g = float((gs[okg] / gz[okg]).max())
