@@ -12,6 +12,7 @@ from rosbags.highlevel import AnyReader
 
 from cmlf_ros.bagio.typestore import typestore
 from cmlf_ros.sim import bag_writer as bw
+from cmlf_ros.sim.tactile_cdr import tactile_cdr
 from cmlf_ros.core.catalog import PROPERTY_NAMES, get_object
 from cmlf_ros.sim.episode import simulate_episode
 from cmlf_ros.sim.protocol import get_config
@@ -119,7 +120,7 @@ def test_fast_tactile_cdr_matches_rosbags_serializer(bags):
     s = e.tactile[1]
     ts = typestore()
     T = ts.types
-    fast = bw._tactile_cdr(s, s.frame_id)
+    fast = tactile_cdr(s, s.frame_id)
     for i in (0, s.stamps_ns.size // 2, s.stamps_ns.size - 1):
         st = int(s.stamps_ns[i])
         pillars = [T["cmlf_msgs/msg/PillarState"](

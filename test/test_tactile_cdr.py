@@ -11,7 +11,7 @@ from cmlf_ros.bagio.episode_reader import _tactile_stream
 from cmlf_ros.bagio.reader import BagReader
 from cmlf_ros.cdr import TactileCdrError, decode_tactile, tactile_layout
 from cmlf_ros.bagio.typestore import typestore
-from cmlf_ros.sim import bag_writer as bw
+from cmlf_ros.sim.tactile_cdr import tactile_cdr
 from cmlf_ros.core.catalog import get_object
 from cmlf_ros.sim.episode import simulate_episode
 from cmlf_ros.sim.protocol import get_config
@@ -36,7 +36,7 @@ def test_every_frame_id_length_decodes_to_the_stream(stream):
     different layouts are interleaved and must come back in their order."""
     n = stream.stamps_ns.size
     frames = ["", "a", "ab", "abc", "abcd", "tactile", "tactile_", "tactile_right"]
-    encoded = {f: bw._tactile_cdr(stream, f) for f in frames}
+    encoded = {f: tactile_cdr(stream, f) for f in frames}
     raws = [encoded[frames[i % len(frames)]][i] for i in range(n)]
     a = decode_tactile(raws)
     assert a.frame_id == frames[(n - 1) % len(frames)]
@@ -69,7 +69,7 @@ def test_matches_rosbags_on_a_committed_bag():
 
 
 def test_errors_name_the_message(stream):
-    raws = bw._tactile_cdr(stream, "tactile_right")[:20]
+    raws = tactile_cdr(stream, "tactile_right")[:20]
     with pytest.raises(TactileCdrError, match="message 7: truncated"):
         decode_tactile(raws[:7] + [raws[7][:60]] + raws[8:])
     with pytest.raises(TactileCdrError, match=r"message 3: truncated TactileSensorState \(\d+ B < \d+ B for 9"):
@@ -86,7 +86,7 @@ def test_read_episode_falls_back_to_rosbags_for_big_endian(stream):
     """A big-endian recording is not for the bulk decoder: the stream is read message by
     message with rosbags instead, with the same result."""
     ts = typestore()
-    little = bw._tactile_cdr(stream, "tactile_right")[:50]
+    little = tactile_cdr(stream, "tactile_right")[:50]
     big = [bytes(ts.serialize_cdr(ts.deserialize_cdr(r, TYPE), TYPE, little_endian=False)) for r in little]
     assert big[0][1] == 0                                     # really big endian
     ref = _tactile_stream(1, "right", little, TYPE, ts, "x")

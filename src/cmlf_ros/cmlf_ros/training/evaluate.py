@@ -30,6 +30,8 @@ import torch
 from ..core.model import load_model
 from ..core.model.cmlf import CMLF
 from .dataset import EpisodeStore
+from .eval_plots import heatmap, temporal_plot
+from .eval_stats import convergence, fmt, holm, logreg_accuracy, paired, stars
 
 CONDITIONS: tuple[tuple[str, str, float], ...] = (
     ("nominal", "none", 0.0), ("noise 0.2", "noise", 0.2), ("noise 0.4", "noise", 0.4),
@@ -88,13 +90,6 @@ def episode_nmse(lm, store: EpisodeStore, idx, kind: str = "none", level: float 
     return np.concatenate([e, e.mean(1, keepdims=True)], 1)
 
 
-def paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """(t, p) of a paired t-test; p = 1 where the difference is constant (no test possible)."""
-    from scipy.stats import ttest_rel
-    t, p = ttest_rel(a, b)
-    return float(t), float(p) if np.isfinite(p) else 1.0
-
-
 def std_coverage(alignment, feat: np.ndarray, feat_var: np.ndarray, truth: np.ndarray) -> dict[str, list]:
     """How often the truth lies within 1 and 2 published std: (N,T,D) latent means (and
     variances, needed for the UT), (N,6) normalised truth -> per-property fractions over
@@ -110,48 +105,6 @@ def std_coverage(alignment, feat: np.ndarray, feat_var: np.ndarray, truth: np.nd
                 pred[i, t], std[i, t] = alignment.predict_properties_norm(feat[i, t], feat_var[i, t], t)
     z = np.abs(pred - truth[:, None, :]) / np.maximum(std, 1e-12)
     return {"within_1std": (z <= 1).mean((0, 1)).tolist(), "within_2std": (z <= 2).mean((0, 1)).tolist()}
-
-
-def holm(pvals: list[float]) -> list[float]:
-    """Holm-Bonferroni adjusted p-values."""
-    m = len(pvals)
-    order = np.argsort(pvals)
-    adj = np.empty(m)
-    run = 0.0
-    for r, i in enumerate(order):
-        run = max(run, min(1.0, (m - r) * pvals[i]))
-        adj[i] = run
-    return adj.tolist()
-
-
-def stars(p: float) -> str:
-    return "***" if p < 1e-3 else "**" if p < 1e-2 else "*" if p < 0.05 else "n.s."
-
-
-def fmt(m: float, s: float) -> str:
-    def f(x):
-        return f"{x:.2g}" if abs(x) < 10 else f"{x:.0f}" if abs(x) >= 100 else f"{x:.1f}"
-    return f"{f(m)}±{f(s)}"
-
-
-def logreg_accuracy(feats: np.ndarray, labels: np.ndarray, seed: int = 0) -> float | None:
-    from sklearn.linear_model import LogisticRegression
-    from sklearn.model_selection import StratifiedKFold, cross_val_score
-    from sklearn.pipeline import make_pipeline
-    from sklearn.preprocessing import StandardScaler
-    _, counts = np.unique(labels, return_counts=True)
-    if len(counts) < 2 or counts.min() < 5:
-        return None
-    clf = make_pipeline(StandardScaler(), LogisticRegression(max_iter=2000))
-    cv = StratifiedKFold(5, shuffle=True, random_state=seed)
-    return float(cross_val_score(clf, feats, labels, cv=cv).mean())
-
-
-def convergence(curve: np.ndarray, frac: float = 1.1) -> int:
-    """First step after which the curve stays within frac x its final (last 10 steps) level."""
-    final = curve[-10:].mean()
-    above = np.flatnonzero(curve > frac * final + 1e-9)
-    return int(above[-1] + 1) if len(above) else 0
 
 
 def parse_args(argv=None):
@@ -255,9 +208,9 @@ def main(argv=None) -> int:
             for c, _, _ in CONDITIONS:
                 wins[c] = bool(per_ep[(c, "w-cm")][:, j].mean() == best[c])
     (out / "table1.md").write_text("\n".join(md) + "\n")
-    _heatmap(per_ep, rows, table_vars, out / "table1_heatmap.png")
+    heatmap(per_ep, rows, table_vars, CONDITIONS, out / "table1_heatmap.png")
     # ---------------------------------------------------------------- temporal curves
-    _temporal_plot(temporal, names, out / "temporal_nmse.png")
+    temporal_plot(temporal, names, out / "temporal_nmse.png")
     T = next(iter(temporal.values())).shape[0]
     conv: dict[str, dict[str, Any]] = {}
     for v, curve in temporal.items():
@@ -375,45 +328,6 @@ def main(argv=None) -> int:
     print(f"[eval] wrote {out}/report.md in {time.time() - t0:.0f} s; w-cm lowest overall per column: {wins}",
           file=sys.stderr)
     return 0
-
-
-def _heatmap(per_ep, rows, variants, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    labels = [f"{r} / {v}" for r in rows for v in variants]
-    M = np.array([[per_ep[(c, v)][:, j].mean() for c, _, _ in CONDITIONS] for j in range(len(rows))
-                  for v in variants])
-    fig, ax = plt.subplots(figsize=(8, 0.32 * len(labels) + 1.5))
-    im = ax.imshow(M, aspect="auto", cmap="OrRd")
-    ax.set_xticks(range(len(CONDITIONS)), [c for c, _, _ in CONDITIONS], rotation=20)
-    ax.set_yticks(range(len(labels)), labels, fontsize=7)
-    for i in range(M.shape[0]):
-        for k in range(M.shape[1]):
-            ax.text(k, i, f"{M[i, k]:.1f}", ha="center", va="center", fontsize=6)
-    fig.colorbar(im, ax=ax, label="NMSE x 100")
-    ax.set_title("Table 1 replica: NMSE x 100 (test split)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def _temporal_plot(temporal, names, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
-    for j, ax in enumerate(axes.flat):
-        for v, curve in temporal.items():
-            ax.plot(np.arange(curve.shape[0]) / 3.0, curve[:, j], label=v)
-        ax.set_title(names[j])
-        ax.set_xlabel("time since palpation onset (s)")
-        ax.set_ylabel("NMSE x 100")
-    axes.flat[0].legend(fontsize=8)
-    fig.suptitle("Temporal NMSE (test split, nominal)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,8 @@ import torch
 
 from ..core.model import load_model
 from .dataset import EpisodeStore
-from .evaluate import CONDITIONS, episode_nmse, fmt, holm, paired, stars
+from .eval_stats import fmt, holm, paired, stars
+from .evaluate import CONDITIONS, episode_nmse
 
 ORDER = ("w-cm", "wo-cm", "joint", "baseline")
 EARLY = "w-cm (early 10%)"
