@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from cmlf_ros.core.measured_action import (ArrayLookup, MeasuredActionConfig, MeasuredActionCounts, joint_width,
+from cmlf_ros.core.measured_action import (ArrayLookup, MeasuredActionConfig, MeasuredActionCounts,
                                            measured_action, tool_motion)
 from cmlf_ros.core.stamped_buffer import StampedBuffer
 
@@ -98,10 +98,3 @@ def test_a_standing_tool_reads_no_lift_and_a_gap_no_velocity():
     assert v_z == 0.0
     gap = np.flatnonzero((stamps < T0 + 2 * NS - 200_000_000) | (stamps >= T0 + 2 * NS))
     assert tool_motion(ArrayLookup(stamps[gap], pose[gap]), T0 + 2 * NS) is None
-
-
-def test_joint_width_reads_the_width_joint():
-    assert joint_width(["finger_1", "gripper_width"], [0.01, 0.05]) == 0.05
-    assert joint_width([], [0.04]) == 0.04
-    assert joint_width(["finger_1", "finger_2"], [0.01, 0.02]) is None
-    assert joint_width(["gripper_width"], [float("nan")]) is None

@@ -28,6 +28,9 @@ mask_projector_node:
     gripper_pose_topic: /gripper/pose
     action_topic: /gripper/action
     joint_states_topic: /gripper/joint_states   # measured finger opening: release where actions are stale
+    width_joints: [gripper_width]               # the driver's joints whose positions sum to the opening
+    width_scale: 1.0                            # m per unit of that sum
+    width_offset_m: 0.0                         # the opening where the joints read 0
     world_frame: world
     reliable_inputs: false
     qos_depth: 300          # image subscription queue depth

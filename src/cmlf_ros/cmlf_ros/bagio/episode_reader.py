@@ -8,8 +8,8 @@ compared with offline batch inference on the same data.
 Topics read (DESIGN.md section 3): /camera/color/image_raw (rgb8/bgr8/mono8) or
 .../compressed, /camera/depth/image_raw (32FC1 m or 16UC1 mm),
 /camera/color/camera_info, /camera/pose, /camera/points, /gripper/pose,
-/gripper/action, /gripper/joint_states (optional: the measured finger opening, joint
-``core.measured_action.WIDTH_JOINT``), /tactile/{left,right}/state, /mocap/object_pose and
+/gripper/action, /gripper/joint_states (optional: the measured finger opening, read by a
+``core.width_joint.WidthJoint``), /tactile/{left,right}/state, /mocap/object_pose and
 /ground_truth/object_properties (matched to the catalog to name the object). Instead of the
 two /tactile topics a bag may carry the PapillArray driver's ``SensorState`` messages
 (:mod:`.vendor_tactile`: decoded from the definition stored in the bag, converted to SI).
@@ -27,16 +27,18 @@ from pathlib import Path
 import numpy as np
 
 from ..cdr import TactileCdrError, decode_tactile
-from ..core.geometry import pose_to_matrix
 from ..core.papillarray import SENSOR_STATE_TYPE
 from ..core.rig_topics import camera_aliases
 from ..core.catalog import ObjectSpec, aligned_objects, surprise_objects
 from ..core.episode import CameraModel, Episode, TactileStream
-from ..core.measured_action import joint_width
 from ..core.phases import IDLE
+from ..core.width_joint import WidthJoint
 from .episode_check import EpisodeCoverage, episode_coverage
+from .episode_streams import DEPTH_TOPIC, GROUND_TRUTH_TOPIC, JOINT_STATES_TOPIC, EpisodeStreams
+from .episode_streams import ground_truth as _ground_truth
+from .episode_streams import header_ns as _stamp
 from .errors import EpisodeBagError
-from .frames import FrameStore, cloud_xyz, decode_color, decode_depth, small_page_array, stack_small_pages
+from .frames import FrameStore, decode_color, decode_depth, small_page_array, stack_small_pages
 from .reader import BagReader
 from .typestore import typestore
 from .vendor_tactile import bag_typestore, read_vendor_stream, vendor_topics
@@ -47,19 +49,7 @@ __all__ = ["COLOR_TOPICS", "DEPTH_TOPIC", "EPISODE_TOPICS", "GROUND_TRUTH_TOPIC"
            "small_page_array", "stack_small_pages"]
 
 COLOR_TOPICS = ("/camera/color/image_raw", "/camera/color/image_raw/compressed")
-DEPTH_TOPIC = "/camera/depth/image_raw"
 TACTILE_TOPICS = ("/tactile/left/state", "/tactile/right/state")
-GROUND_TRUTH_TOPIC = "/ground_truth/object_properties"
-JOINT_STATES_TOPIC = "/gripper/joint_states"
-
-
-def _stamp(header) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-
-
-def _pose7(p) -> np.ndarray:
-    return np.array([p.position.x, p.position.y, p.position.z,
-                     p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w])
 
 
 def match_object(props: dict[str, float]) -> ObjectSpec | None:
@@ -69,10 +59,6 @@ def match_object(props: dict[str, float]) -> ObjectSpec | None:
         if all(abs(float(ref[k]) - float(props.get(k, np.nan))) <= 1e-6 * max(1.0, abs(ref[k])) for k in ref):
             return obj
     return None
-
-
-def _ground_truth(msg) -> dict[str, float]:
-    return {p.name: float(p.mean) for p in msg.properties}
 
 
 def read_ground_truth(path: str | Path) -> dict[str, float]:
@@ -184,75 +170,16 @@ def _topics_to_read(path, types: dict[str, str], vendor: tuple[str, str] | None 
 
 
 def read_episode(path: str | Path, allow_partial: bool = False,
-                 tactile_topics: tuple[str, str] | None = None) -> tuple[Episode, dict[str, float]]:
+                 tactile_topics: tuple[str, str] | None = None,
+                 width_joint: WidthJoint | None = None) -> tuple[Episode, dict[str, float]]:
     """(Episode, ground-truth properties) of an episode bag: :func:`read_episode_checked`."""
-    r = read_episode_checked(path, allow_partial, tactile_topics)
+    r = read_episode_checked(path, allow_partial, tactile_topics, width_joint)
     return r.episode, r.truth
 
 
-class _Streams:
-    """The decoded streams of an episode bag, filled message by message (:meth:`add`). A
-    message is decoded completely before anything is stored, so one that fails leaves no
-    trace."""
-
-    def __init__(self, bag: BagReader, color_topic: str, depth_topic: str = DEPTH_TOPIC):
-        self.color_topic = color_topic
-        self.colors = FrameStore(color_topic, bag.topics[color_topic].count)
-        self.depths = FrameStore(depth_topic, bag.topics[depth_topic].count)
-        self.clouds: list[tuple[int, np.ndarray]] = []
-        self.grip_t: list[int] = []
-        self.grip: list[np.ndarray] = []
-        self.width_t: list[int] = []
-        self.width_m: list[float] = []
-        self.act_t: list[int] = []
-        self.act: list[list[float]] = []
-        self.phase: list[int] = []
-        self.mocap_t: list[int] = []
-        self.mocap: list[np.ndarray] = []
-        self.tac_raw: dict[str, list[bytes]] = {"left": [], "right": []}
-        self.K: np.ndarray | None = None
-        self.T_world_cam: np.ndarray | None = None
-        self.width = self.height = 0
-        self.cam_frame = "camera_color_optical_frame"
-        self.props: dict[str, float] = {}
-
-    def add(self, topic: str, msg, msgtype: str) -> None:
-        if topic == self.color_topic:
-            self.colors.add(_stamp(msg.header), decode_color(msg, msgtype))
-            self.cam_frame = msg.header.frame_id or self.cam_frame
-        elif topic == DEPTH_TOPIC:
-            self.depths.add(_stamp(msg.header), decode_depth(msg))
-        elif topic == "/camera/color/camera_info":
-            self.K = np.asarray(msg.k, dtype=np.float64).reshape(3, 3)
-            self.width, self.height = int(msg.width), int(msg.height)
-        elif topic == "/camera/pose":
-            self.T_world_cam = pose_to_matrix(_pose7(msg.pose))
-        elif topic == "/camera/points":
-            self.clouds.append((_stamp(msg.header), cloud_xyz(msg)))
-        elif topic == "/gripper/pose":
-            t, pose = _stamp(msg.header), _pose7(msg.pose)
-            self.grip_t.append(t)
-            self.grip.append(pose)
-        elif topic == JOINT_STATES_TOPIC:
-            w = joint_width(msg.name, msg.position)
-            if w is not None:          # a message without the width joint carries no width
-                self.width_t.append(_stamp(msg.header))
-                self.width_m.append(w)
-        elif topic == "/gripper/action":
-            t, a = _stamp(msg.header), [msg.gripper_width, msg.lift_velocity, msg.rotation_velocity]
-            self.act_t.append(t)
-            self.act.append(a)
-            self.phase.append(int(msg.phase))
-        elif topic == "/mocap/object_pose":
-            t, pose = _stamp(msg.header), _pose7(msg.pose)
-            self.mocap_t.append(t)
-            self.mocap.append(pose)
-        elif topic == GROUND_TRUTH_TOPIC:
-            self.props = _ground_truth(msg)
-
-
 def read_episode_checked(path: str | Path, allow_partial: bool = False,
-                         tactile_topics: tuple[str, str] | None = None) -> EpisodeRead:
+                         tactile_topics: tuple[str, str] | None = None,
+                         width_joint: WidthJoint | None = None) -> EpisodeRead:
     """Decode an episode bag into an ``Episode`` plus its ground-truth properties.
 
     Only the topics of ``REQUIRED_TOPICS`` / ``OPTIONAL_TOPICS`` are read, so a topic of a
@@ -263,7 +190,9 @@ def read_episode_checked(path: str | Path, allow_partial: bool = False,
 
     `tactile_topics`: the (left, right) topics of a bag with the PapillArray driver's
     SensorState messages (default ``core.papillarray.DEFAULT_TOPICS``); a bag with both
-    /tactile topics is read as before.
+    /tactile topics is read as before. `width_joint`: how /gripper/joint_states carries the
+    finger opening (default: the joint ``gripper_width``); messages without it are counted in
+    the notes.
 
     Errors: BagError (cannot open the bag), EpisodeBagError (a required topic is missing or of
     another type), EpisodeIncompleteError (the readable part ends before the episode does,
@@ -281,7 +210,7 @@ def read_episode_checked(path: str | Path, allow_partial: bool = False,
         read, color_topic, notes = _topics_to_read(path, types, vendor)
         side_of = dict(zip(vendor or TACTILE_TOPICS, ("left", "right")))
         vstore = bag_typestore(bag.topics) if vendor else None
-        st = _Streams(bag, back.get(color_topic, color_topic), back.get(DEPTH_TOPIC, DEPTH_TOPIC))
+        st = EpisodeStreams(bag, back.get(color_topic, color_topic), back.get(DEPTH_TOPIC, DEPTH_TOPIC), width_joint)
         st.color_topic = color_topic
         for topic, t_log, raw in bag.messages(topics=[back.get(t, t) for t in read]):
             topic = alias.get(topic, topic)
@@ -308,6 +237,8 @@ def read_episode_checked(path: str | Path, allow_partial: bool = False,
             if vr.note(topic):
                 notes.append(vr.note(topic))
     damage += [f"{topic}: {n} malformed messages dropped" for topic, n in malformed.items()]
+    if st.width_note():
+        notes.append(st.width_note())
     coverage = episode_coverage(st.act_t, st.phase, last_read, damage=tuple(damage))
     coverage.check(path, allow_partial)
     if st.K is None or st.T_world_cam is None:

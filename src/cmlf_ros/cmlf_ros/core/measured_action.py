@@ -7,7 +7,7 @@ velocity of the phase's first instant (zero at the start of LIFT, so the held lo
 read). Two streams a rig publishes anyway carry what the action lacks:
 
 * ``/gripper/joint_states`` (sensor_msgs/JointState, 100 Hz): the finger opening the gripper's
-  driver measures, the joint :data:`WIDTH_JOINT` (m);
+  driver measures (m), read by :class:`.width_joint.WidthJoint`;
 * ``/gripper/pose`` (geometry_msgs/PoseStamped, 100 Hz): world <- tool.
 
 From them a *stale* action (stamped more than :attr:`MeasuredActionConfig.stale_after_s`
@@ -32,16 +32,11 @@ front end (``core.episode_features``, arrays of a bag's streams) both call
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
 from .step_grid import NS_PER_S
-
-# The joint of /gripper/joint_states whose position is the finger opening (m): a driver that
-# reports per-finger joints is relayed as their sum under this name.
-WIDTH_JOINT = "gripper_width"
-
 
 class StampedLookup(Protocol):
     """A stamp-ordered stream (``core.stamped_buffer.StampedBuffer`` is one)."""
@@ -116,21 +111,6 @@ class MeasuredActionCounts:
 
     def as_dict(self) -> dict[str, int]:
         return {"stale": self.stale, "measured": self.measured, "unmeasured": self.unmeasured}
-
-
-def joint_width(names: Sequence[str], positions: Sequence[float], joint: str = WIDTH_JOINT) -> float | None:
-    """The finger opening (m) of one sensor_msgs/JointState: the position of `joint`, or the
-    only position of an unnamed single-joint message; None if neither (or not finite)."""
-    names = list(names)
-    if joint in names:
-        i = names.index(joint)
-    elif not names and len(positions) == 1:
-        i = 0
-    else:
-        return None
-    if i >= len(positions) or not np.isfinite(positions[i]):
-        return None
-    return float(positions[i])
 
 
 def _covering(stream: StampedLookup | None, t_ns: int, max_age_ns: int) -> tuple[int, Any] | None:

@@ -10,7 +10,8 @@ from ..core.measured_action import MeasuredActionCounts, StepAction
 from .diagnostics import Diagnostics, ThrottledWarner
 
 FILTER_COUNTERS = ("received", "dropped", "repaired", "rejected", "steps", "visual_missing", "tactile_missing",
-                   "episodes", "episode_resets", "stale", "clock_jumps", "missed_starts", "superquadric_missing")
+                   "episodes", "episode_resets", "stale", "clock_jumps", "missed_starts", "superquadric_missing",
+                   "joint_states_without_width")
 LATENCY_STEPS_KEPT = 300   # the step latency statistics are over this many latest steps
 
 

@@ -48,7 +48,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ..core.belief import BeliefTracker, prior_std_floor, superquadric_vector
-from ..core.measured_action import joint_width, measured_action
+from ..core.measured_action import measured_action
 from ..core.model import CMLFFilter, load_model
 from ..core.model.filter import ObservationError
 from ..core.stamped_buffer import StampedBuffer
@@ -65,21 +65,22 @@ from .filter_diagnostics import FILTER_COUNTERS, StepReport
 from .filter_observations import tactile_array, visual_arrays
 from .filter_output import pose_with_covariance, properties_msg
 from .filter_params import FILTER_PARAMS
-from .params import declare_parameters
+from .params import declare_parameters, width_joint
 from .qos import action_qos, input_qos, latched_qos, reliable_qos
-from .runtime import create_wall_timer, run_node, watch_clock_jumps
+from .runtime import NodeConfigError, create_wall_timer, run_node, watch_clock_jumps
 
 
 class FilterNode(FilterAdmission, Node):
     def __init__(self) -> None:
         super().__init__("filter_node")
         self.p = declare_parameters(self, FILTER_PARAMS)
+        self.width_joint = width_joint(self.p)
         model_path = self.p.model or None
         loaded = load_model(model_path, threads=int(self.p.threads))
         self.filter = CMLFFilter(loaded, cross_modal=bool(self.p.cross_modal))
         mode = str(self.p.belief)
         if mode not in ("sensing", "paper"):
-            raise ValueError(f"parameter belief: expected 'sensing' or 'paper', got {mode!r}")
+            raise NodeConfigError(f"parameter belief: expected 'sensing' or 'paper', got {mode!r}")
         if mode == "sensing" and loaded.belief is None:
             self.get_logger().warning(f"model '{loaded.model_id}' has no belief.npz: publishing the paper read-out")
         self.belief = BeliefTracker(loaded.belief, prior_std_floor(loaded.alignment)) \
@@ -243,8 +244,11 @@ class FilterNode(FilterAdmission, Node):
             self.tool_poses.add(*got)   # (7,); a matrix only when a step looks it up
 
     def on_joint_states(self, msg: JointState) -> None:
-        stamp, width = stamp_to_ns(msg.header.stamp), joint_width(msg.name, msg.position)
-        if width is not None and self._admit("joint_states", stamp, self.on_joint_states, msg):
+        stamp, width = stamp_to_ns(msg.header.stamp), self.width_joint.width(msg.name, msg.position)
+        if width is None:
+            self.diag.inc("joint_states_without_width")
+            self.warn.warn("width_joint", self.width_joint.missing_note(msg.name))
+        elif self._admit("joint_states", stamp, self.on_joint_states, msg):
             self.widths.add(stamp, width)
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

@@ -1,7 +1,7 @@
 """The filter node's parameters (``nodes.filter_node``), declared with descriptors."""
 from __future__ import annotations
 
-from .params import RELIABLE_INPUTS_PARAM, Param
+from .params import RELIABLE_INPUTS_PARAM, WIDTH_JOINT_PARAMS, Param
 
 FILTER_PARAMS: dict[str, Param] = {
     "model": Param("", "model directory (config.json, weights.pt, alignment.npz); "
@@ -22,4 +22,5 @@ FILTER_PARAMS: dict[str, Param] = {
                                "read-out alone, as in the paper)", read_only=True),
     "release_open_margin_m": Param(0.003, "finger opening in PLACE that releases the object (m); "
                                           "as the mask projector's", min=0.0, max=0.1),
+    **WIDTH_JOINT_PARAMS,
 }

@@ -62,7 +62,6 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
 
 from cmlf_msgs.msg import InteractionAction, Superquadric, VisualObservation
 
-from ..core.measured_action import joint_width
 from ..core.stamped_buffer import StampedBuffer
 from ..core.step_gate import EpisodeEpochs, StepGate
 from ..core.step_grid import NS_PER_S, EpisodeTracker
@@ -75,7 +74,7 @@ from .epoch_admission import EpochAdmission
 from .mask_projector_params import MASK_PROJECTOR_PARAMS, observer_config, reference_rois
 from .mask_scene_inputs import SceneInputs
 from .mask_step_output import MaskStepOutput
-from .params import declare_parameters
+from .params import declare_parameters, width_joint
 from .qos import action_qos, input_qos, reliable_qos, subscribe_latched
 from .runtime import create_wall_timer, run_node, watch_clock_jumps
 
@@ -86,7 +85,7 @@ class MaskProjectorNode(SceneInputs, MaskStepOutput, EpochAdmission, Node):
         self.p = declare_parameters(self, MASK_PROJECTOR_PARAMS)
         self.diag = Diagnostics(self, counters=("received", "dropped", "repaired", "rejected", "steps",
                                                 "invalid_steps", "episode_resets", "stale", "clock_jumps",
-                                                "missed_starts", "color_ignored"))
+                                                "missed_starts", "color_ignored", "joint_states_without_width"))
         self.warn = ThrottledWarner(self)
         self._clock_jumps = watch_clock_jumps(self, self.diag)
         nb = int(self.p.frame_buffer)
@@ -115,6 +114,7 @@ class MaskProjectorNode(SceneInputs, MaskStepOutput, EpochAdmission, Node):
         self.observer_wall = None         # when this episode's observer was built from self.fit
         self.next_fit = None              # a superquadric that arrived while the old epoch drained
         self.cfg = observer_config(self.p)
+        self.width_joint = width_joint(self.p)
         for problem in reference_rois(self.p)[2]:
             self.get_logger().error(problem)
         self._new_episode_state()
@@ -153,8 +153,11 @@ class MaskProjectorNode(SceneInputs, MaskStepOutput, EpochAdmission, Node):
             self._arrived("gripper", got[0])
 
     def on_joint_states(self, msg: JointState) -> None:
-        stamp, width = stamp_to_ns(msg.header.stamp), joint_width(msg.name, msg.position)
-        if width is not None and self._admit("joint_states", stamp, self.on_joint_states, msg):
+        stamp, width = stamp_to_ns(msg.header.stamp), self.width_joint.width(msg.name, msg.position)
+        if width is None:
+            self.diag.inc("joint_states_without_width")
+            self.warn.warn("width_joint", self.width_joint.missing_note(msg.name, self.p.joint_states_topic))
+        elif self._admit("joint_states", stamp, self.on_joint_states, msg):
             self.widths.add(stamp, width)
             self._arrived("joint_states", stamp)
 

@@ -7,7 +7,7 @@ from typing import Any
 from ..core.scene_reference import validate_roi
 from ..core.step_grid import NUM_STEPS
 from ..core.visual_observer import VisualObserverConfig
-from .params import RELIABLE_INPUTS_PARAM, Param
+from .params import RELIABLE_INPUTS_PARAM, WIDTH_JOINT_PARAMS, Param
 
 MASK_PROJECTOR_PARAMS: dict[str, Param] = {
     "color_topic": Param("/camera/color/image_raw", "raw color images", read_only=True),
@@ -22,8 +22,9 @@ MASK_PROJECTOR_PARAMS: dict[str, Param] = {
     "gripper_pose_topic": Param("/gripper/pose", "world <- tool", read_only=True),
     "action_topic": Param("/gripper/action", "gripper actions", read_only=True),
     "joint_states_topic": Param("/gripper/joint_states", "measured finger opening (sensor_msgs/JointState, "
-                                                          "joint gripper_width): the release and in-hand width "
+                                                          "joints width_joints): the release and in-hand width "
                                                           "where the action is stale", read_only=True),
+    **WIDTH_JOINT_PARAMS,
     "world_frame": Param("world", "frame of the camera pose, gripper pose and superquadric"),
     "crop_size_px": Param(240, "side of the fixed square crop (pixels, clamped to the image)", min=16, max=8192),
     "lift_margin_m": Param(0.12, "crop centred this much / 2 above the initial object centre (m)",

@@ -102,6 +102,29 @@ class Params:
 
 
 # Parameter shared by every node that reads recorded sensor streams.
+# how /gripper/joint_states carries the finger opening (core/width_joint.py); the filter node
+# and the mask projector read it alike
+WIDTH_JOINT_PARAMS: dict[str, Param] = {
+    "width_joints": Param(["gripper_width"], "joints of /gripper/joint_states whose positions sum to the "
+                                             "finger opening (a Franka Hand: panda_finger_joint1, "
+                                             "panda_finger_joint2)", read_only=True),
+    "width_scale": Param(1.0, "m per unit of the summed width-joint positions (negative for a knuckle angle "
+                              "that grows as the fingers close)", read_only=True),
+    "width_offset_m": Param(0.0, "finger opening (m) where the width joints read 0", read_only=True),
+}
+
+
+def width_joint(p: Any):
+    """The :class:`core.width_joint.WidthJoint` of declared parameters `p`
+    (:data:`WIDTH_JOINT_PARAMS`); NodeConfigError naming the parameters when they do not make one."""
+    from ..core.width_joint import WidthJoint
+    from .runtime import NodeConfigError
+    try:
+        return WidthJoint(tuple(p.width_joints), float(p.width_scale), float(p.width_offset_m))
+    except ValueError as e:
+        raise NodeConfigError(f"parameters width_joints / width_scale / width_offset_m: {e}") from None
+
+
 RELIABLE_INPUTS_PARAM = Param(
     False, "subscribe the sensor streams reliable with a deep queue instead of sensor-data QoS "
            "(best effort). For lossless max-rate bag replay: the replay must offer them reliable too "

@@ -118,8 +118,14 @@ def prime_log_caller_lookup() -> float:
     return time.perf_counter() - t
 
 
+class NodeConfigError(ValueError):
+    """A node's parameters (or the files they name) do not make a working node: the user's
+    mistake, reported by :func:`run_node` as one line, exit code 2."""
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *, executor: str = "single") -> int:
-    """rclpy.init, build the node, spin until Ctrl-C / shutdown, clean up. Returns 0."""
+    """rclpy.init, build the node, spin until Ctrl-C / shutdown, clean up. Returns 0, or 2 when
+    the node's configuration is unusable (:class:`NodeConfigError`, one line on stderr)."""
     import rclpy.executors
     from rclpy.impl.implementation_singleton import rclpy_implementation
 
@@ -130,6 +136,9 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None, *, 
             node = factory()
         except KeyboardInterrupt:
             return 0
+        except NodeConfigError as e:
+            print(f"[{getattr(factory, '__name__', 'node')}] error: {e}", file=sys.stderr)
+            return 2
         except Exception as e:
             if rclpy.ok():
                 raise

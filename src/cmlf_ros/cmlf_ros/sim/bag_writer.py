@@ -45,7 +45,7 @@ from rosbags.rosbag2.storage_mcap import McapWriter, write_record, write_uint16,
 from ..bagio.typestore import typestore
 from ..core.catalog import PROPERTY_NAMES, PROPERTY_UNITS
 from ..core.episode import Episode
-from ..core.measured_action import WIDTH_JOINT
+from ..core.width_joint import WIDTH_JOINT
 from ..core.papillarray import SENSOR_STATE_TYPE
 from .papillarray_writer import register_vendor_types, vendor_messages
 from .rig_profile import BagProfile

@@ -31,7 +31,8 @@ import numpy as np
 
 from ..core.belief.bounds import PHYSICAL_RANGES, PROPERTY_NAMES
 from ..core.belief.rig_calibration import AFFINE_MIN, RigCalibration
-from .bag_cli import BAG_PROBLEMS, warn
+from ..core.width_joint import WidthJoint
+from .bag_cli import BAG_PROBLEMS, add_width_joint_args, warn, width_joint_of
 
 PROG = "calibrate"
 LOG_TARGET = ("stiffness",)
@@ -81,13 +82,18 @@ def bag_label(bag: Path, labels: dict[str, dict[str, float]]) -> dict[str, float
     return out
 
 
-def episode_measurement(loaded, bag: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def episode_measurement(loaded, bag: Path, width_joint: WidthJoint | None = None,
+                        notes: list[str] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(z (6,), sig (6,) in target space, evidence (NUM_EVIDENCE,)) of the bag's final step, from
-    the model's uncalibrated read-out."""
+    the model's uncalibrated read-out; `width_joint` how the bag's joint states carry the finger
+    opening; the reader's notes on the bag are appended to `notes`."""
     from ..bagio.episode_reader import read_episode_checked
     from ..core.belief import episode_evidence
     from ..core.episode_features import episode_features
-    f = episode_features(read_episode_checked(bag, False).episode)
+    read = read_episode_checked(bag, False, None, width_joint)
+    if notes is not None:
+        notes += [f"{bag}: {n}" for n in read.notes]
+    f = episode_features(read.episode)
     E = episode_evidence(f["vision"], f["tactile"], f["action"], f["phase"], f["mask_v"], f["mask_t"],
                          f["info"]["superquadric"], f["vis_ref"])
     mean, std, _ = loaded.belief.predict(E[-1])
@@ -123,7 +129,11 @@ def main(argv: list[str] | None = None) -> int:
                                                             "--overwrite)")
     ap.add_argument("--min-episodes", type=int, default=1, help="labelled episodes each labelled property needs")
     ap.add_argument("--overwrite", action="store_true")
+    add_width_joint_args(ap)
     a = ap.parse_args(argv)
+    width_joint = width_joint_of(PROG, a)
+    if width_joint is None:
+        return 2
     from ..core.model import load_model
     from ..training.build_dataset import find_bags
     from ..training.dataset import DatasetError
@@ -155,18 +165,20 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     loaded.belief.calibration = None          # calibrate from the trained read-out, not a previous calibration
     from tqdm import tqdm
-    rows, used, skipped = [], [], []
+    rows, used, skipped, notes = [], [], [], []
     for bag in tqdm(bags, desc="bags", unit="bag", file=sys.stderr):
         lab = bag_label(bag, labels)
         if not lab:
             continue
         try:
-            z, s, e = episode_measurement(loaded, bag)
+            z, s, e = episode_measurement(loaded, bag, width_joint, notes)
         except BAG_PROBLEMS as err:
             skipped.append(str(err))
             continue
         rows.append((z, s, labels_in_target_space(lab), e))
         used.append(str(bag))
+    for s in notes:
+        warn(PROG, s)
     for s in skipped:
         warn(PROG, f"skipped: {s}")
     labelled = {n for props in labels.values() for n in props}

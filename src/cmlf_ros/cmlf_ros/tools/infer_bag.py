@@ -31,7 +31,8 @@ from ..core.model import load_model
 from ..core.model.offline import EpisodeBelief, infer_episode
 from ..core.step_grid import step_times_ns
 from ..core.episode_features import episode_features
-from .bag_cli import BAG_PROBLEMS, bag_problem, warn
+from ..core.width_joint import WidthJoint
+from .bag_cli import BAG_PROBLEMS, add_width_joint_args, bag_problem, warn, width_joint_of
 from .belief_report import BeliefTrace, format_final, format_table, plot_belief
 
 PROG = "infer_bag"
@@ -39,12 +40,15 @@ PROG = "infer_bag"
 
 def infer_bag(bag: str | Path, model_dir: str | Path | None = None, cross_modal: bool = True,
               mode: str = "sensing", allow_partial: bool = False,
-              tactile_topics: tuple[str, str] | None = None) -> tuple[EpisodeBelief, dict[str, float], object]:
+              tactile_topics: tuple[str, str] | None = None,
+              width_joint: WidthJoint | None = None) -> tuple[EpisodeBelief, dict[str, float], object]:
     """(belief per step, ground-truth properties, loaded model) for one episode bag; `mode` is
     the filter node's ``belief`` parameter ("sensing" or "paper"); `tactile_topics` the (left,
-    right) PapillArray SensorState topics of a rig bag (default /hub_0/sensor_0, /hub_0/sensor_1)."""
+    right) PapillArray SensorState topics of a rig bag (default /hub_0/sensor_0, /hub_0/sensor_1);
+    `width_joint` how its /gripper/joint_states carry the finger opening (default gripper_width)."""
     loaded = load_model(model_dir)
-    belief, read = infer_read(loaded, read_episode_checked(bag, allow_partial, tactile_topics), cross_modal, mode)
+    read = read_episode_checked(bag, allow_partial, tactile_topics, width_joint)
+    belief, read = infer_read(loaded, read, cross_modal, mode)
     return belief, read.truth, loaded
 
 
@@ -80,14 +84,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tactile-topics", nargs=2, metavar=("LEFT", "RIGHT"),
                     help="the PapillArray driver's SensorState topics of the left and right sensor in a rig bag "
                          "(default: /hub_0/sensor_0 /hub_0/sensor_1)")
+    add_width_joint_args(ap)
     ap.add_argument("--every", type=int, default=1, help="print every N-th step")
     ap.add_argument("--png", help="write the belief plot here")
     ap.add_argument("--json", help="write the per-step belief here (JSON)")
     args = ap.parse_args(argv)
+    width_joint = width_joint_of(PROG, args)
+    if width_joint is None:
+        return 2
     t = time.perf_counter()
     try:
         read = read_episode_checked(args.bag, args.allow_partial,
-                                    tuple(args.tactile_topics) if args.tactile_topics else None)
+                                    tuple(args.tactile_topics) if args.tactile_topics else None, width_joint)
     except BAG_PROBLEMS as e:
         return bag_problem(PROG, e)
     try:

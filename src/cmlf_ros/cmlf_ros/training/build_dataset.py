@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from ..tools.bag_cli import add_width_joint_args, width_joint_from
 from .dataset import DatasetError, DatasetWriter, assign_splits, vision_to_uint8
 
 SPLIT_SURPRISE = 3
@@ -142,11 +143,12 @@ def find_bags(paths: list[str]) -> list[Path]:
     return sorted(dict.fromkeys(p.resolve() for p in found))
 
 
-def bag_trials(bags: list[Path]) -> list[dict[str, Any]]:
+def bag_trials(bags: list[Path], width_joint=None) -> list[dict[str, Any]]:
     """One trial per usable bag from its ground truth (read, and the episode's completeness
     checked, before any episode is decoded, so that a bag without labels stops the build before
     it starts and an unusable one is skipped and listed). Object index: the catalog's for a
-    catalog object, else 81, 82, ... per distinct property set in bag order."""
+    catalog object, else 81, 82, ... per distinct property set in bag order. `width_joint` (a
+    ``core.width_joint.WidthJoint``, None: the default) travels with each trial to the worker."""
     from ..bagio.episode_check import check_episode_bag
     from ..bagio.episode_reader import EPISODE_TOPICS, match_object, read_ground_truth
     from ..core.catalog import PROPERTY_NAMES, SHAPES, aligned_objects, surprise_objects
@@ -178,7 +180,9 @@ def bag_trials(bags: list[Path]) -> list[dict[str, Any]]:
             k = int(round(props["shape"]))
             shape = SHAPES[k] if 0 <= k < len(SHAPES) else ""
         trials.append({"bag": str(b), "object_id": object_id, "obj_index": index, "props": props,
-                       "surprise": bool(surprise), "shape": shape, "config_id": -1, "repetition": -1, "seed": -1})
+                       "surprise": bool(surprise), "shape": shape, "config_id": -1, "repetition": -1, "seed": -1,
+                       "width_joint": None if width_joint is None else
+                       [list(width_joint.joints), width_joint.scale, width_joint.offset_m]})
     if unlabelled:
         raise DatasetError(f"{len(unlabelled)} of {len(bags)} bags have no complete "
                            f"/ground_truth/object_properties (a training episode needs all six properties of its "
@@ -197,10 +201,12 @@ def bag_trial(job: tuple[int, dict[str, Any], float]) -> tuple[int, dict[str, An
     torch.set_num_threads(1)
     from ..bagio.episode_reader import read_episode
     from ..core.episode_features import episode_features
+    from ..core.width_joint import WidthJoint
     from ..tools.bag_cli import BAG_PROBLEMS
     t_start = time.time()
+    wj = t.get("width_joint")
     try:
-        ep, _ = read_episode(t["bag"])
+        ep, _ = read_episode(t["bag"], width_joint=None if wj is None else WidthJoint(tuple(wj[0]), wj[1], wj[2]))
     except BAG_PROBLEMS as e:   # passed the check, then failed to decode: stop with one line
         raise DatasetError(f"cannot decode a bag that passed the episode check: {e}") from None
     t_read = time.time() - t_start
@@ -211,7 +217,7 @@ def build(args) -> dict[str, Any]:
     from tqdm import tqdm
     from ..core.catalog import PROPERTY_NAMES, PROPERTY_RANGES, PROPERTY_UNITS
     if args.bags:
-        trials, worker = bag_trials(find_bags(args.bags)), bag_trial
+        trials, worker = bag_trials(find_bags(args.bags), width_joint_of_args(args)), bag_trial
         if not trials:
             raise DatasetError("--bags: no bags found")
     else:
@@ -293,6 +299,7 @@ def parse_args(argv=None):
     p.add_argument("--bags", nargs="+", default=None, metavar="PATH",
                    help="build from recorded episode bags (each PATH a bag or a directory of bags; labels from "
                         "/ground_truth/object_properties) instead of simulating; the simulator options are unused")
+    add_width_joint_args(p)
     p.add_argument("--configs-per-object", type=int, default=4)
     p.add_argument("--reps", type=int, default=1)
     p.add_argument("--surprise-configs", type=int, default=4)
@@ -316,9 +323,19 @@ def parse_args(argv=None):
     return p.parse_args(argv)
 
 
+def width_joint_of_args(args):
+    """The --bags' ``core.width_joint.WidthJoint``; DatasetError naming the options when they do not make one."""
+    try:
+        return width_joint_from(args)
+    except ValueError as e:
+        raise DatasetError(str(e)) from None
+
+
 def main(argv=None) -> int:
     try:
         args = parse_args(argv)
+        if args.bags:
+            width_joint_of_args(args)
         if not args.bags:
             from ..sim.rig import rig_named
             try:
