@@ -3,14 +3,16 @@
 network forward of the same step (prepare + encode + recurrent step, no checks, no alignment)
 measured in the same run (docs/design.md section 9).
 
-    python bench/bench_filter_step.py [--model models/cmlf_w-cm] [--episodes 3] [--bag BAG]
+    python bench/bench_filter_step.py [--model models/cmlf_w-cm] [--episodes 30] [--bag BAG]
                                       [--random-inputs] [--json bench/results/filter_step.json]
 
 Inputs are a recorded episode: the bundled cylinder bag's observations as the front end makes
 them (``core.episode_features``, the dataset builder's path; ~3 s to decode), replayed
-`--episodes` times with a reset in between. ``--random-inputs`` feeds uniform noise images and
-Gaussian tactile windows instead, as this bench did before: their latents lie far from every
-support point of the read-out, which is not what a filter sees.
+`--episodes` times with a reset in between (30: 2970 steps, so that the p99 is not a handful of
+steps; over 990 the ratio of two p99s moved between 1.12x and 1.68x from run to run).
+``--random-inputs`` feeds uniform noise images and Gaussian tactile windows instead, as this
+bench did before: their latents lie far from every support point of the read-out, which is
+not what a filter sees.
 
 Rows: the bare forward (the reference), CMLFFilter.step without properties, with the
 model's own property read-out (its alignment's ``uncertainty`` mode), the published belief
@@ -49,7 +51,7 @@ def pct(x, q):
 def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--model", default=str(REPO / "models" / "cmlf_w-cm"))
-    p.add_argument("--episodes", type=int, default=3, help="times the episode is replayed")
+    p.add_argument("--episodes", type=int, default=30, help="times the episode is replayed")
     p.add_argument("--bag", default=str(REPO / "bags" / "cylinder_h120_t0__c05__r0"))
     p.add_argument("--random-inputs", action="store_true", help="noise inputs (out-of-distribution latents)")
     p.add_argument("--json", default=str(REPO / "bench" / "results" / "filter_step.json"))
