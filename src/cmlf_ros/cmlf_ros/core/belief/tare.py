@@ -64,10 +64,13 @@ class BaselineTare:
             d = np.mean(self._after[-TARE_WINDOWS:], axis=0) - self._mean
             self._drift = ((float(np.mean(self._steps)), float(np.mean(self._after_steps[-TARE_WINDOWS:]))), d)
         self._drift_n = 0.0 if self._drift is None else float(math.sqrt(np.mean(self._drift[1][_PILLAR_CHANNELS] ** 2)))
+        for a in (self._mean, None if self._drift is None else self._drift[1]):   # shared with every caller
+            if a is not None:
+                a.flags.writeable = False
 
     @property
     def mean(self) -> np.ndarray:
-        """(80,) the tare (zeros before the first unloaded window). Read-only: do not modify."""
+        """(80,) the tare (zeros before the first unloaded window); a read-only array."""
         return self._mean
 
     @property
