@@ -11,6 +11,9 @@ from typing import Any, Mapping
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
 
+from ..core.width_joint import WidthJoint
+from .runtime import NodeConfigError
+
 
 @dataclass
 class Param:
@@ -101,7 +104,6 @@ class Params:
         return dict(self._values)
 
 
-# Parameter shared by every node that reads recorded sensor streams.
 # how /gripper/joint_states carries the finger opening (core/width_joint.py); the filter node
 # and the mask projector read it alike
 WIDTH_JOINT_PARAMS: dict[str, Param] = {
@@ -114,17 +116,16 @@ WIDTH_JOINT_PARAMS: dict[str, Param] = {
 }
 
 
-def width_joint(p: Any):
-    """The :class:`core.width_joint.WidthJoint` of declared parameters `p`
-    (:data:`WIDTH_JOINT_PARAMS`); NodeConfigError naming the parameters when they do not make one."""
-    from ..core.width_joint import WidthJoint
-    from .runtime import NodeConfigError
+def width_joint(p: Any) -> WidthJoint:
+    """The width joint of declared parameters `p` (:data:`WIDTH_JOINT_PARAMS`); NodeConfigError
+    naming the parameters when they do not make one."""
     try:
         return WidthJoint(tuple(p.width_joints), float(p.width_scale), float(p.width_offset_m))
     except ValueError as e:
         raise NodeConfigError(f"parameters width_joints / width_scale / width_offset_m: {e}") from None
 
 
+# Parameter shared by every node that reads recorded sensor streams.
 RELIABLE_INPUTS_PARAM = Param(
     False, "subscribe the sensor streams reliable with a deep queue instead of sensor-data QoS "
            "(best effort). For lossless max-rate bag replay: the replay must offer them reliable too "
