@@ -178,10 +178,19 @@ def test_a_node_counts_and_names_joint_states_without_its_width_joint():
     assert count == 0 and "no width joint" not in log, log[-2000:]
 
 
-def test_a_node_with_width_parameters_that_read_no_width_stops_with_one_line():
+def test_a_node_with_width_parameters_that_read_no_width_stops_with_one_line(tmp_path):
     out = subprocess.run([sys.executable, "-m", "cmlf_ros.nodes.filter_node", "--ros-args",
                           "-p", "width_scale:=0.0"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
     assert out.stderr.strip().splitlines()[-1] == (
         "[FilterNode] error: parameters width_joints / width_scale / width_offset_m: width scale: expected a "
         "non-zero factor (m per unit of the joint positions), got 0")
+    # a params file for every node (/**), as the pipeline hands its parameters to each process
+    params = tmp_path / "rig.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    width_joints: [panda_finger_joint1, panda_finger_joint1]\n")
+    out = subprocess.run([sys.executable, "-m", "cmlf_ros.nodes.mask_projector_node", "--ros-args",
+                          "--params-file", str(params)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+    assert out.stderr.strip().splitlines()[-1] == (
+        "[MaskProjectorNode] error: parameters width_joints / width_scale / width_offset_m: width joints: "
+        "['panda_finger_joint1', 'panda_finger_joint1'] names a joint twice")
