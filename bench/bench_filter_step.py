@@ -93,8 +93,9 @@ def main() -> int:
 
     class Published:
         """CMLFFilter.step with its read-out, then the published belief (filter_node's default).
-        `rig_checks` False: the tracker's step without ``check_rig`` (evidence, read-out and
-        fusion only), so that the checks' own cost is measured in the same run."""
+        `rig_checks` False: ``BeliefTracker.fuse``, the tracker's step without the rig check
+        (evidence, read-out and fusion only), so that the checks' own cost is measured in the
+        same run."""
         def __init__(self, rig_checks: bool = True):
             self.f = CMLFFilter(lm, compute_properties=True)
             self.b = BeliefTracker(lm.belief, prior_std_floor(lm.alignment))
@@ -111,16 +112,8 @@ def main() -> int:
             self.f.compute_properties = self.b.needs_prior     # as filter_node does
             o = self.f.step(v, t, u)
             ph = int(phase[self.k % len(phase)])
-            if self.rig_checks:
-                self.b.step(v, t, u, ph, o.property_mean, o.property_std, True)
-            else:
-                b = self.b
-                e = b.evidence.step(v, t, u, ph, None)
-                ps = o.property_std
-                if ps is not None and b.prior_floor is not None:
-                    ps = np.maximum(ps, b.prior_floor[min(b.k, len(b.prior_floor) - 1)])
-                b.k += 1
-                b.fusion.step(o.property_mean, ps, e, True)
+            step = self.b.step if self.rig_checks else self.b.fuse
+            step(v, t, u, ph, o.property_mean, o.property_std, True)
             self.k += 1
 
     runs = {"bare_forward": Bare(), "filter_step": CMLFFilter(lm, compute_properties=False),

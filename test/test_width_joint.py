@@ -25,7 +25,6 @@ def test_the_width_is_the_scaled_sum_of_the_named_joints():
     assert franka.width(["panda_finger_joint2", "panda_finger_joint1"], [0.02, 0.015]) == pytest.approx(0.035)
     knuckle = WidthJoint(("finger_joint",), scale=-0.1, offset_m=0.085)    # 0 rad open, 0.8 rad closed
     assert knuckle.width(["finger_joint"], [0.8]) == pytest.approx(0.005)
-    assert knuckle.describe() == "0.085 m + -0.1 x finger_joint"
 
 
 def test_a_message_without_every_width_joint_gives_no_width():

@@ -237,8 +237,9 @@ def read_episode_checked(path: str | Path, allow_partial: bool = False,
             if vr.note(topic):
                 notes.append(vr.note(topic))
     damage += [f"{topic}: {n} malformed messages dropped" for topic, n in malformed.items()]
-    if st.width_note():
-        notes.append(st.width_note())
+    width_note = st.width_note()
+    if width_note:
+        notes.append(width_note)
     coverage = episode_coverage(st.act_t, st.phase, last_read, damage=tuple(damage))
     coverage.check(path, allow_partial)
     if st.K is None or st.T_world_cam is None:

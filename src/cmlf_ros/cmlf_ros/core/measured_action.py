@@ -38,6 +38,7 @@ import numpy as np
 
 from .step_grid import NS_PER_S
 
+
 class StampedLookup(Protocol):
     """A stamp-ordered stream (``core.stamped_buffer.StampedBuffer`` is one)."""
 

@@ -64,14 +64,6 @@ class WidthJoint:
             return None
         return self.offset_m + self.scale * sum(vals)
 
-    def describe(self) -> str:
-        """E.g. ``gripper_width`` or ``0.085 m + -0.1 x (a + b)``: for messages and diagnostics."""
-        s = " + ".join(self.joints)
-        if self.scale == 1.0 and self.offset_m == 0.0:
-            return s
-        s = f"({s})" if len(self.joints) > 1 else s
-        return f"{self.offset_m:g} m + {self.scale:g} x {s}"
-
     def missing_note(self, names: Sequence[str], topic: str = "/gripper/joint_states") -> str:
         """Why a message with joints `names` gave no width: one line for a warning."""
         shown = list(names)[:8]

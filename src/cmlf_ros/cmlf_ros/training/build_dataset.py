@@ -217,7 +217,8 @@ def build(args) -> dict[str, Any]:
     from tqdm import tqdm
     from ..core.catalog import PROPERTY_NAMES, PROPERTY_RANGES, PROPERTY_UNITS
     if args.bags:
-        trials, worker = bag_trials(find_bags(args.bags), width_joint_of_args(args)), bag_trial
+        width_joint = width_joint_of_args(args)   # a usage error before the bags are searched
+        trials, worker = bag_trials(find_bags(args.bags), width_joint), bag_trial
         if not trials:
             raise DatasetError("--bags: no bags found")
     else:
@@ -334,8 +335,6 @@ def width_joint_of_args(args):
 def main(argv=None) -> int:
     try:
         args = parse_args(argv)
-        if args.bags:
-            width_joint_of_args(args)
         if not args.bags:
             from ..sim.rig import rig_named
             try:

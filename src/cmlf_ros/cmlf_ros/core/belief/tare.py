@@ -39,6 +39,7 @@ class BaselineTare:
     """Rolling tare and noise estimate of both sensors; see module doc."""
 
     def __init__(self) -> None:
+        self.version = 0                       # counts the changes (never reset): callers cache what they derive
         self.reset()
 
     def reset(self) -> None:
@@ -48,14 +49,13 @@ class BaselineTare:
         self._noise: list[float] = []          # their smoothed summed-normal stds (N)
         self._first: np.ndarray | None = None  # the first window's mean: the raw offset before any tare
         self._after: list[np.ndarray] = []     # unloaded window means after the release
-        self.version = 0                       # counts the changes: callers cache what they derive
         self._refresh()
 
     def _refresh(self) -> None:
         """Recompute what the properties report. They are read several times per held window
         at every filter step, and the windows behind them change only in :meth:`offer`,
         :meth:`offer_after_release` and :meth:`reset`."""
-        self.version = getattr(self, "version", 0) + 1
+        self.version += 1
         self._mean = np.mean(self._windows, axis=0) if self._windows else np.zeros(80)
         self._noise_n = float(np.median(self._noise)) if self._noise else 0.0
         self._offset_n = 0.0 if self._first is None else float(math.sqrt(np.mean(self._first[_PILLAR_CHANNELS] ** 2)))

@@ -84,10 +84,10 @@ def _widths(d_prev: float, d: float, n: int) -> np.ndarray:
 
 def _linear_quantile(ordered: list[float], q: float) -> float:
     """Quantile `q` of the ascending values `ordered` (non-empty), numpy's default (linear) rule."""
-    pos = q * (len(ordered) - 1)
-    i = min(int(pos), len(ordered) - 2) if len(ordered) > 1 else 0
     if len(ordered) == 1:
         return float(ordered[0])
+    pos = q * (len(ordered) - 1)
+    i = min(int(pos), len(ordered) - 2)
     a, b, t = ordered[i], ordered[i + 1], pos - i
     return float(b - (b - a) * (1.0 - t) if t >= 0.5 else a + (b - a) * t)
 

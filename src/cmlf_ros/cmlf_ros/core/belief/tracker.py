@@ -63,17 +63,25 @@ class BeliefTracker:
         a step after the network)."""
         return self.fusion.needs_prior
 
+    def fuse(self, visual_obs: np.ndarray | None, tactile_obs: np.ndarray | None, action: np.ndarray,
+             phase: int, prior_mean: np.ndarray | None, prior_std: np.ndarray | None,
+             visual_observed: bool, visual_reference: np.ndarray | None = None) -> tuple[BeliefStep, np.ndarray]:
+        """:meth:`step` without the rig check: the fused belief and the (NUM_EVIDENCE,) evidence
+        it read (``bench_filter_step`` times the checks against it)."""
+        e = self.evidence.step(visual_obs, tactile_obs, action, phase, visual_reference)
+        if self.prior_floor is not None and prior_std is not None:
+            prior_std = np.maximum(prior_std, self.prior_floor[min(self.k, len(self.prior_floor) - 1)])
+        self.k += 1
+        return self.fusion.step(prior_mean, prior_std, e, visual_observed), e
+
     def step(self, visual_obs: np.ndarray | None, tactile_obs: np.ndarray | None, action: np.ndarray,
              phase: int, prior_mean: np.ndarray | None, prior_std: np.ndarray | None,
              visual_observed: bool, visual_reference: np.ndarray | None = None) -> BeliefStep:
         """One filter step: the observations the CMLF used (None = missing), the action (3,) and
         phase at t_k, and the CMLF read-out of this step (the prior; None when
         :attr:`needs_prior` was False); `visual_reference` (2,) the frame's scene reference grays."""
-        e = self.evidence.step(visual_obs, tactile_obs, action, phase, visual_reference)
-        if self.prior_floor is not None and prior_std is not None:
-            prior_std = np.maximum(prior_std, self.prior_floor[min(self.k, len(self.prior_floor) - 1)])
-        self.k += 1
-        b = self.fusion.step(prior_mean, prior_std, e, visual_observed)
+        b, e = self.fuse(visual_obs, tactile_obs, action, phase, prior_mean, prior_std, visual_observed,
+                         visual_reference)
         # the rig check widens what is published, not the fusion's own state: a later step
         # re-checks from the evidence it has then
         self.rig = check_rig(e, self.readout.outside_training(e), float(b.mean[4]), self.rig_limits, self.rig_limits,
