@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from lifecycle_rig import CONFIG, NODES, Rig, node_env
 
 REPO = Path(__file__).resolve().parents[1]
@@ -72,13 +73,19 @@ def test_signal_while_data_flows(tmp_path):
         replay = subprocess.Popen(
             [sys.executable, "-m", "cmlf_ros.tools.replay", str(BAG), "--rate", "0", "-q",
              "--qos-profile-overrides-path", str(CONFIG / "replay_qos_lossless.yaml"),
-             "--wait-for-subscribers", "/gripper/action:4", "--wait-timeout", "30"],
-            env=rig.env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             # every input topic matched, as Rig.play waits: at max rate a subscription that is
+             # discovered late (a loaded machine) misses the episode's first messages
+             "--wait-for-subscribers", "/camera/points", "/tactile/left/state", "/tactile/right/state",
+             "/gripper/action:4", "--wait-timeout", "30", "--delay", "0.5"],
+            env=rig.env, stdout=subprocess.DEVNULL, stderr=open(tmp_path / "replay.log", "w"))
         # until the first belief: every node is busy with the episode by then
         end = time.monotonic() + 120
         while rig.collector.count() == 0 and time.monotonic() < end and replay.poll() is None:
             time.sleep(0.05)
-        assert rig.collector.count() > 0, "no belief from the replay"
+        if rig.collector.count() == 0:
+            replay.kill()
+            pytest.fail(f"no belief from the replay (replay exit {replay.wait()}): "
+                        f"{(tmp_path / 'replay.log').read_text()[-2000:]}")
         time.sleep(rnd.uniform(0.0, 2.0))
         order = list(NODES)
         rnd.shuffle(order)
