@@ -21,7 +21,10 @@ gated fusion and the rig checks, what filter_node runs by default) and the same 
 rig checks are measured *interleaved* - at every step each of the five runs once, in rotating
 order - so that a slow spell of this shared machine hits all alike instead of whichever row
 ran then. The p50 difference of the last two rows is what the rig checks cost. A
-separate pass with the unscented transform forced follows, for comparison.
+separate pass with the unscented transform forced follows, for comparison. Last, the
+published row's tracker part is timed alone over the same steps, and one small numpy call
+back to back and 2 ms apart (``belief_tracker_p50_ms``, ``numpy_sum_us``): what this
+machine's caches cost the belief's Python between network forwards.
 """
 from __future__ import annotations
 
@@ -46,6 +49,47 @@ import machine_info  # noqa: E402
 
 def pct(x, q):
     return float(np.percentile(np.asarray(x) * 1e3, q))
+
+
+def tracker_alone(run, vis, tac, act, ep_len: int) -> float:
+    """p50 ms of the published runner's tracker step (`run`, a fresh ``Published``) over the same
+    steps with nothing run in between: the filter's outputs are made in a first pass, untimed. Against the
+    interleaved p50 it shows what this machine's caches cost the Python of the belief."""
+    outs = []                              # what the filter gives the tracker, as in the loop
+    for k in range(len(vis)):
+        if k % ep_len == 0:
+            run.reset()
+        run.f.compute_properties = run.b.needs_prior
+        outs.append(run.f.step(vis[k], tac[k], act[k]))
+        run.track(outs[-1], vis[k], tac[k], act[k])
+    times = []
+    for k in range(len(vis)):
+        if k % ep_len == 0:
+            run.b.reset()
+            run.k = 0
+        t = time.perf_counter()
+        run.track(outs[k], vis[k], tac[k], act[k])
+        times.append(time.perf_counter() - t)
+    return pct(times, 50)
+
+
+def cache_probe(repeats: int = 200) -> dict[str, float]:
+    """Median us of one numpy reduction of a (80, 2) slice, back to back and 2 ms after the previous
+    one (busy-waiting in between): on a shared machine the caches lose this process's lines
+    with time, whatever it runs meanwhile, and small Python-heavy steps pay that on every call."""
+    w = np.random.default_rng(0).normal(size=(80, 80))
+    out = {}
+    for name, gap in (("back_to_back", 0.0), ("after_2ms", 0.002)):
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            while time.perf_counter() - t < gap:
+                pass
+            t = time.perf_counter()
+            w[:, 44:46].sum(axis=1)
+            times.append(time.perf_counter() - t)
+        out[name] = float(np.median(times) * 1e6)
+    return out
 
 
 def main() -> int:
@@ -102,6 +146,7 @@ def main() -> int:
             self.b.set_superquadric(sq)
             self.k = 0
             self.rig_checks = rig_checks
+            self.tracker_s: list[float] = []     # the tracker's share of each step
 
         def reset(self):
             self.f.reset()
@@ -111,6 +156,11 @@ def main() -> int:
         def step(self, v, t, u):
             self.f.compute_properties = self.b.needs_prior     # as filter_node does
             o = self.f.step(v, t, u)
+            t0 = time.perf_counter()
+            self.track(o, v, t, u)
+            self.tracker_s.append(time.perf_counter() - t0)
+
+        def track(self, o, v, t, u):
             ph = int(phase[self.k % len(phase)])
             step = self.b.step if self.rig_checks else self.b.fuse
             step(v, t, u, ph, o.property_mean, o.property_std, True)
@@ -151,6 +201,7 @@ def main() -> int:
         lm.alignment.set_calibration(saved)
         res["filter_step+properties(ut, forced)"] = ut
     ref = pct(res["bare_forward"], 99)
+    tracker = tracker_alone(Published(), vis, tac, act, ep_len) if lm.belief is not None else None
     out = {"benchmark": "filter_step", "machine": machine_info.machine(torch=torch.__version__, threads=1),
            "model": lm.model_id, "uncertainty": lm.alignment.uncertainty, "inputs": source, "steps": steps,
            "reference": "bare_forward p99",
@@ -168,6 +219,12 @@ def main() -> int:
         out["rig_checks_p50_ms"] = cost
         out["rig_checks_share_of_bare_p50"] = cost / out["results"]["bare_forward"]["p50_ms"]
         print(f"the rig checks: {cost:+.3f} ms at p50 ({out['rig_checks_share_of_bare_p50']:+.1%} of the bare forward)")
+        in_loop = pct(runs[full].tracker_s, 50)
+        out["belief_tracker_p50_ms"] = {"interleaved": in_loop, "alone": tracker}
+        out["numpy_sum_us"] = cache_probe()
+        print(f"the belief tracker's own part of the published step: p50 {in_loop:.3f} ms interleaved, "
+              f"{tracker:.3f} ms alone; one small numpy sum: {out['numpy_sum_us']['back_to_back']:.1f} us "
+              f"back to back, {out['numpy_sum_us']['after_2ms']:.1f} us 2 ms after the last")
     print(f"inputs: {source}, {steps} steps")
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(out, indent=2))
