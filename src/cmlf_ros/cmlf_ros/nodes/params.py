@@ -11,7 +11,7 @@ from typing import Any, Mapping
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
 
-from ..core.width_joint import WidthJoint
+from ..core.width_joint import WIDTH_JOINT, WidthJoint
 from .runtime import NodeConfigError
 
 
@@ -107,7 +107,7 @@ class Params:
 # how /gripper/joint_states carries the finger opening (core/width_joint.py); the filter node
 # and the mask projector read it alike
 WIDTH_JOINT_PARAMS: dict[str, Param] = {
-    "width_joints": Param(["gripper_width"], "joints of /gripper/joint_states whose positions sum to the "
+    "width_joints": Param([WIDTH_JOINT], "joints of /gripper/joint_states whose positions sum to the "
                                              "finger opening (a Franka Hand: panda_finger_joint1, "
                                              "panda_finger_joint2)", read_only=True),
     "width_scale": Param(1.0, "m per unit of the summed width-joint positions (negative for a knuckle angle "
