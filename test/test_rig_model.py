@@ -174,6 +174,28 @@ def test_calibration_learns_a_rig_offset_and_slope_and_rescales_the_std():
     assert cal.episodes.tolist() == [0, 0, 0, 0, n, 0] and cal.slope[2] == 1.0   # unlabelled: untouched
 
 
+def test_a_few_episodes_narrow_the_std_only_where_the_error_is_the_rigs():
+    """Below AFFINE_MIN episodes the offset's predictive std: a size error that is mostly the
+    rig's depth scale (0.2 pseudo-episodes) loses ~45 % of its std after one episode, a
+    friction error that is mostly the grasp's (50) keeps it."""
+    rng = np.random.default_rng(5)
+    t = np.column_stack([np.zeros(3), rng.uniform(0.12, 0.175, 3), np.full(3, 0.5), np.full(3, 9.0),
+                         np.full(3, 0.5), rng.uniform(0.1, 0.8, 3)])
+    z = t.copy()
+    z[:, 1] *= 1.015                                  # the rig's depth scale reads 1.5 % large
+    sig = np.full((3, 6), 0.01)
+    k = np.array([0.2, 0.2, 50, 30, 3.5, 50])
+    one = RigCalibration.fit(z[:1], sig[:1], t[:1], z[:1, 1], k, size_std_fraction=DEPTH_SCALE_STD)
+    assert one.std_scale[1] == pytest.approx(0.553, abs=0.002)
+    assert one.size_std_fraction == pytest.approx(DEPTH_SCALE_STD * 0.553, rel=0.005)   # 0.64 % of the size
+    assert one.std_scale[5] > 0.999 and one.std_scale[4] == pytest.approx(0.975, abs=0.002)
+    three = RigCalibration.fit(z, sig, t, z[:, 1], k, size_std_fraction=DEPTH_SCALE_STD)
+    assert three.std_scale[1] == pytest.approx(0.468, abs=0.002)
+    # the offset takes out 3 / 3.2 of the mean error: what is left is below 0.6 % of the size
+    assert np.abs(three.offset[1] + three.slope[1] * z[:, 1] - t[:, 1]).max() < 0.006 * t[:, 1].max()
+    assert RigCalibration.fit(z[:1], sig[:1], t[:1]).size_std_fraction is None   # no floor given: none set
+
+
 def test_calibration_file_errors_name_the_field(tmp_path):
     p = tmp_path / "rig_calibration.json"
     RigCalibration(offset=np.array([0, 0, 0.1, 0, 0, 0.0])).save(p)

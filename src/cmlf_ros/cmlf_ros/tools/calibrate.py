@@ -189,8 +189,9 @@ def main(argv: list[str] | None = None) -> int:
               + ", ".join(f"{n} ({c} < --min-episodes {a.min_episodes})" for n, c in sorted(few.items())),
               file=sys.stderr)
         return 2
-    cal = fit_from_rows(rows, loaded.belief.rig_shrinkage, bags=used, model=str(loaded.path),
-                        command="calibrate " + " ".join(argv if argv is not None else sys.argv[1:]))
+    command = "calibrate " + " ".join(argv if argv is not None else sys.argv[1:])
+    cal = fit_from_rows(rows, loaded.belief.rig_shrinkage, loaded.belief.size_std_fraction, bags=used,
+                        model=str(loaded.path), command=command)
     if a.out.exists():
         shutil.rmtree(a.out)
     shutil.copytree(loaded.path, a.out, ignore=shutil.ignore_patterns("rig_calibration.json"))
@@ -202,7 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def fit_from_rows(rows: list, shrinkage: np.ndarray | None = None, **meta) -> RigCalibration:
+def fit_from_rows(rows: list, shrinkage: np.ndarray | None = None, size_std_fraction: float | None = None,
+                  **meta) -> RigCalibration:
     """A calibration from (z, sig, truth, evidence) rows (target space, truth NaN = unlabelled)
     with `shrinkage` (6,) pseudo-episodes (the read-out's ``rig_shrinkage``), and the rig limits
     the rig check compares later episodes against: twice the worst noise, drift and offset of the
@@ -226,7 +228,8 @@ def fit_from_rows(rows: list, shrinkage: np.ndarray | None = None, **meta) -> Ri
     stiff = np.isfinite(truth[:, PROPERTY_NAMES.index("stiffness")])
     if stiff.sum() >= AFFINE_MIN:
         limits["grasp_windows"] = float(ev[stiff, index("n_grasp")].max())
-    return RigCalibration.fit(z, sig, truth, size, shrinkage, rig_limits=limits, episodes_used=len(rows), **meta)
+    return RigCalibration.fit(z, sig, truth, size, shrinkage, size_std_fraction, rig_limits=limits,
+                              episodes_used=len(rows), **meta)
 
 
 if __name__ == "__main__":

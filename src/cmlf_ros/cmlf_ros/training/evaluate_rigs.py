@@ -113,7 +113,7 @@ def evaluate(loaded, rigs: str, pool: int, nominal: str | None, kinds: list[str]
         mean, std, alarm = [], [], []
         for r in rig_ids:
             mine = np.flatnonzero(seeds == r)
-            cal = fit_from_rows(_rows(base, res, truth, mine[:N]), base.rig_shrinkage)
+            cal = fit_from_rows(_rows(base, res, truth, mine[:N]), base.rig_shrinkage, base.size_std_fraction)
             ro = replace(base, calibration=cal)
             t_idx = mine[pool:]
             pm, ps = res["prior"]

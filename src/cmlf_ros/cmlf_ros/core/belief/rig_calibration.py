@@ -6,8 +6,11 @@ A calibration learns it from the final-step measurement ``z`` of N labelled epis
 property's target space: log Pa for stiffness, SI otherwise) against the user's labels ``t``:
 
 * N < ``AFFINE_MIN`` labelled episodes: an offset, ``t = z + a``, shrunk towards 0 by ``k``
-  pseudo-episodes (``a = sum(t - z) / (N + k)``), and the std stays what the read-out trained
-  across rigs says;
+  pseudo-episodes (``a = sum(t - z) / (N + k)``), and the std the predictive one of that
+  estimate: the trained std covers the rig's error (variance ``v / k``) and the episode's
+  (``v``); the corrected reading keeps the episode's and what N episodes leave of the rig's
+  (``v / (N + k)``), so the std is scaled by ``sqrt(k (N + k + 1) / ((N + k) (k + 1)))``, the
+  size floor's fraction with it (a property whose error is mostly the episode's keeps its std);
 * N >= ``AFFINE_MIN``: an affine map ``t = a + b z`` with a ridge pull of ``b`` towards 1, shrunk
   towards the identity by ``N / (N + k)``, and the std rescaled towards the scale that covers
   the leave-one-out errors of the calibration episodes (68 % within 1 std, >= 92 % within
@@ -62,11 +65,13 @@ class RigCalibration:
     # ---------------------------------------------------------------- fitting
     @classmethod
     def fit(cls, z: np.ndarray, sig: np.ndarray, truth: np.ndarray, size: np.ndarray | None = None,
-            shrinkage: np.ndarray | None = None, **meta) -> "RigCalibration":
+            shrinkage: np.ndarray | None = None, size_std_fraction: float | None = None,
+            **meta) -> "RigCalibration":
         """`z`, `sig` (N, 6) the uncalibrated final-step measurement and its std in target space,
         `truth` (N, 6) the labels in target space (NaN = not labelled), `size` (N,) the
         measured size (m) for the size floor, `shrinkage` (6,) the pseudo-episodes ``k`` (default
-        1). Properties without labels stay uncorrected."""
+        1), `size_std_fraction` the read-out's size floor (scaled with N < ``AFFINE_MIN``).
+        Properties without labels stay uncorrected."""
         cal = cls(meta=dict(meta))
         k_all = np.ones(6) if shrinkage is None else np.asarray(shrinkage, float)
         for j in range(1, 6):
@@ -78,6 +83,10 @@ class RigCalibration:
             zj, tj, sj, k = z[ok, j], truth[ok, j], sig[ok, j], float(k_all[j])
             if n < AFFINE_MIN:
                 cal.offset[j] = float((tj - zj).sum() / (n + k))
+                scale = offset_std_scale(n, k)
+                cal.std_scale[j] = scale
+                if j == 1 and size_std_fraction is not None:
+                    cal.size_std_fraction = float(max(size_std_fraction * scale, MIN_SIZE_FRACTION))
                 continue
             a, b = _affine(zj, tj, k)
             loo = np.array([tj[i] - _predict(_affine(np.delete(zj, i), np.delete(tj, i), k), zj[i])
@@ -131,6 +140,13 @@ class RigCalibration:
         f = d.get("size_std_fraction")
         cal.size_std_fraction = None if f is None else float(f)
         return cal
+
+
+def offset_std_scale(n: int, k: float) -> float:
+    """The std's scale after an offset learnt from `n` episodes with `k` pseudo-episodes: the
+    predictive std of rig error + episode error over the trained (rig + episode) std."""
+    k = max(float(k), 1e-9)
+    return float(max(math.sqrt(k * (n + k + 1.0) / ((n + k) * (k + 1.0))), MIN_STD_SCALE))
 
 
 def _affine(z: np.ndarray, t: np.ndarray, k: float) -> tuple[float, float]:
