@@ -61,7 +61,7 @@ def test_too_few_labelled_episodes_for_a_property(rig_bags, tmp_path):
 
 def test_a_calibrated_model_is_written_and_loaded_by_infer_bag(rig_bags, tmp_path):
     labels = tmp_path / "labels.yaml"
-    labels.write_text("cube_h150_t2: {mass: 0.5, visual_texture: 0.39}\n"
+    labels.write_text("cube_h150_t2: {mass: 0.5, visual_texture: 0.39, size: 0.15}\n"
                       "cylinder_h120_t0__c05__r0: {mass: 0.3, visual_texture: 1.0, stiffness: 3000}\n")
     out = tmp_path / "my_rig"
     proc = calibrate(rig_bags, labels, out)
@@ -83,3 +83,26 @@ def test_a_calibrated_model_is_written_and_loaded_by_infer_bag(rig_bags, tmp_pat
     # both calibration bags pull the mass towards their labels: the calibrated model reads this bag differently
     assert abs(b["mean"][-1][m] - a["mean"][-1][m]) > 1e-4
     assert abs(b["mean"][-1][m] - 0.5) <= abs(a["mean"][-1][m] - 0.5) + 1e-3
+
+
+def test_one_labelled_size_narrows_the_size_std_on_the_rigs_next_object(rig_bags, tmp_path):
+    """The cube's label teaches the rig's depth scale: the cylinder's size std falls to about
+    half (the offset's predictive std, 0.2 pseudo-episodes) and the truth stays within it."""
+    labels = tmp_path / "labels.yaml"
+    labels.write_text("cube_h150_t2: {size: 0.15}\n")
+    out = tmp_path / "my_rig"
+    proc = calibrate(rig_bags, labels, out, "--min-episodes", "1")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "size: 1 ep" in proc.stdout and "std x0.55" in proc.stdout, proc.stdout
+    bag = rig_bags / "cylinder_h120_t0__c05__r0"
+    got = {}
+    for name, model in (("plain", MODEL), ("calibrated", out)):
+        js = tmp_path / f"{name}.json"
+        proc = run("infer_bag", str(bag), "--model", str(model), "--every", "200", "--json", str(js))
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        got[name] = json.loads(js.read_text())
+    j = got["plain"]["names"].index("size")
+    (m0, s0), (m1, s1) = ((got[n]["mean"][-1][j], got[n]["std"][-1][j]) for n in ("plain", "calibrated"))
+    assert s1 == pytest.approx(0.553 * s0, rel=0.05)         # the floor, 1.15 % of the size, scaled
+    # the depth scale read 1.1 % small here: the error falls to within 1 mm and stays within 2 std
+    assert abs(m1 - 0.120) <= min(0.001, 2 * s1) and abs(m1 - 0.120) < abs(m0 - 0.120)
