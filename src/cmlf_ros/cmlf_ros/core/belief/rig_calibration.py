@@ -6,11 +6,12 @@ A calibration learns it from the final-step measurement ``z`` of N labelled epis
 property's target space: log Pa for stiffness, SI otherwise) against the user's labels ``t``:
 
 * N < ``AFFINE_MIN`` labelled episodes: an offset, ``t = z + a``, shrunk towards 0 by ``k``
-  pseudo-episodes (``a = sum(t - z) / (N + k)``), and the std the predictive one of that
-  estimate: the trained std covers the rig's error (variance ``v / k``) and the episode's
-  (``v``); the corrected reading keeps the episode's and what N episodes leave of the rig's
-  (``v / (N + k)``), so the std is scaled by ``sqrt(k (N + k + 1) / ((N + k) (k + 1)))``, the
-  size floor's fraction with it (a property whose error is mostly the episode's keeps its std);
+  pseudo-episodes (``a = sum(t - z) / (N + k)``), and the std becomes that offset's predictive
+  std. The trained std covers the rig's error (variance ``v / k``) and the episode's (``v``);
+  the corrected reading keeps the episode's and what N episodes leave of the rig's
+  (``v / (N + k)``), so the std is scaled by ``sqrt(k (N + k + 1) / ((N + k) (k + 1)))`` and
+  the size floor's fraction with it (a property whose error is mostly the episode's keeps its
+  std);
 * N >= ``AFFINE_MIN``: an affine map ``t = a + b z`` with a ridge pull of ``b`` towards 1, shrunk
   towards the identity by ``N / (N + k)``, and the std rescaled towards the scale that covers
   the leave-one-out errors of the calibration episodes (68 % within 1 std, >= 92 % within
