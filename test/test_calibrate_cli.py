@@ -61,7 +61,7 @@ def test_too_few_labelled_episodes_for_a_property(rig_bags, tmp_path):
 
 def test_a_calibrated_model_is_written_and_loaded_by_infer_bag(rig_bags, tmp_path):
     labels = tmp_path / "labels.yaml"
-    labels.write_text("cube_h150_t2: {mass: 0.5, visual_texture: 0.39, size: 0.15}\n"
+    labels.write_text("cube_h150_t2: {mass: 0.5, visual_texture: 0.39}\n"
                       "cylinder_h120_t0__c05__r0: {mass: 0.3, visual_texture: 1.0, stiffness: 3000}\n")
     out = tmp_path / "my_rig"
     proc = calibrate(rig_bags, labels, out)
